@@ -1,0 +1,32 @@
+"""The ``lander`` command: one subcommand per stage of the pipeline."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand name -> module under lander_guidance.commands with register(subparsers) and run(args) -> int
+SUBCOMMANDS = ('solve', 'generate', 'train', 'evaluate', 'run')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='lander', description='Optimal landing guidance by deep neural networks.')
+    subparsers = parser.add_subparsers(dest='command', required=True)
+    for name in SUBCOMMANDS:
+        module = importlib.import_module(f'lander_guidance.commands.{name}')
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except KeyboardInterrupt:
+        print('interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""Argument parsing shared by the subcommands."""
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from lander_guidance.problems import Problem
+
+
+def parse_state(text: str, *, problem: Problem, require_in_area: bool = True) -> np.ndarray:
+    """Parse 'X,Z,VX,VZ,THETA' (SI units) for ``problem``; ValueError with a clear message otherwise."""
+    model = problem.model
+    names = ','.join(name.upper() for name in model.state_names)
+    try:
+        values = [float(part) for part in text.split(',')]
+    except ValueError:
+        raise ValueError(f'--x0 must be {len(model.state_names)} comma-separated numbers {names}, got {text!r}') \
+            from None
+    if len(values) != model.n_state:
+        raise ValueError(f'--x0 needs {model.n_state} values {names}, got {len(values)}')
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f'--x0 values must be finite, got {text!r}')
+    state = np.array(values)
+    if require_in_area and not model.in_initial_area(state):
+        bounds = ', '.join(f'{n} in [{lo:g}, {hi:g}] {u}' for n, lo, hi, u in zip(
+            model.state_names, model.initial_area_lower, model.initial_area_upper, model.state_units))
+        raise ValueError(f'--x0 {text} lies outside the initialization area A of {problem.name}: {bounds}')
+    return state
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be a positive integer, got {text}')
+    return value

@@ -1,0 +1,329 @@
+"""Supervised training of one network per control on optimal state-action pairs (paper, "Training").
+
+Data: the dataset's ``train`` split; a held-out 5 % of it (whole trajectories when the split has at
+least 20 of them, else random pairs) drives early stopping (loss evaluated after every epoch,
+patience in epochs). The validation MAE, in control units, of the prediction clipped to the control
+bounds (what the deployed policy outputs) is computed on the ``validation`` split when the file has
+one, else on the held-out part. Normalisation statistics come from the training part only.
+
+Presets:
+
+- ``paper``: SGD, learning rate 1e-3, momentum 0.9, batch 8, patience 5, until early stopping.
+- ``default``: Adam, learning rate 3e-3 decayed by a cosine to 1 % over the budget (the larger of
+  the fraction of ``max_epochs`` done and the fraction of ``time_limit_s`` spent), batch 1024
+  (smaller on small sets so that an epoch has >= 32 steps, never below 32), patience 10, at most
+  100 epochs (about 1.5 s per epoch on 1M pairs, 2 CPU threads).
+
+Per-control output default (``output=None``): ``bounded`` for every control with finite bounds (the
+paper's choice for saturated, bang-bang-like profiles; both quad controls saturate), else ``linear``.
+
+Ctrl-C stops training: the current network keeps its best weights so far, networks not yet started
+are written untrained (flagged in the metadata) and the model directory is still written.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import h5py
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from lander_guidance.data.store import read_attrs, read_split
+from lander_guidance.learning.network import HIDDEN, OUTPUTS, ControlNetwork, normalisation
+from lander_guidance.learning.policy import save_policy
+from lander_guidance.problems import Problem, get_problem
+
+HOLDOUT_FRACTION = 0.05
+EVAL_CHUNK = 65536
+
+
+@dataclass(frozen=True, kw_only=True)
+class Preset:
+    """Optimiser and stopping rule; ``max_epochs`` None means until early stopping."""
+
+    optimizer: str  # 'sgd' | 'adam'
+    lr: float
+    batch: int
+    patience: int
+    max_epochs: int | None
+    momentum: float = 0.0
+    schedule: str = 'constant'  # 'constant' | 'cosine'
+    final_lr_fraction: float = 1.0
+    min_steps_per_epoch: int = 1  # smaller batches on small data sets (batch >= 32 still)
+
+
+PRESETS = {
+    'paper': Preset(optimizer='sgd', lr=1e-3, momentum=0.9, batch=8, patience=5, max_epochs=None),
+    'default': Preset(optimizer='adam', lr=3e-3, batch=1024, patience=10, max_epochs=100,
+                      schedule='cosine', final_lr_fraction=0.01, min_steps_per_epoch=32),
+}
+PAPER_EPOCH_CAP = 10_000
+
+
+class TrainingError(ValueError):
+    """Training cannot start: bad arguments or a dataset that does not fit the problem."""
+
+
+@dataclass(kw_only=True)
+class TrainResult:
+    """Where the model went and how training went, per control."""
+
+    out_dir: Path
+    validation_mae: dict[str, float]
+    train_time_s: dict[str, float]
+    epochs: dict[str, int]
+    interrupted: bool = False
+    history: dict[str, dict[str, list]] = field(default_factory=dict)
+
+
+def resolve_outputs(problem: Problem, output: str | dict | None) -> dict[str, str]:
+    """Output activation per control: a name for all, a {control: name} dict, or None for the defaults."""
+    model = problem.model
+    defaults = {name: 'bounded' if math.isfinite(lo) and math.isfinite(hi) else 'linear'
+                for name, lo, hi in zip(model.control_names, model.control_lower, model.control_upper)}
+    if output is None:
+        chosen = defaults
+    elif isinstance(output, str):
+        chosen = {name: output for name in model.control_names}
+    else:
+        unknown = set(output) - set(model.control_names)
+        if unknown:
+            raise TrainingError(f'no control {", ".join(sorted(unknown))} in {problem.name} '
+                                f'(controls: {", ".join(model.control_names)})')
+        chosen = {**defaults, **output}
+    for name, value in chosen.items():
+        if value not in OUTPUTS:
+            raise TrainingError(f'output activation of {name} must be one of {", ".join(OUTPUTS)}, not {value!r}')
+    return chosen
+
+
+def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, preset: str = 'default',
+                 layers: int = 5, units: int = 32, hidden: str = 'relu', output: str | dict | None = None,
+                 seed: int = 0, max_epochs: int | None = None, time_limit_s: float | None = None,
+                 progress: bool = True, threads: int | None = None) -> TrainResult:
+    """Train the networks of all controls of ``problem`` on ``data_path``; write the model to ``out_dir``.
+
+    ``layers`` hidden layers of ``units`` units; ``max_epochs`` and ``time_limit_s`` (seconds, per
+    network) cap the preset's budget. ``threads``: torch CPU threads (default min(2, cores)).
+    """
+    if preset not in PRESETS:
+        raise TrainingError(f'unknown preset {preset!r}; known: {", ".join(PRESETS)}')
+    if hidden not in HIDDEN:
+        raise TrainingError(f'hidden activation must be one of {", ".join(HIDDEN)}, not {hidden!r}')
+    if layers < 1 or units < 1:
+        raise TrainingError('layers and units must be >= 1')
+    if max_epochs is not None and max_epochs < 1:
+        raise TrainingError('max_epochs must be >= 1')
+    if time_limit_s is not None and not time_limit_s > 0:
+        raise TrainingError('time_limit_s must be > 0')
+    try:
+        prob = get_problem(problem)
+    except ValueError as error:
+        raise TrainingError(str(error)) from None
+    outputs = resolve_outputs(prob, output)
+    settings = PRESETS[preset]
+    epoch_cap = max_epochs if max_epochs is not None else (settings.max_epochs or PAPER_EPOCH_CAP)
+    torch.set_num_threads(threads or max(1, min(2, os.cpu_count() or 1)))
+
+    data_path = Path(data_path)
+    data = _load_data(prob, data_path, seed=seed)
+    model = prob.model
+    specs, histories, times, epochs, maes, runs = [], {}, {}, {}, {}, {}
+    interrupted = False
+    for index, name in enumerate(model.control_names):
+        bounds = (float(model.control_lower[index]), float(model.control_upper[index]))
+        norm = normalisation(states=data['fit_x'], control=data['fit_u'][:, index], output=outputs[name], bounds=bounds)
+        generator = torch.Generator().manual_seed(seed * 1000 + index)
+        net = ControlNetwork(name=name, n_inputs=model.n_state, layers=layers, units=units, hidden=hidden,
+                             output=outputs[name], **norm)
+        net.reset_parameters(generator)
+        if interrupted:
+            histories[name], times[name], epochs[name] = _empty_history(), 0.0, 0
+            runs[name] = {'best_epoch': 0, 'batch': None}
+        else:
+            record = _fit(net, data, index, settings, epoch_cap=epoch_cap, time_limit_s=time_limit_s,
+                          generator=generator, progress=progress)
+            interrupted = record['interrupted']
+            histories[name], times[name], epochs[name] = record['history'], record['time_s'], record['epochs']
+            runs[name] = {'best_epoch': record['best_epoch'], 'batch': record['batch']}
+        maes[name] = _mae(net, data['val_x'], data['val_u'][:, index], bounds)
+        specs.append(net.to_spec())
+
+    metadata = {
+        'created': datetime.now(timezone.utc).isoformat(timespec='seconds'),
+        'data': data['record'],
+        'training': {
+            'preset': preset, 'optimizer': asdict(settings),
+            'hyperparameters': {'layers': layers, 'units': units, 'hidden': hidden, 'output': outputs,
+                                'seed': seed, 'max_epochs': epoch_cap, 'time_limit_s': time_limit_s,
+                                'holdout_fraction': HOLDOUT_FRACTION},
+            'loss': 'mean squared error of the normalised target',
+            'torch_version': torch.__version__, 'threads': torch.get_num_threads(),
+        },
+        'validation_mae': maes,
+        'train_time_s': times,
+        'epochs': epochs,
+        'best_epoch': {name: run['best_epoch'] for name, run in runs.items()},
+        'batch': {name: run['batch'] for name, run in runs.items()},
+        'trained': {name: epochs[name] > 0 for name in model.control_names},
+        'interrupted': interrupted,
+        'history': histories,
+    }
+    out_dir = save_policy(out_dir, problem=prob.name, state_columns=model.state_names, networks=specs,
+                          metadata=metadata)
+    return TrainResult(out_dir=out_dir, validation_mae=maes, train_time_s=times, epochs=epochs,
+                       interrupted=interrupted, history=histories)
+
+
+def _load_data(problem: Problem, path: Path, *, seed: int) -> dict:
+    """Train/held-out/validation arrays and the dataset record for the metadata."""
+    attrs = read_attrs(path)  # DatasetError (a ValueError) for a missing or foreign file
+    model = problem.model
+    if attrs.get('problem') != problem.name:
+        raise TrainingError(f'{path}: dataset of problem {attrs.get("problem")!r}, not {problem.name!r}')
+    for key, expected in (('state_columns', model.state_names), ('control_columns', model.control_names)):
+        if key in attrs and list(attrs[key]) != list(expected):
+            raise TrainingError(f'{path}: {key} {list(attrs[key])} do not match {problem.name} {list(expected)}')
+    with h5py.File(path, 'r') as f:
+        splits = list(f.keys())
+        sha = {name: str(f[name].attrs.get('sha256', '')) for name in splits}
+    train = read_split(path, 'train')
+    if train.n_pairs < 2:
+        raise TrainingError(f'{path}: the train split has {train.n_pairs} pairs')
+    if train.state.shape[1] != model.n_state or train.control.shape[1] != model.n_control:
+        raise TrainingError(f'{path}: arrays of shape {train.state.shape}/{train.control.shape} do not fit '
+                            f'{problem.name} ({model.n_state} states, {model.n_control} controls)')
+    rng = np.random.default_rng(seed)
+    trajectories = np.unique(train.trajectory)
+    if len(trajectories) >= 20:
+        held = rng.choice(trajectories, size=max(1, round(HOLDOUT_FRACTION * len(trajectories))), replace=False)
+        hold = np.isin(train.trajectory, held)
+        holdout_by = 'trajectories'
+    else:
+        hold = np.zeros(train.n_pairs, dtype=bool)
+        hold[rng.choice(train.n_pairs, size=max(1, round(HOLDOUT_FRACTION * train.n_pairs)), replace=False)] = True
+        holdout_by = 'pairs'
+    out = {'fit_x': train.state[~hold], 'fit_u': train.control[~hold],
+           'hold_x': train.state[hold], 'hold_u': train.control[hold]}
+    if 'validation' in splits:
+        validation = read_split(path, 'validation')
+        out['val_x'], out['val_u'], source = validation.state, validation.control, 'validation'
+    else:
+        out['val_x'], out['val_u'], source = out['hold_x'], out['hold_u'], 'holdout'
+    out['record'] = {
+        'path': str(path.resolve()), 'sha256': sha, 'problem': attrs.get('problem'),
+        'code_version': attrs.get('code_version'), 'seed': attrs.get('seed'),
+        'n_fit_pairs': int((~hold).sum()), 'n_holdout_pairs': int(hold.sum()), 'holdout_by': holdout_by,
+        'n_validation_pairs': int(len(out['val_x'])), 'validation_source': source,
+    }
+    return out
+
+
+def _empty_history() -> dict[str, list]:
+    return {'epoch': [], 'train_loss': [], 'holdout_loss': [], 'validation_mae': [], 'lr': [], 'time_s': []}
+
+
+def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch_cap: int,
+         time_limit_s: float | None, generator: torch.Generator, progress: bool) -> dict:
+    """Train ``net`` in place (best held-out weights restored); history, wall time, epochs, interrupted."""
+    start = time.perf_counter()
+    with torch.no_grad():
+        x = net.normalise_input(torch.as_tensor(data['fit_x'])).float()
+        y = net.target(torch.as_tensor(data['fit_u'][:, index])).float()
+        hx = net.normalise_input(torch.as_tensor(data['hold_x'])).float()
+        hy = net.target(torch.as_tensor(data['hold_u'][:, index])).float()
+    bounds = net.bounds
+    if settings.optimizer == 'sgd':
+        opt = torch.optim.SGD(net.parameters(), lr=settings.lr, momentum=settings.momentum)
+    else:
+        opt = torch.optim.Adam(net.parameters(), lr=settings.lr)
+    n = x.shape[0]
+    batch = max(1, min(settings.batch, max(32, n // settings.min_steps_per_epoch)))
+    steps_per_epoch = max(1, math.ceil(n / batch))
+    total_steps = steps_per_epoch * epoch_cap
+    history = _empty_history()
+    best_loss, best_state, best_epoch, step, epoch = math.inf, copy.deepcopy(net.state_dict()), 0, 0, 0
+    interrupted = False
+    bar = tqdm(total=epoch_cap, desc=net.name, unit='epoch', file=sys.stderr, disable=not progress, leave=True)
+    try:
+        while epoch < epoch_cap:
+            net.train()
+            perm = torch.randperm(n, generator=generator)
+            xs, ys = x[perm], y[perm]
+            total, lr = 0.0, settings.lr
+            for i in range(0, n, batch):
+                if settings.schedule == 'cosine':
+                    done = step / total_steps
+                    if time_limit_s is not None:
+                        done = max(done, (time.perf_counter() - start) / time_limit_s)
+                    lr = settings.lr * _cosine(min(done, 1.0), settings.final_lr_fraction)
+                    for group in opt.param_groups:
+                        group['lr'] = lr
+                xb, yb = xs[i:i + batch], ys[i:i + batch]
+                loss = torch.mean((net.forward_normalised(xb) - yb) ** 2)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                total += loss.item() * xb.shape[0]
+                step += 1
+                if time_limit_s is not None and time.perf_counter() - start > time_limit_s:
+                    break
+            epoch += 1
+            net.eval()
+            holdout = _mse(net, hx, hy)
+            mae = _mae(net, data['val_x'], data['val_u'][:, index], bounds)
+            for key, value in (('epoch', epoch), ('train_loss', total / n), ('holdout_loss', holdout),
+                               ('validation_mae', mae), ('lr', lr), ('time_s', time.perf_counter() - start)):
+                history[key].append(float(value))
+            if holdout < best_loss:
+                best_loss, best_state, best_epoch = holdout, copy.deepcopy(net.state_dict()), epoch
+            bar.update(1)
+            bar.set_postfix(loss=f'{holdout:.3g}', mae=f'{mae:.4g}', best=best_epoch)
+            if epoch - best_epoch >= settings.patience:
+                break
+            if time_limit_s is not None and time.perf_counter() - start > time_limit_s:
+                break
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+    net.load_state_dict(best_state)
+    net.eval()
+    return {'history': history, 'time_s': time.perf_counter() - start, 'epochs': len(history['epoch']),
+            'best_epoch': best_epoch, 'batch': batch, 'interrupted': interrupted}
+
+
+def _cosine(done: float, final_fraction: float) -> float:
+    return final_fraction + (1.0 - final_fraction) * 0.5 * (1.0 + math.cos(math.pi * done))
+
+
+@torch.no_grad()
+def _mse(net: ControlNetwork, x_n: torch.Tensor, target: torch.Tensor) -> float:
+    if x_n.shape[0] == 0:
+        return math.inf
+    total = 0.0
+    for i in range(0, x_n.shape[0], EVAL_CHUNK):
+        total += float(torch.sum((net.forward_normalised(x_n[i:i + EVAL_CHUNK]) - target[i:i + EVAL_CHUNK]) ** 2))
+    return total / x_n.shape[0]
+
+
+@torch.no_grad()
+def _mae(net: ControlNetwork, states: np.ndarray, control: np.ndarray, bounds: tuple[float, float]) -> float:
+    """Mean |u_net - u*| in control units, the network output clipped to ``bounds``."""
+    if len(states) == 0:
+        return math.nan
+    total = 0.0
+    for i in range(0, len(states), EVAL_CHUNK):
+        x = torch.as_tensor(states[i:i + EVAL_CHUNK], dtype=torch.float64)
+        x_n = net.normalise_input(x).float()
+        u = net.denormalise(net.forward_normalised(x_n).double()).clamp(*bounds).numpy()
+        total += float(np.sum(np.abs(u - control[i:i + EVAL_CHUNK])))
+    return total / len(states)

@@ -1,0 +1,197 @@
+"""``dnn_node``: the trained policy as a ROS 2 node (numpy only: torch is never imported).
+
+Topics (reliable):
+
+- ``/lander/state`` (in, ``sensor_msgs/JointState``): ``name`` = the model's state names (an empty list is read
+  positionally), ``position`` = the state in SI units (quad: x [m], z [m], vx [m/s], vz [m/s], theta [rad]).
+- ``/lander/control`` (out, ``sensor_msgs/JointState``): ``name`` = the control names (['u1', 'u2']), ``effort`` =
+  the controls clipped to their bounds, ``header.stamp`` = stamp of the answered state, ``header.frame_id`` copied.
+
+Triggers: 'state' answers every valid state at once (lockstep simulation); 'timer' publishes at ``rate_hz`` from
+the latest valid state.
+
+Input checks: a state of the wrong size, with names that differ from the model's, or with non-finite values is
+rejected (logged, throttled): no control is computed from it (in 'timer' mode the last valid state is used).
+A state outside the envelope still gets a finite clipped control, with a throttled warning. The envelope is the box
+target ± ``envelope_scale`` × (largest distance from the target to a bound of the initialization area A), per state
+component (quad, scale 3: |x| <= 15 m, |z| <= 60 m, |v| <= 3 m/s, |theta| <= 0.94 rad). A non-finite policy output is
+never published. No valid state for longer than ``state_timeout_s`` -> throttled warning.
+
+A missing or corrupt model directory: an error on stderr and exit status 1 before spinning.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
+from lander_guidance.problems import Problem, get_problem
+
+STATE_TOPIC = '/lander/state'
+CONTROL_TOPIC = '/lander/control'
+DEFAULT_PROBLEM = 'quad-qc'
+TRIGGERS = ('state', 'timer')
+_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def state_envelope(problem: Problem, *, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) of the envelope box in SI units (see the module docstring)."""
+    m = problem.model
+    target = np.asarray(m.target, dtype=float)
+    reach = np.maximum(np.abs(np.asarray(m.initial_area_lower) - target),
+                       np.abs(np.asarray(m.initial_area_upper) - target))
+    return target - scale * reach, target + scale * reach
+
+
+def _descriptor(description: str, kind: int) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, type=kind, read_only=True)
+
+
+class DnnNode(Node):
+    """Answers states with the policy's controls; see the module docstring.
+
+    :raises PolicyLoadError: the model directory is missing or corrupt.
+    :raises ValueError: bad parameters (unknown problem, a model of another problem, unknown trigger).
+    """
+
+    def __init__(self) -> None:
+        super().__init__('dnn_node')
+        p = ParameterType
+        self.declare_parameter('model_dir', '', _descriptor(
+            "model directory (model.json + weights.npz); '' = the shipped model of the problem", p.PARAMETER_STRING))
+        self.declare_parameter('problem', '', _descriptor(
+            f"problem name; '' = the model's (or {DEFAULT_PROBLEM!r} to find the shipped model)", p.PARAMETER_STRING))
+        self.declare_parameter('rate_hz', 100.0, _descriptor("publication rate [Hz] of the 'timer' trigger", p.PARAMETER_DOUBLE))
+        self.declare_parameter('trigger', 'state', _descriptor("'state' (answer each state) or 'timer' (publish at rate_hz)", p.PARAMETER_STRING))
+        self.declare_parameter('state_timeout_s', 1.0, _descriptor('wall time [s] without a valid state before warning', p.PARAMETER_DOUBLE))
+        self.declare_parameter('envelope_scale', 3.0, _descriptor('envelope half-size [multiples of the initial-area reach from the target]', p.PARAMETER_DOUBLE))
+
+        gp = self.get_parameter
+        problem_name = gp('problem').value
+        model_dir = gp('model_dir').value or str(default_model_dir(problem_name or DEFAULT_PROBLEM))
+        self.trigger = gp('trigger').value
+        self.rate_hz = float(gp('rate_hz').value)
+        self.state_timeout_s = float(gp('state_timeout_s').value)
+        if self.trigger not in TRIGGERS:
+            raise ValueError(f'trigger must be one of {TRIGGERS}, got {self.trigger!r}')
+        if not (self.rate_hz > 0 and self.state_timeout_s > 0):
+            raise ValueError('rate_hz and state_timeout_s must be > 0')
+
+        self.policy = load_policy(Path(model_dir))
+        if problem_name and problem_name != self.policy.problem:
+            raise ValueError(f'model {model_dir} is for problem {self.policy.problem!r}, not {problem_name!r}')
+        self.problem = get_problem(problem_name or self.policy.problem)
+        self.model = self.problem.model
+        if tuple(self.policy.state_columns) != tuple(self.model.state_names):
+            raise ValueError(f'model {model_dir} reads states {list(self.policy.state_columns)}, '
+                             f'problem {self.problem.name} has {list(self.model.state_names)}')
+        self.envelope = state_envelope(self.problem, scale=float(gp('envelope_scale').value))
+
+        self._latest: JointState | None = None  # the last valid state message
+        self._latest_x: np.ndarray | None = None
+        self._last_state_wall = time.monotonic()
+        self.control_pub = self.create_publisher(JointState, CONTROL_TOPIC, _QOS)
+        self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, _QOS)
+        self.timeout_timer = self.create_timer(min(self.state_timeout_s, 1.0), self._on_timeout_check)
+        self.rate_timer = (self.create_timer(1.0 / self.rate_hz, self._on_rate_timer)
+                           if self.trigger == 'timer' else None)
+        self.get_logger().info(f'model {model_dir} ({self.problem.name}), trigger {self.trigger}')
+
+    # ------------------------------------------------------------------ pure-ish helpers
+
+    def _parse_state(self, msg: JointState) -> np.ndarray | None:
+        """The state of a message, or None (logged) when it is unusable."""
+        x = np.asarray(msg.position, dtype=float)
+        names = tuple(msg.name)
+        if x.shape != (self.model.n_state,):
+            problem = f'{x.size} values, want {self.model.n_state}'
+        elif names and names != self.model.state_names:
+            problem = f'names {list(names)}, want {list(self.model.state_names)}'
+        elif not np.all(np.isfinite(x)):
+            problem = f'non-finite values {x.tolist()}'
+        else:
+            return x
+        self.get_logger().warning(f'rejecting state: {problem}', throttle_duration_sec=1.0)
+        return None
+
+    def _publish_control(self, msg: JointState, x: np.ndarray) -> None:
+        low, high = self.envelope
+        if np.any(x < low) or np.any(x > high):
+            self.get_logger().warning(f'state {x.tolist()} outside the envelope; control may be poor',
+                                      throttle_duration_sec=1.0)
+        u = self.model.clip_control(np.asarray(self.policy(x), dtype=float).reshape(-1))
+        if u.shape != (self.model.n_control,) or not np.all(np.isfinite(u)):
+            self.get_logger().error(f'policy gave {u.tolist()} for {x.tolist()}; nothing published',
+                                    throttle_duration_sec=1.0)
+            return
+        out = JointState()
+        out.header = msg.header
+        out.name = list(self.model.control_names)
+        out.effort = [float(v) for v in u]
+        self.control_pub.publish(out)
+
+    # ------------------------------------------------------------------ callbacks
+
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            x = self._parse_state(msg)
+            if x is None:
+                return
+            self._latest, self._latest_x = msg, x
+            self._last_state_wall = time.monotonic()
+            if self.trigger == 'state':
+                self._publish_control(msg, x)
+        except Exception as error:  # noqa: BLE001 (a callback must never end spinning)
+            self.get_logger().error(f'state callback failed: {error!r}', throttle_duration_sec=1.0)
+
+    def _on_rate_timer(self) -> None:
+        try:
+            if self._latest is not None:
+                self._publish_control(self._latest, self._latest_x)
+        except Exception as error:  # noqa: BLE001
+            self.get_logger().error(f'timer callback failed: {error!r}', throttle_duration_sec=1.0)
+
+    def _on_timeout_check(self) -> None:
+        try:
+            silent = time.monotonic() - self._last_state_wall
+            if silent > self.state_timeout_s:
+                what = 'no valid state yet' if self._latest is None else 'no valid state'
+                self.get_logger().warning(f'{what} on {STATE_TOPIC} for {silent:.1f} s',
+                                          throttle_duration_sec=max(self.state_timeout_s, 5.0))
+        except Exception as error:  # noqa: BLE001
+            self.get_logger().error(f'timeout check failed: {error!r}', throttle_duration_sec=1.0)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Spin the node; exit status 1 when the model cannot be loaded or a parameter is bad."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        try:
+            node = DnnNode()
+        except (PolicyLoadError, ValueError) as error:
+            print(f'dnn_node: cannot start: {error}', file=sys.stderr)
+            code = 1
+        else:
+            rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,123 @@
+"""``recorder_node``: records topics, as raw CDR, to an MCAP file (see lander_guidance.nodes.recorder).
+
+Parameters: ``output`` (file path), ``topics`` (default /lander/state, /lander/control, /clock, /lander/episode).
+The types of the default topics are known; any other topic is subscribed once a publisher shows its type.
+
+Times: ``log_time`` = wall (system) time of reception [ns since the Unix epoch]; ``publish_time`` = the message's
+leading stamp (``header.stamp``, or the time of a rosgraph_msgs/Clock: simulated time) where the type has one,
+the reception time otherwise. Subscriptions are reliable, volatile, depth 1000.
+
+SIGINT / SIGTERM end spinning; the file is then closed cleanly (summary and footer written).
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from lander_guidance.nodes.recorder import (CLOCK_TOPIC, CONTROL_TOPIC, EPISODE_TOPIC, STATE_TOPIC, McapRecorder,
+                                            ros2msg_schema, schema_starts_with_stamp, stamp_ns_from_cdr)
+
+KNOWN_TYPES = {
+    STATE_TOPIC: 'sensor_msgs/msg/JointState',
+    CONTROL_TOPIC: 'sensor_msgs/msg/JointState',
+    CLOCK_TOPIC: 'rosgraph_msgs/msg/Clock',
+    EPISODE_TOPIC: 'std_msgs/msg/String',
+}
+DEFAULT_TOPICS = [STATE_TOPIC, CONTROL_TOPIC, CLOCK_TOPIC, EPISODE_TOPIC]
+_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def message_class(type_name: str):
+    """The Python class of 'pkg/msg/Type'."""
+    package, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+class RecorderNode(Node):
+    """Subscribes (raw) to ``topics`` and writes every message to ``output``."""
+
+    def __init__(self) -> None:
+        super().__init__('recorder_node')
+        self.declare_parameter('output', 'landing.mcap', ParameterDescriptor(
+            description='MCAP file to write (its folder must exist)', type=ParameterType.PARAMETER_STRING,
+            read_only=True))
+        self.declare_parameter('topics', DEFAULT_TOPICS, ParameterDescriptor(
+            description='topics to record', type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
+        self.output = self.get_parameter('output').value
+        self.recorder = McapRecorder(self.output)
+        self._pending = list(dict.fromkeys(self.get_parameter('topics').value))
+        self._stamped: dict[str, bool] = {}
+        self._raw_subscriptions = []
+        self._subscribe_known()
+        self.discovery_timer = self.create_timer(0.5, self._on_discovery) if self._pending else None
+        self.get_logger().info(f'recording to {self.output}')
+
+    def _subscribe(self, topic: str, type_name: str) -> None:
+        schema = ros2msg_schema(type_name)
+        self.recorder.register(topic, type_name, schema)
+        self._stamped[topic] = schema_starts_with_stamp(schema)
+        self._raw_subscriptions.append(self.create_subscription(
+            message_class(type_name), topic, lambda data, t=topic: self._on_message(t, data), _QOS, raw=True))
+
+    def _subscribe_known(self) -> None:
+        for topic in [t for t in self._pending if t in KNOWN_TYPES]:
+            self._subscribe(topic, KNOWN_TYPES[topic])
+            self._pending.remove(topic)
+
+    def _on_discovery(self) -> None:
+        try:
+            types = dict(self.get_topic_names_and_types())
+            for topic in list(self._pending):
+                if types.get(topic):
+                    self._subscribe(topic, types[topic][0])
+                    self._pending.remove(topic)
+            if not self._pending:
+                self.discovery_timer.cancel()
+        except Exception as error:  # noqa: BLE001 (a callback must never end spinning)
+            self.get_logger().error(f'discovery failed: {error!r}', throttle_duration_sec=5.0)
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        try:
+            log_time = time.time_ns()
+            publish_time = stamp_ns_from_cdr(data) if self._stamped[topic] else None
+            self.recorder.write(topic, data, log_time, log_time if publish_time is None else publish_time)
+        except Exception as error:  # noqa: BLE001
+            self.get_logger().error(f'cannot record a message of {topic}: {error!r}', throttle_duration_sec=1.0)
+
+    def close(self) -> None:
+        """Close the file (safe twice)."""
+        self.recorder.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Record until SIGINT/SIGTERM; exit status 0 after a clean close."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = RecorderNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (OSError, ValueError) as error:
+        print(f'recorder_node: {error}', file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            node.close()
+            count = node.recorder.message_count
+            node.destroy_node()
+            print(f'recorder_node: wrote {count} messages', file=sys.stderr)
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,180 @@
+"""Compiled kernels for the indirect method: RK4 of the state-costate system, stopping at switches.
+
+The right-hand side comes from the model (``augmented_rhs``, written once on scalars) and is compiled
+with numba. Integration is on a uniform grid (scaled with the segment length, so that shooting
+residuals are smooth in the unknowns); a step across which a switching function changes sign is
+split at its root (regula falsi), so that the kinks of the saturated control keep RK4 at 4th order
+instead of the 2nd order one gets by stepping over them. The integrated vector is (x, λ, J) with
+J̇ = L(u*): the running cost comes out of the same integration.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from lander_sim.models import LandingModel
+
+
+class Kernels(NamedTuple):
+    propagate: object  # (y0 (2n,), duration, steps, alpha) -> (x, λ, J)(duration)  (2n+1,)
+    propagate_batch: object  # (Y0 (B, 2n), durations (B,), steps, alpha) -> (B, 2n+1)
+    sample: object  # (y0, duration, steps, alpha, every) -> (steps // every + 1, 2n+1) grid rows
+    hamiltonian: object  # (y, alpha) -> H under u*(y)
+    control: object  # (y, alpha) -> u*(y)
+
+
+@lru_cache(maxsize=None)
+def kernels_for(model: LandingModel) -> Kernels:
+    """Compile (once per process and model) the integration kernels of ``model``."""
+    rhs = numba.njit(model.augmented_rhs)
+    control_law = numba.njit(model.optimal_control)
+    hamiltonian_of = numba.njit(model.hamiltonian)
+    cost_rate = numba.njit(model.running_cost)
+    switching = numba.njit(model.switching_functions)
+    n_control = model.n_control
+    n_switch = model.n_switching
+    dim = 2 * model.n_state
+
+    @numba.njit
+    def full_rhs(y, alpha, out, u):
+        rhs(y[:dim], alpha, out[:dim])
+        control_law(y[:dim], alpha, u)
+        out[dim] = cost_rate(u, alpha)
+
+    @numba.njit
+    def rk4_step(y, dt, alpha, out, work):
+        """One RK4 step from y into out; work is (6, dim+1) scratch."""
+        k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
+        u = work[5, :n_control]
+        full_rhs(y, alpha, k1, u)
+        for i in range(dim + 1):
+            tmp[i] = y[i] + 0.5 * dt * k1[i]
+        full_rhs(tmp, alpha, k2, u)
+        for i in range(dim + 1):
+            tmp[i] = y[i] + 0.5 * dt * k2[i]
+        full_rhs(tmp, alpha, k3, u)
+        for i in range(dim + 1):
+            tmp[i] = y[i] + dt * k3[i]
+        full_rhs(tmp, alpha, k4, u)
+        for i in range(dim + 1):
+            out[i] = y[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+    @numba.njit
+    def first_crossing(y, dt, alpha, s0, s1, work, trial, s_trial):
+        """Fraction of the step at the earliest sign change of a switching function (regula falsi)."""
+        best = 1.0
+        for j in range(n_switch):
+            if (s0[j] < 0.0) == (s1[j] < 0.0):
+                continue
+            lo, hi = 0.0, 1.0
+            f_lo, f_hi = s0[j], s1[j]
+            side = 0
+            for _ in range(60):
+                frac = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+                rk4_step(y, frac * dt, alpha, trial, work)
+                switching(trial[:dim], alpha, s_trial)
+                f = s_trial[j]
+                if (f < 0.0) == (f_lo < 0.0):
+                    lo, f_lo = frac, f
+                    if side == -1:
+                        f_hi *= 0.5
+                    side = -1
+                else:
+                    hi, f_hi = frac, f
+                    if side == 1:
+                        f_lo *= 0.5
+                    side = 1
+                if abs(f) < 1e-14 * (1.0 + abs(s0[j]) + abs(s1[j])):
+                    hi = frac  # at the root to rounding: either side will do
+                    break
+                if hi - lo < 1e-15:
+                    break
+            if hi < best:
+                best = hi
+        return best
+
+    @numba.njit
+    def advance(y, dt, steps, alpha):
+        """``steps`` steps of length ``dt`` from the extended state y (2n+1), in place."""
+        work = np.empty((6, dim + 1))
+        y_next = np.empty(dim + 1)
+        trial = np.empty(dim + 1)
+        s0 = np.empty(n_switch)
+        s1 = np.empty(n_switch)
+        s_trial = np.empty(n_switch)
+        for _ in range(steps):
+            remaining = dt
+            done = False
+            for _split in range(8):
+                switching(y[:dim], alpha, s0)
+                rk4_step(y, remaining, alpha, y_next, work)
+                switching(y_next[:dim], alpha, s1)
+                crossed = False
+                for j in range(n_switch):
+                    if (s0[j] < 0.0) != (s1[j] < 0.0) and s0[j] != 0.0:
+                        crossed = True
+                if not crossed:
+                    done = True
+                    break
+                frac = first_crossing(y, remaining, alpha, s0, s1, work, trial, s_trial)
+                if frac >= 1.0 - 1e-12:
+                    done = True
+                    break
+                # sub-step to just past the root (regula falsi keeps that end), then the rest of the step
+                rk4_step(y, frac * remaining, alpha, y_next, work)
+                y[:] = y_next
+                remaining = remaining * (1.0 - frac)
+            if not done:
+                rk4_step(y, remaining, alpha, y_next, work)
+            y[:] = y_next
+
+    @numba.njit
+    def extend(y0):
+        y = np.zeros(dim + 1)
+        y[:dim] = y0[:dim]
+        return y
+
+    @numba.njit
+    def propagate(y0, duration, steps, alpha):
+        y = extend(y0)
+        advance(y, duration / steps, steps, alpha)
+        return y
+
+    @numba.njit
+    def propagate_batch(y0s, durations, steps, alpha):
+        out = np.empty((y0s.shape[0], dim + 1))
+        for b in range(y0s.shape[0]):
+            y = extend(y0s[b])
+            advance(y, durations[b] / steps, steps, alpha)
+            out[b] = y
+        return out
+
+    @numba.njit
+    def sample(y0, duration, steps, alpha, every):
+        dt = duration / steps
+        rows = steps // every + 1
+        grid = np.empty((rows, dim + 1))
+        y = extend(y0)
+        grid[0] = y
+        for row in range(1, rows):
+            advance(y, dt, every, alpha)
+            grid[row] = y
+        return grid
+
+    @numba.njit
+    def hamiltonian(y, alpha):
+        u = np.empty(n_control)
+        control_law(y[:dim], alpha, u)
+        return hamiltonian_of(y[:dim], u, alpha)
+
+    @numba.njit
+    def control(y, alpha):
+        u = np.empty(n_control)
+        control_law(y[:dim], alpha, u)
+        return u
+
+    return Kernels(propagate=propagate, propagate_batch=propagate_batch, sample=sample,
+                   hamiltonian=hamiltonian, control=control)

@@ -1,0 +1,241 @@
+"""Indirect multiple shooting for free-final-time landing problems.
+
+Unknowns z = (t_f, λ0, y_1, …, y_{N-1}) with y_k = (x, λ)(t_k), t_k = k t_f / N. Residuals: continuity
+y_k(t_{k+1}) - y_{k+1} at the N-1 inner nodes, x(t_f) - x_target, and H(t_f) = 0 (free final time).
+Multiple shooting because the attitude subsystem is a saddle: over a QUAD landing its growth is about
+e^28, so one forward integration from the exact λ0 misses the target by metres (ERRATA.md).
+Each segment is integrated by fixed-step RK4 (``kernels``); the Jacobian is block-sparse and comes
+from forward differences of the segment maps, all segments integrated in one compiled batch.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from lander_guidance.optimal.kernels import kernels_for
+from lander_guidance.optimal.solution import OptimalSolution
+from lander_guidance.problems import Problem
+
+
+@dataclass(frozen=True, kw_only=True)
+class ShootingConfig:
+    """Discretisation and Newton settings of the multiple-shooting solver."""
+
+    segments: int = 10
+    steps_per_segment: int = 200
+    samples: int = 100
+    max_iterations: int = 30
+    tolerance: float = 1e-10
+    difference_step: float = 1e-7
+
+    def __post_init__(self) -> None:
+        if self.segments < 1 or self.steps_per_segment < 1:
+            raise ValueError('segments and steps_per_segment must be positive')
+        if self.samples % self.segments or self.steps_per_segment % (self.samples // self.segments):
+            raise ValueError('samples must be a multiple of segments, and steps_per_segment a multiple of '
+                             'samples / segments, so that samples fall on the integration grid')
+
+
+@dataclass(kw_only=True)
+class ShootingGuess:
+    """A starting point: the final time [s] and the state-costate at the N nodes (N, 2 n_state)."""
+
+    final_time: float
+    nodes: np.ndarray
+
+
+class MultipleShooting:
+    """Newton's method on the multiple-shooting conditions of ``problem``."""
+
+    def __init__(self, *, problem: Problem, config: ShootingConfig | None = None) -> None:
+        self.problem = problem
+        self.config = config or ShootingConfig()
+        self.kernels = kernels_for(problem.model)
+        self.n = problem.model.n_state
+        self.target = np.asarray(problem.model.target, dtype=float)
+
+    # --- unknowns <-> nodes ------------------------------------------------------------------
+    def pack(self, guess: ShootingGuess) -> np.ndarray:
+        return np.concatenate(([guess.final_time], guess.nodes[0, self.n:], guess.nodes[1:].ravel()))
+
+    def unpack(self, z: np.ndarray, initial_state: np.ndarray) -> tuple[float, np.ndarray]:
+        n, segments = self.n, self.config.segments
+        nodes = np.empty((segments, 2 * n))
+        nodes[0, :n] = initial_state
+        nodes[0, n:] = z[1:1 + n]
+        nodes[1:] = z[1 + n:].reshape(segments - 1, 2 * n)
+        return float(z[0]), nodes
+
+    # --- residuals and Jacobian ----------------------------------------------------------------
+    def _residual_from_ends(self, nodes: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        n = self.n
+        defects = (ends[:-1] - nodes[1:]).ravel()
+        terminal = ends[-1, :n] - self.target
+        hamiltonian = self.kernels.hamiltonian(ends[-1], self.problem.alpha)
+        return np.concatenate((defects, terminal, [hamiltonian]))
+
+    def residual(self, z: np.ndarray, initial_state: np.ndarray) -> np.ndarray:
+        final_time, nodes = self.unpack(z, initial_state)
+        k, cfg = self.kernels, self.config
+        durations = np.full(cfg.segments, final_time / cfg.segments)
+        ends = k.propagate_batch(nodes, durations, cfg.steps_per_segment, self.problem.alpha)
+        return self._residual_from_ends(nodes, ends[:, :2 * self.n])
+
+    def residual_and_jacobian(self, z: np.ndarray, initial_state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Residual r(z) and its forward-difference Jacobian, exploiting the block structure."""
+        n, cfg, alpha = self.n, self.config, self.problem.alpha
+        final_time, nodes = self.unpack(z, initial_state)
+        h = final_time / cfg.segments
+        dim = 2 * n
+        # batch rows: per segment, the nominal start, one perturbed start per free component, and dt_f
+        free = [list(range(n, dim))] + [list(range(dim))] * (cfg.segments - 1)
+        starts, durations, owners = [], [], []
+        steps_of = []
+        for seg in range(cfg.segments):
+            starts.append(nodes[seg])
+            durations.append(h)
+            for component in free[seg]:
+                step = cfg.difference_step * max(1.0, abs(nodes[seg, component]))
+                perturbed = nodes[seg].copy()
+                perturbed[component] += step
+                starts.append(perturbed)
+                durations.append(h)
+                steps_of.append(step)
+            dt_step = cfg.difference_step * max(1.0, final_time)
+            starts.append(nodes[seg])
+            durations.append((final_time + dt_step) / cfg.segments)
+            owners.append(len(starts))
+        ends_all = self.kernels.propagate_batch(np.array(starts), np.array(durations),
+                                                cfg.steps_per_segment, alpha)[:, :dim]
+        m = z.shape[0]
+        jac = np.zeros((m, m))
+        ends = np.empty((cfg.segments, dim))
+        row_cursor = 0
+        step_cursor = 0
+        for seg in range(cfg.segments):
+            base = ends_all[row_cursor]
+            ends[seg] = base
+            columns = ([1 + i for i in range(n)] if seg == 0
+                       else [1 + n + (seg - 1) * dim + i for i in range(dim)])
+            derivative = np.empty((dim, len(columns) + 1))
+            for j in range(len(columns)):
+                derivative[:, j] = (ends_all[row_cursor + 1 + j] - base) / steps_of[step_cursor + j]
+            dt_step = cfg.difference_step * max(1.0, final_time)
+            derivative[:, -1] = (ends_all[row_cursor + 1 + len(columns)] - base) / dt_step
+            step_cursor += len(columns)
+            if seg < cfg.segments - 1:
+                rows = slice(seg * dim, (seg + 1) * dim)
+                jac[rows, columns] = derivative[:, :-1]
+                jac[rows, 0] = derivative[:, -1]
+                next_columns = slice(1 + n + seg * dim, 1 + n + (seg + 1) * dim)
+                jac[rows, next_columns] -= np.eye(dim)
+            else:
+                rows = slice(seg * dim, seg * dim + n)
+                jac[rows, columns] = derivative[:n, :-1]
+                jac[rows, 0] = derivative[:n, -1]
+                # H(t_f) row: chain rule through the end state, gradient of H by central differences
+                grad = self._hamiltonian_gradient(base)
+                jac[-1, columns] = grad @ derivative[:, :-1]
+                jac[-1, 0] = grad @ derivative[:, -1]
+            row_cursor += len(columns) + 2
+        return self._residual_from_ends(nodes, ends), jac
+
+    def _hamiltonian_gradient(self, y: np.ndarray) -> np.ndarray:
+        alpha = self.problem.alpha
+        grad = np.empty_like(y)
+        for i in range(y.shape[0]):
+            step = 1e-6 * max(1.0, abs(y[i]))
+            up, down = y.copy(), y.copy()
+            up[i] += step
+            down[i] -= step
+            grad[i] = (self.kernels.hamiltonian(up, alpha) - self.kernels.hamiltonian(down, alpha)) / (2 * step)
+        return grad
+
+    # --- Newton ---------------------------------------------------------------------------------
+    def _scale(self, z: np.ndarray, initial_state: np.ndarray) -> np.ndarray:
+        """Residual weights: costate rows relative to the costate magnitude, the rest absolute."""
+        _, nodes = self.unpack(z, initial_state)
+        n, dim = self.n, 2 * self.n
+        weights = np.ones(z.shape[0])
+        for seg in range(self.config.segments - 1):
+            weights[seg * dim + n:(seg + 1) * dim] = 1.0 / max(1.0, np.abs(nodes[seg + 1, n:]).max())
+        weights[-1] = 1.0 / max(1.0, np.abs(nodes[:, n:]).max())
+        return weights
+
+    def solve(self, *, initial_state: np.ndarray, guess: ShootingGuess) -> OptimalSolution:
+        """Newton with backtracking from ``guess``; the returned solution carries its own figures of merit."""
+        started = time.perf_counter()
+        x0 = np.asarray(initial_state, dtype=float)
+        nodes0 = np.array(guess.nodes, dtype=float)
+        nodes0[0, :self.n] = x0
+        z = self.pack(ShootingGuess(final_time=guess.final_time, nodes=nodes0))
+        message = 'maximum iterations reached'
+        converged = False
+        iterations = 0
+        r, jac = self.residual_and_jacobian(z, x0)
+        for iterations in range(1, self.config.max_iterations + 1):
+            weights = self._scale(z, x0)
+            norm = np.abs(r * weights).max()
+            if not np.isfinite(norm):
+                message = 'non-finite residual'
+                break
+            try:
+                dz = np.linalg.solve(jac, -r)
+            except np.linalg.LinAlgError:
+                dz = np.linalg.lstsq(jac, -r, rcond=None)[0]
+            step = 1.0
+            accepted = False
+            while step >= 1.0 / 1024:
+                trial = z + step * dz
+                if trial[0] > 0.0:
+                    r_trial = self.residual(trial, x0)
+                    trial_norm = np.abs(r_trial * self._scale(trial, x0)).max()
+                    if np.isfinite(trial_norm) and trial_norm < (1.0 - 1e-4 * step) * norm:
+                        accepted = True
+                        break
+                step *= 0.5
+            if not accepted:
+                message = 'line search failed'
+                break
+            z = trial
+            if trial_norm < self.config.tolerance:
+                converged = True
+                message = 'converged'
+                break
+            r, jac = self.residual_and_jacobian(z, x0)
+        final_time, nodes = self.unpack(z, x0)
+        solution = OptimalSolution(problem=self.problem.name, converged=converged, message=message,
+                                   initial_state=x0, final_time=final_time, nodes=nodes, iterations=iterations)
+        if converged:
+            self.fill_trajectory(solution)
+        solution.solve_time_s = time.perf_counter() - started
+        return solution
+
+    # --- the stored trajectory and its figures of merit --------------------------------------------
+    def fill_trajectory(self, solution: OptimalSolution) -> None:
+        """Sample the extremal uniformly in time, integrate its cost, and measure its errors."""
+        cfg, n, alpha, k = self.config, self.n, self.problem.alpha, self.kernels
+        per_segment = cfg.samples // cfg.segments
+        every = cfg.steps_per_segment // per_segment
+        h = solution.final_time / cfg.segments
+        grid_rows, cost, ends = [], 0.0, []
+        for seg in range(cfg.segments):
+            grid = k.sample(solution.nodes[seg], h, cfg.steps_per_segment, alpha, every)
+            grid_rows.append(grid[:-1, :2 * n])
+            ends.append(grid[-1, :2 * n])
+            cost += grid[-1, 2 * n]
+        samples = np.concatenate(grid_rows)
+        ends = np.array(ends)
+        solution.times = np.arange(cfg.samples) * (solution.final_time / cfg.samples)
+        solution.states = samples[:, :n]
+        solution.costates = samples[:, n:]
+        solution.controls = np.array([k.control(y, alpha) for y in samples])
+        solution.cost = cost
+        defects = ends[:-1] - solution.nodes[1:]
+        solution.max_state_defect = float(np.abs(defects[:, :n]).max(initial=0.0))
+        solution.max_costate_defect = float(np.abs(defects[:, n:]).max(initial=0.0))
+        solution.final_state_error = float(np.abs(ends[-1, :n] - self.target).max())
+        hamiltonians = [k.hamiltonian(y, alpha) for y in samples[::2]] + [k.hamiltonian(ends[-1], alpha)]
+        solution.max_abs_hamiltonian = float(np.abs(hamiltonians).max())

@@ -1,0 +1,57 @@
+"""The result of an indirect solve: the trajectory, its costates, and how well it satisfies the conditions."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(kw_only=True)
+class OptimalSolution:
+    """An extremal of one problem from one initial state.
+
+    ``nodes`` are the state-costate values at the multiple-shooting nodes t_k = k t_f / N (row 0 is
+    (x0, λ0)). ``times``/``states``/``costates``/``controls`` are samples uniform in time,
+    t_i = i t_f / P (i = 0..P-1). Errors are in the problem's units (m, m/s, rad for QUAD).
+    """
+
+    problem: str
+    converged: bool
+    message: str
+    initial_state: np.ndarray
+    final_time: float
+    nodes: np.ndarray
+    iterations: int
+    cost: float = float('nan')
+    times: np.ndarray | None = None
+    states: np.ndarray | None = None
+    costates: np.ndarray | None = None
+    controls: np.ndarray | None = None
+    final_state_error: float = float('nan')
+    max_state_defect: float = float('nan')
+    max_costate_defect: float = float('nan')
+    max_abs_hamiltonian: float = float('nan')
+    solve_time_s: float = float('nan')
+
+    @property
+    def costate0(self) -> np.ndarray:
+        n = self.initial_state.shape[0]
+        return self.nodes[0, n:]
+
+    def summary(self) -> dict:
+        """JSON-ready figures of the solve."""
+        return {
+            'problem': self.problem,
+            'converged': bool(self.converged),
+            'message': self.message,
+            'initial_state': [float(v) for v in self.initial_state],
+            'tf': float(self.final_time),
+            'cost': float(self.cost),
+            'lambda0': [float(v) for v in self.costate0],
+            'final_state_error': float(self.final_state_error),
+            'max_state_defect': float(self.max_state_defect),
+            'max_costate_defect': float(self.max_costate_defect),
+            'max_abs_hamiltonian': float(self.max_abs_hamiltonian),
+            'iterations': int(self.iterations),
+            'solve_time_s': float(self.solve_time_s),
+        }

@@ -1,0 +1,55 @@
+"""Independent check of an extremal: re-integrate each segment with an adaptive high-order method."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from lander_guidance.optimal.solution import OptimalSolution
+from lander_guidance.problems import Problem
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReferenceCheck:
+    """Errors of a solution under an independent integrator (problem units)."""
+
+    final_state_error: float
+    max_state_defect: float
+    max_relative_costate_defect: float
+    max_abs_hamiltonian: float
+
+
+def reference_check(*, problem: Problem, solution: OptimalSolution, rtol: float = 1e-12,
+                    atol: float = 1e-12, points_per_segment: int = 5) -> ReferenceCheck:
+    """Integrate every shooting segment from its node with DOP853 (tight tolerances, plain-Python
+    right-hand side, no event handling) and measure the defects, the terminal miss and |H|."""
+    model, alpha = problem.model, problem.alpha
+    n = model.n_state
+    segments = solution.nodes.shape[0]
+    h = solution.final_time / segments
+
+    def rhs(_t, y):
+        out = np.empty_like(y)
+        model.augmented_rhs(y, alpha, out)
+        return out
+
+    ends, hamiltonians = [], []
+    u = np.empty(model.n_control)
+    for seg in range(segments):
+        times = np.linspace(0.0, h, points_per_segment + 1)
+        result = solve_ivp(rhs, (0.0, h), solution.nodes[seg], method='DOP853', rtol=rtol, atol=atol,
+                           t_eval=times)
+        ends.append(result.y[:, -1])
+        for y in result.y.T:
+            model.optimal_control(y, alpha, u)
+            hamiltonians.append(model.hamiltonian(y, u, alpha))
+    ends = np.array(ends)
+    defects = ends[:-1] - solution.nodes[1:]
+    scale = max(1.0, float(np.abs(solution.nodes[:, n:]).max()))
+    return ReferenceCheck(
+        final_state_error=float(np.abs(ends[-1, :n] - np.asarray(model.target)).max()),
+        max_state_defect=float(np.abs(defects[:, :n]).max(initial=0.0)),
+        max_relative_costate_defect=float(np.abs(defects[:, n:]).max(initial=0.0)) / scale,
+        max_abs_hamiltonian=float(np.abs(hamiltonians).max()),
+    )

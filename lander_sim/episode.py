@@ -1,0 +1,46 @@
+"""When a landing run ends: the rule shared by the simulator node and the offline evaluation."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodeLimits:
+    """How long a run may last [s], and how long it goes on once the target region is entered [s]."""
+
+    time_limit_s: float = 30.0
+    after_target_s: float = 2.0
+
+
+class EpisodeMonitor:
+    """Decides, state after state, whether a run is over: touchdown, target held, or time limit.
+
+    The run ends at the first of: altitude below 0 (touchdown), ``after_target_s`` after the state first
+    enters the tolerance box (so that the closest approach is still recorded), or ``time_limit_s``.
+    """
+
+    def __init__(self, *, altitude_index: int, in_target: Callable[[np.ndarray], bool],
+                 limits: EpisodeLimits) -> None:
+        self._altitude_index = altitude_index
+        self._in_target = in_target
+        self._limits = limits
+        self.target_reached_at: float | None = None
+        self.reason: str | None = None
+
+    def update(self, t: float, x: np.ndarray) -> bool:
+        """Record the state ``x`` at time ``t`` [s]; return True when the run is over (see ``reason``)."""
+        if not np.all(np.isfinite(x)):
+            self.reason = 'non-finite state'
+        elif x[self._altitude_index] < 0.0:
+            self.reason = 'touchdown'
+        else:
+            if self.target_reached_at is None and self._in_target(x):
+                self.target_reached_at = t
+            if self.target_reached_at is not None and t - self.target_reached_at >= self._limits.after_target_s:
+                self.reason = 'target'
+            elif t >= self._limits.time_limit_s:
+                self.reason = 'time limit'
+        return self.reason is not None

@@ -1,0 +1,132 @@
+"""QUAD: a quadcopter in the vertical plane (Sánchez-Sánchez & Izzo 2018, with ERRATA.md).
+
+State x = (x [m], z [m], vx [m/s], vz [m/s], θ [rad]), θ from the vertical; controls u1 ∈ [0.05, 1]
+(thrust fraction of C1) and u2 ∈ [-1, 1] (pitch-rate fraction of C2). Running cost
+L = (1-α)(γ1 C1² u1² + γ2 C2² u2²) + α; free final time. SI units throughout (no scaling needed).
+
+H = λr·v + λv·(C1 u1/m i_θ + g) + λθ C2 u2 + L, with i_θ = (sin θ, cos θ), i_τ = (cos θ, -sin θ).
+"""
+from __future__ import annotations
+
+import math
+
+from lander_sim.models.base import LandingModel, jitable
+
+MASS = 1.0  # kg
+GRAVITY = 9.81  # m/s^2
+C1 = 20.0  # N, maximum thrust
+C2 = 2.0  # rad/s, maximum pitch rate
+U1_MIN = 0.05  # minimum thrust fraction
+U1_MAX = 1.0
+U2_MAX = 1.0
+GAMMA1 = 1.0  # 1/N^2
+GAMMA2 = 1.0  # s^2/rad^2
+
+
+@jitable
+def dynamics(x, u, out):
+    """dx/dt: ṙ = v, v̇ = C1 u1/m i_θ + g, θ̇ = C2 u2."""
+    thrust_acceleration = C1 * u[0] / MASS
+    theta = x[4]
+    out[0] = x[2]
+    out[1] = x[3]
+    out[2] = thrust_acceleration * math.sin(theta)
+    out[3] = thrust_acceleration * math.cos(theta) - GRAVITY
+    out[4] = C2 * u[1]
+
+
+@jitable
+def running_cost(u, alpha):
+    """L(u) = (1-α)(γ1 C1² u1² + γ2 C2² u2²) + α  [N² resp. 1]."""
+    return (1.0 - alpha) * (GAMMA1 * C1 * C1 * u[0] * u[0] + GAMMA2 * C2 * C2 * u[1] * u[1]) + alpha
+
+
+@jitable
+def hamiltonian(y, u, alpha):
+    """H(x, λ, u) = L(u) + λ·f(x, u); y = (x, z, vx, vz, θ, λx, λz, λvx, λvz, λθ)."""
+    thrust_acceleration = C1 * u[0] / MASS
+    theta = y[4]
+    return (running_cost(u, alpha)
+            + y[5] * y[2] + y[6] * y[3]
+            + y[7] * thrust_acceleration * math.sin(theta)
+            + y[8] * (thrust_acceleration * math.cos(theta) - GRAVITY)
+            + y[9] * C2 * u[1])
+
+
+@jitable
+def unconstrained_control(y, alpha):
+    """Stationary point of H in (u1, u2), before the bounds (α < 1): H is quadratic and separable.
+
+    ∂H/∂u1 = (C1/m) λv·i_θ + 2(1-α)γ1 C1² u1 = 0,  ∂H/∂u2 = C2 λθ + 2(1-α)γ2 C2² u2 = 0.
+    """
+    theta = y[4]
+    switching = y[7] * math.sin(theta) + y[8] * math.cos(theta)  # λv·i_θ
+    weight = 2.0 * (1.0 - alpha)
+    return -switching / (weight * GAMMA1 * C1 * MASS), -y[9] / (weight * GAMMA2 * C2)
+
+
+@jitable
+def optimal_control(y, alpha, out):
+    """u* = argmin of H over the box: the stationary point clipped to the bounds."""
+    u1, u2 = unconstrained_control(y, alpha)
+    out[0] = min(max(u1, U1_MIN), U1_MAX)
+    out[1] = min(max(u2, -U2_MAX), U2_MAX)
+
+
+@jitable
+def switching_functions(y, alpha, out):
+    """Functions whose zeros are the kinks of u*(t) (a control meets a bound): the integrator stops there."""
+    u1, u2 = unconstrained_control(y, alpha)
+    out[0] = u1 - U1_MIN
+    out[1] = u1 - U1_MAX
+    out[2] = u2 + U2_MAX
+    out[3] = u2 - U2_MAX
+
+
+@jitable
+def augmented_rhs(y, alpha, out):
+    """d(x, λ)/dt under u*: λ̇r = 0, λ̇v = -λr, λ̇θ = -∂H/∂θ = -(C1 u1/m) λv·i_τ."""
+    u1, u2 = unconstrained_control(y, alpha)
+    u1 = min(max(u1, U1_MIN), U1_MAX)
+    u2 = min(max(u2, -U2_MAX), U2_MAX)
+    theta = y[4]
+    sin_theta = math.sin(theta)
+    cos_theta = math.cos(theta)
+    thrust_acceleration = C1 * u1 / MASS
+    out[0] = y[2]
+    out[1] = y[3]
+    out[2] = thrust_acceleration * sin_theta
+    out[3] = thrust_acceleration * cos_theta - GRAVITY
+    out[4] = C2 * u2
+    out[5] = 0.0
+    out[6] = 0.0
+    out[7] = -y[5]
+    out[8] = -y[6]
+    out[9] = -thrust_acceleration * (y[7] * cos_theta - y[8] * sin_theta)
+
+
+QUAD = LandingModel(
+    name='quad',
+    state_names=('x', 'z', 'vx', 'vz', 'theta'),
+    state_units=('m', 'm', 'm/s', 'm/s', 'rad'),
+    control_names=('u1', 'u2'),
+    control_units=('1 (thrust / 20 N)', '1 (pitch rate / 2 rad/s)'),
+    control_lower=(U1_MIN, -U2_MAX),
+    control_upper=(U1_MAX, U2_MAX),
+    target=(0.0, 0.0, 0.0, 0.0, 0.0),
+    initial_area_lower=(-5.0, 2.5, -1.0, -1.0, -math.pi / 10),
+    initial_area_upper=(5.0, 20.0, 1.0, 1.0, math.pi / 10),
+    position_indices=(0, 1),
+    velocity_indices=(2, 3),
+    angle_indices=(4,),
+    altitude_index=1,
+    parameters={'mass_kg': MASS, 'gravity_m_s2': GRAVITY, 'c1_N': C1, 'c2_rad_s': C2,
+                'u1_min': U1_MIN, 'gamma1_1_N2': GAMMA1, 'gamma2_s2_rad2': GAMMA2},
+    dynamics=dynamics,
+    optimal_control=optimal_control,
+    augmented_rhs=augmented_rhs,
+    switching_functions=switching_functions,
+    n_switching=4,
+    hamiltonian=hamiltonian,
+    running_cost=running_cost,
+)

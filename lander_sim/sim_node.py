@@ -1,0 +1,312 @@
+"""``sim_node``: simulates one landing run of a problem's model and publishes its state.
+
+Topics (all reliable):
+
+- ``/lander/state`` (out, ``sensor_msgs/JointState``): ``header.stamp`` = simulated time t_k = k / control_rate_hz,
+  ``header.frame_id`` = 'landing_site', ``name`` = the model's state names (quad: x, z, vx, vz, theta),
+  ``position`` = the state values in SI units (m, m, m/s, m/s, rad); ``velocity`` and ``effort`` empty.
+- ``/lander/control`` (in, ``sensor_msgs/JointState``): ``name`` = ['u1', 'u2'], ``effort`` = the controls
+  (quad: thrust fraction, pitch-rate fraction), ``header.stamp`` = stamp of the state it answers.
+- ``/clock`` (out, ``rosgraph_msgs/Clock``): the simulated time of each published state.
+- ``/lander/episode`` (out, ``std_msgs/String``): once, at the end, JSON with ``reason`` ('touchdown', 'target',
+  'time limit', 'non-finite state', 'startup timeout'), ``t`` [s], ``state`` (SI), ``state_names``, ``ticks`` and counters.
+
+Stepping (identical to the offline closed-loop evaluation): at tick k the state x_k is published with stamp t_k,
+the control u_k is taken, x_{k+1} = hold_and_propagate(x_k, u_k, 1/rate, physics_dt) (zero-order hold), then
+``EpisodeMonitor.update(t_{k+1}, x_{k+1})`` (``update(0, x_0)`` at the start); when it says the run is over, the final
+state and the episode message are published and the node exits with status 0.
+
+Clock modes: 'lockstep' advances only when the control whose stamp equals t_k has arrived (deterministic, faster
+than real time); after ``control_timeout_s`` [s] of wall time without it, it logs and holds the last control.
+'realtime' steps on a wall timer at the control rate, holding the latest control received. Until the first valid
+control, the held control is the model's lower control bound clipped zero (quad: u1 = 0.05, u2 = 0). Non-finite or
+wrong-size controls are logged and ignored (the last control is held).
+
+Before the first tick the node waits (up to ``startup_timeout_s``) for ``min_state_subscribers`` matched
+subscriptions on /lander/state, ``min_episode_subscribers`` on /lander/episode and /clock, and in lockstep for a
+publisher on /lander/control; it exits with status 1 when they do not appear.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from lander_guidance.problems import get_problem
+from lander_sim.episode import EpisodeLimits, EpisodeMonitor
+from lander_sim.integrator import hold_and_propagate
+
+STATE_TOPIC = '/lander/state'
+CONTROL_TOPIC = '/lander/control'
+EPISODE_TOPIC = '/lander/episode'
+CLOCK_TOPIC = '/clock'
+FRAME_ID = 'landing_site'
+CLOCK_MODES = ('lockstep', 'realtime')
+DEFAULT_INITIAL_STATE = [2.0, 10.0, 0.0, 0.0, 0.0]  # quad: x [m], z [m], vx [m/s], vz [m/s], theta [rad] (in A)
+STARTUP_SETTLE_S = 0.3  # wall time [s] between the graph being ready and tick 0, so both ends finish matching
+ACK_TIMEOUT_S = 2.0  # wall time [s] to wait for the final episode and clock messages to be acknowledged
+STATE_ACK_TIMEOUT_S = 0.3  # the same for the final state [s]
+_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _descriptor(description: str, kind: int) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, type=kind, read_only=True)
+
+
+def stamp_of(t_ns: int) -> Time:
+    """builtin_interfaces/Time of an integer time [ns] (non-negative)."""
+    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+
+
+class SimNode(Node):
+    """Landing simulator: see the module docstring for topics, stepping and clock modes."""
+
+    def __init__(self) -> None:
+        super().__init__('sim_node')
+        p = ParameterType
+        self.declare_parameter('problem', 'quad-qc', _descriptor('problem name (lander_guidance.problems)', p.PARAMETER_STRING))
+        self.declare_parameter('initial_state', DEFAULT_INITIAL_STATE, _descriptor(
+            'initial state x_0 in SI units, in the order of the model state names (quad: m, m, m/s, m/s, rad)',
+            p.PARAMETER_DOUBLE_ARRAY))
+        self.declare_parameter('control_rate_hz', 100.0, _descriptor('control rate [Hz]; tick k is at t = k / rate', p.PARAMETER_DOUBLE))
+        self.declare_parameter('physics_dt_s', 0.001, _descriptor('largest integration step [s] (RK4)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('clock_mode', 'lockstep', _descriptor("'lockstep' (wait for each control) or 'realtime' (wall timer)", p.PARAMETER_STRING))
+        self.declare_parameter('time_limit_s', EpisodeLimits.time_limit_s, _descriptor('run length limit [s] of simulated time', p.PARAMETER_DOUBLE))
+        self.declare_parameter('after_target_s', EpisodeLimits.after_target_s, _descriptor('simulated time [s] the run goes on after entering the target region', p.PARAMETER_DOUBLE))
+        self.declare_parameter('control_timeout_s', 1.0, _descriptor('lockstep: wall time [s] to wait for the control of a tick before holding the last one', p.PARAMETER_DOUBLE))
+        self.declare_parameter('startup_timeout_s', 30.0, _descriptor('wall time [s] to wait for subscribers and the controller before giving up', p.PARAMETER_DOUBLE))
+        self.declare_parameter('min_state_subscribers', 1, _descriptor('matched subscriptions [count] on /lander/state needed to start', p.PARAMETER_INTEGER))
+        self.declare_parameter('min_episode_subscribers', 0, _descriptor('matched subscriptions [count] on /lander/episode and /clock needed to start (1 with a recorder)', p.PARAMETER_INTEGER))
+
+        gp = self.get_parameter
+        self.problem = get_problem(gp('problem').value)
+        self.model = self.problem.model
+        self.rate_hz = float(gp('control_rate_hz').value)
+        self.physics_dt = float(gp('physics_dt_s').value)
+        self.clock_mode = gp('clock_mode').value
+        self.control_timeout_s = float(gp('control_timeout_s').value)
+        self.startup_timeout_s = float(gp('startup_timeout_s').value)
+        self.min_state_subscribers = int(gp('min_state_subscribers').value)
+        self.min_episode_subscribers = int(gp('min_episode_subscribers').value)
+        limits = EpisodeLimits(time_limit_s=float(gp('time_limit_s').value),
+                               after_target_s=float(gp('after_target_s').value))
+        x0 = np.asarray(gp('initial_state').value, dtype=float)
+        if x0.shape != (self.model.n_state,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f'initial_state must be {self.model.n_state} finite values '
+                             f'({", ".join(self.model.state_names)}), got {list(x0)}')
+        if self.clock_mode not in CLOCK_MODES:
+            raise ValueError(f'clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}')
+        if not (self.rate_hz > 0 and self.physics_dt > 0 and self.control_timeout_s > 0 and limits.time_limit_s > 0):
+            raise ValueError('control_rate_hz, physics_dt_s, control_timeout_s and time_limit_s must be > 0')
+        if not self.model.in_initial_area(x0):
+            self.get_logger().warning(f'initial_state {x0.tolist()} lies outside the initialization area A')
+
+        self.monitor = EpisodeMonitor(altitude_index=self.model.altitude_index,
+                                      in_target=self.problem.in_success_region, limits=limits)
+        self.x = x0
+        self.k = 0
+        self.u = self.model.clip_control(np.zeros(self.model.n_control))
+        self.done = False
+        self.exit_code = 0
+        self.control_timeouts = 0
+        self.ignored_controls = 0
+        self._running = False
+        self._current_stamp: tuple[int, int] | None = None
+        self._waiting_since = 0.0  # wall time [s] the current tick's state was published (lockstep)
+        self._ready_since: float | None = None
+        self._start_wall = time.monotonic()
+
+        self.state_pub = self.create_publisher(JointState, STATE_TOPIC, _QOS)
+        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, _QOS)
+        self.episode_pub = self.create_publisher(String, EPISODE_TOPIC, _QOS)
+        self.control_sub = self.create_subscription(JointState, CONTROL_TOPIC, self._on_control, _QOS)
+        self.startup_timer = self.create_timer(0.02, self._on_startup)
+        self.tick_timer = None
+        self.get_logger().info(
+            f'{self.problem.name}: x0 = {x0.tolist()}, {self.rate_hz:g} Hz, physics dt {self.physics_dt:g} s, '
+            f'{self.clock_mode}')
+
+    # ------------------------------------------------------------------ time and publishing
+
+    def _t_ns(self, k: int) -> int:
+        return int(round(k * 1e9 / self.rate_hz))
+
+    def _publish_state(self) -> None:
+        stamp = stamp_of(self._t_ns(self.k))
+        self.clock_pub.publish(Clock(clock=stamp))
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.header.frame_id = FRAME_ID
+        msg.name = list(self.model.state_names)
+        msg.position = [float(v) for v in self.x]
+        self.state_pub.publish(msg)
+        self._current_stamp = (stamp.sec, stamp.nanosec)
+        self._waiting_since = time.monotonic()
+
+    def _finish(self, reason: str) -> None:
+        """Publish the episode summary, wait (bounded) for its delivery, and let main() return."""
+        for timer in (self.tick_timer, self.startup_timer):
+            if timer is not None:
+                timer.cancel()
+        self._running = False
+        summary = {
+            'reason': reason,
+            't': self.k / self.rate_hz,
+            'state': [float(v) for v in self.x],
+            'state_names': list(self.model.state_names),
+            'ticks': self.k,
+            'problem': self.problem.name,
+            'clock_mode': self.clock_mode,
+            'target_reached_at': self.monitor.target_reached_at,
+            'control_timeouts': self.control_timeouts,
+            'ignored_controls': self.ignored_controls,
+        }
+        self.episode_pub.publish(String(data=json.dumps(summary)))
+        # Acknowledgements of the state topic can lag (the controller's reader); the episode and clock readers are
+        # the recorder's, whose acknowledgement shows that the last messages were delivered.
+        for pub, timeout_s in ((self.episode_pub, ACK_TIMEOUT_S), (self.clock_pub, ACK_TIMEOUT_S),
+                               (self.state_pub, STATE_ACK_TIMEOUT_S)):
+            if not pub.wait_for_all_acked(Duration(seconds=timeout_s)):
+                self.get_logger().debug(f'{pub.topic_name}: not all acknowledged within {timeout_s:g} s')
+        self.get_logger().info(f'run over: {reason} at t = {summary["t"]:.3f} s, x = {summary["state"]}')
+        self.done = True
+
+    # ------------------------------------------------------------------ callbacks
+
+    def _graph_ready(self) -> bool:
+        ready = (self.state_pub.get_subscription_count() >= self.min_state_subscribers
+                 and self.episode_pub.get_subscription_count() >= self.min_episode_subscribers
+                 and self.clock_pub.get_subscription_count() >= self.min_episode_subscribers)
+        if self.clock_mode == 'lockstep':
+            ready = ready and self.control_sub.get_publisher_count() >= 1
+        return ready
+
+    def _on_startup(self) -> None:
+        try:
+            now = time.monotonic()
+            if self._graph_ready():
+                self._ready_since = self._ready_since or now
+                if now - self._ready_since >= STARTUP_SETTLE_S:
+                    self.startup_timer.cancel()
+                    self._start_run()
+            elif now - self._start_wall > self.startup_timeout_s:
+                self.get_logger().error(
+                    f'startup timeout after {self.startup_timeout_s:g} s: /lander/state has '
+                    f'{self.state_pub.get_subscription_count()} subscribers (need {self.min_state_subscribers}), '
+                    f'/lander/episode {self.episode_pub.get_subscription_count()} (need {self.min_episode_subscribers}), '
+                    f'/lander/control {self.control_sub.get_publisher_count()} publishers')
+                self.exit_code = 1
+                self._finish('startup timeout')
+            else:
+                self._ready_since = None
+        except Exception as error:  # noqa: BLE001 (a callback must never end spinning)
+            self.get_logger().error(f'startup check failed: {error!r}')
+
+    def _start_run(self) -> None:
+        self._running = True
+        over = self.monitor.update(0.0, self.x)
+        self._publish_state()
+        if over:
+            self._finish(self.monitor.reason)
+        elif self.clock_mode == 'realtime':
+            self.tick_timer = self.create_timer(1.0 / self.rate_hz, self._on_tick)
+        else:
+            self.tick_timer = self.create_timer(min(0.05, self.control_timeout_s / 4.0), self._on_watchdog)
+
+    def _step(self) -> None:
+        """Advance one control period under the held control, publish x_{k+1}, end the run if it is over."""
+        self.x = hold_and_propagate(model=self.model, x=self.x, u=self.u,
+                                    duration=1.0 / self.rate_hz, physics_dt=self.physics_dt)
+        self.k += 1
+        over = self.monitor.update(self.k / self.rate_hz, self.x)
+        self._publish_state()
+        if over:
+            self._finish(self.monitor.reason)
+
+    def _valid_control(self, msg: JointState) -> np.ndarray | None:
+        u = np.asarray(msg.effort, dtype=float)
+        names = tuple(msg.name)
+        if u.shape != (self.model.n_control,) or (names and names != self.model.control_names):
+            problem = f'names {list(names)}, {u.size} efforts (want {list(self.model.control_names)})'
+        elif not np.all(np.isfinite(u)):
+            problem = f'non-finite efforts {u.tolist()}'
+        else:
+            return u
+        self.ignored_controls += 1
+        self.get_logger().warning(f'ignoring control: {problem}; holding {self.u.tolist()}', throttle_duration_sec=1.0)
+        return None
+
+    def _on_control(self, msg: JointState) -> None:
+        try:
+            if not self._running:
+                return
+            stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+            if self.clock_mode == 'lockstep' and stamp != self._current_stamp:
+                return  # an answer to an earlier state (e.g. after a timeout): stale
+            u = self._valid_control(msg)
+            if u is not None:
+                self.u = u
+            if self.clock_mode == 'lockstep':
+                self._step()
+        except Exception as error:  # noqa: BLE001
+            self.get_logger().error(f'control callback failed: {error!r}', throttle_duration_sec=1.0)
+
+    def _on_watchdog(self) -> None:
+        try:
+            if self._running and time.monotonic() - self._waiting_since > self.control_timeout_s:
+                self.control_timeouts += 1
+                self.get_logger().warning(
+                    f'no control for t = {self.k / self.rate_hz:.3f} s within {self.control_timeout_s:g} s; '
+                    f'holding {self.u.tolist()}', throttle_duration_sec=1.0)
+                self._step()
+        except Exception as error:  # noqa: BLE001
+            self.get_logger().error(f'watchdog failed: {error!r}', throttle_duration_sec=1.0)
+
+    def _on_tick(self) -> None:
+        try:
+            if self._running:
+                self._step()
+        except Exception as error:  # noqa: BLE001
+            self.get_logger().error(f'tick failed: {error!r}', throttle_duration_sec=1.0)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run one landing; exit status 0 at the end of a run, 1 on a startup timeout, 2 on bad parameters."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        try:
+            node = SimNode()
+        except ValueError as error:
+            print(f'sim_node: {error}', file=sys.stderr)
+            code = 2
+        else:
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            while rclpy.ok() and not node.done:
+                executor.spin_once(timeout_sec=0.1)
+            code = node.exit_code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

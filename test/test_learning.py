@@ -1,0 +1,236 @@
+"""Networks (torch), the numpy policy format, and a tiny training run on synthetic data."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lander_guidance.data.store import Split, write_dataset
+from lander_guidance.learning.policy import Policy, PolicyLoadError, default_model_dir, load_policy, save_policy
+from lander_guidance.problems import get_problem
+
+torch = pytest.importorskip('torch')
+from lander_guidance.learning.network import ControlNetwork, normalisation  # noqa: E402
+from lander_guidance.learning.train import train_policy  # noqa: E402
+
+PROBLEM = get_problem('quad-qc')
+MODEL = PROBLEM.model
+REPO = Path(__file__).resolve().parents[1]
+
+
+def synthetic_control(states: np.ndarray) -> np.ndarray:
+    """A smooth known u(x) of the 5 quad states, saturating at the control bounds."""
+    x, z, vx, vz, theta = states.T
+    u1 = 0.5 + 0.6 * np.tanh(0.4 * z - 0.3 * vz + 0.2 * x)
+    u2 = 1.5 * np.sin(0.5 * x + 0.4 * vx) - theta
+    return MODEL.clip_control(np.stack([u1, u2], axis=1))
+
+
+def synthetic_dataset(path: Path, *, n_trajectories: int, per_trajectory: int, validation: bool = True,
+                      seed: int = 0, problem: str = 'quad-qc') -> Path:
+    rng = np.random.default_rng(seed)
+    lower, upper = np.array(MODEL.initial_area_lower), np.array(MODEL.initial_area_upper)
+
+    def split(n_traj: int, first: int) -> Split:
+        n = n_traj * per_trajectory
+        state = rng.uniform(lower, upper, size=(n, MODEL.n_state))
+        return Split(state=state, control=synthetic_control(state), time=np.zeros(n),
+                     trajectory=np.repeat(np.arange(first, first + n_traj), per_trajectory))
+
+    splits = {'train': split(n_trajectories, 0)}
+    if validation:
+        splits['validation'] = split(max(2, n_trajectories // 10), n_trajectories)
+    attrs = {'problem': problem, 'model': MODEL.name, 'state_columns': list(MODEL.state_names),
+             'control_columns': list(MODEL.control_names), 'seed': seed, 'code_version': 'test'}
+    return write_dataset(path, attrs=attrs, splits=splits)
+
+
+def random_spec(rng, name: str, bounds, *, hidden: str, output: str, layers: int = 3, units: int = 16) -> dict:
+    states = rng.normal(size=(200, MODEL.n_state)) * [3, 5, 2, 2, 0.5]
+    net = ControlNetwork(name=name, n_inputs=MODEL.n_state, layers=layers, units=units, hidden=hidden,
+                         output=output, **normalisation(states=states, control=rng.uniform(*bounds, size=200),
+                                                        output=output, bounds=bounds))
+    with torch.no_grad():
+        for lin in net.linears:
+            lin.bias.normal_(0.0, 0.3)
+    return net.to_spec()
+
+
+def quad_policy(rng, *, hidden='relu', outputs=('bounded', 'bounded'), **kw) -> Policy:
+    specs = [random_spec(rng, name, (lo, hi), hidden=hidden, output=out, **kw)
+             for name, lo, hi, out in zip(MODEL.control_names, MODEL.control_lower, MODEL.control_upper, outputs)]
+    return Policy(problem='quad-qc', state_columns=MODEL.state_names, networks=specs, metadata={})
+
+
+@pytest.mark.parametrize('hidden', ['relu', 'tanh'])
+@pytest.mark.parametrize('output', ['linear', 'bounded', 'tanh'])
+def test_numpy_policy_matches_torch(hidden, output):
+    rng = np.random.default_rng(1)
+    policy = quad_policy(rng, hidden=hidden, outputs=(output, output))
+    states = rng.normal(size=(256, MODEL.n_state)) * [3, 5, 2, 2, 0.5]
+    expected = []
+    for spec in policy.networks:
+        net = ControlNetwork.from_spec(spec).double()
+        with torch.no_grad():
+            expected.append(net(torch.as_tensor(states)).clamp(*spec['bounds']).numpy())
+    expected = np.stack(expected, axis=1)
+    np.testing.assert_allclose(policy(states), expected, atol=1e-6, rtol=0)
+    for row in range(5):  # the single-state path
+        np.testing.assert_allclose(policy(states[row]), expected[row], atol=1e-6, rtol=0)
+    assert np.all(policy(states) >= policy.lower) and np.all(policy(states) <= policy.upper)
+
+
+def test_mixed_networks_match_separate_evaluation():
+    rng = np.random.default_rng(2)
+    specs = [random_spec(rng, 'u1', (0.05, 1.0), hidden='relu', output='tanh', layers=2, units=8),
+             random_spec(rng, 'u2', (-1.0, 1.0), hidden='tanh', output='bounded', layers=4, units=12)]
+    policy = Policy(problem='quad-qc', state_columns=MODEL.state_names, networks=specs)
+    states = rng.normal(size=(64, MODEL.n_state))
+    for i, spec in enumerate(specs):
+        alone = Policy(problem='quad-qc', state_columns=MODEL.state_names, networks=[spec])
+        np.testing.assert_allclose(policy(states)[:, i], alone(states)[:, 0], atol=1e-12)
+        np.testing.assert_allclose(policy(states[3])[i], alone(states[3])[0], atol=1e-12)
+
+
+def test_save_load_round_trip(tmp_path):
+    rng = np.random.default_rng(3)
+    policy = quad_policy(rng, outputs=('tanh', 'bounded'))
+    path = save_policy(tmp_path / 'model', problem='quad-qc', state_columns=MODEL.state_names,
+                       networks=policy.networks, metadata={'note': 'round trip', 'validation_mae': {'u1': 0.1}})
+    assert sorted(p.name for p in path.iterdir()) == ['model.json', 'weights.npz']
+    loaded = load_policy(path)
+    assert loaded.problem == 'quad-qc' and loaded.control_names == ('u1', 'u2')
+    assert loaded.state_columns == MODEL.state_names and loaded.metadata['note'] == 'round trip'
+    states = rng.normal(size=(32, MODEL.n_state))
+    np.testing.assert_array_equal(loaded(states), policy(states))
+    doc = json.loads((path / 'model.json').read_text())
+    assert doc['format'] == 'lander_guidance.policy' and doc['networks'][0]['layer_sizes'] == [5, 16, 16, 16, 1]
+    # saving again replaces the directory atomically, leaving no temporaries behind
+    save_policy(path, problem='quad-qc', state_columns=MODEL.state_names, networks=policy.networks[:1], metadata={})
+    assert load_policy(path).control_names == ('u1',)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['model']
+
+
+def test_corrupt_or_missing_models_are_refused(tmp_path):
+    rng = np.random.default_rng(4)
+    policy = quad_policy(rng)
+    good = save_policy(tmp_path / 'good', problem='quad-qc', state_columns=MODEL.state_names,
+                       networks=policy.networks, metadata={})
+
+    def variant(name: str) -> Path:
+        target = tmp_path / name
+        target.mkdir()
+        for f in good.iterdir():
+            (target / f.name).write_bytes(f.read_bytes())
+        return target
+
+    with pytest.raises(PolicyLoadError, match='no such model directory'):
+        load_policy(tmp_path / 'absent')
+    (variant('nojson') / 'model.json').unlink()
+    (variant('nonpz') / 'weights.npz').unlink()
+    (variant('badjson') / 'model.json').write_text('{"format": ')
+    (variant('badnpz') / 'weights.npz').write_bytes(b'PK\x03\x04 not really a zip')
+    for name, message in (('nojson', 'no model.json'), ('nonpz', 'no weights.npz'), ('badjson', 'not valid JSON'),
+                          ('badnpz', 'unreadable')):
+        with pytest.raises(PolicyLoadError, match=message):
+            load_policy(tmp_path / name)
+
+    arrays = dict(np.load(good / 'weights.npz'))
+    shape = variant('shape')
+    np.savez(shape / 'weights.npz', **{**arrays, 'u2/W1': np.zeros((16, 15))})
+    with pytest.raises(PolicyLoadError, match='layer 1'):
+        load_policy(shape)
+    nan = variant('nan')
+    np.savez(nan / 'weights.npz', **{**arrays, 'u1/b0': np.full(16, np.nan)})
+    with pytest.raises(PolicyLoadError, match='non-finite'):
+        load_policy(nan)
+    missing = variant('missing')
+    np.savez(missing / 'weights.npz', **{k: v for k, v in arrays.items() if k != 'u1/W2'})
+    with pytest.raises(PolicyLoadError, match='missing'):
+        load_policy(missing)
+    foreign = variant('foreign')
+    (foreign / 'model.json').write_text(json.dumps({'format': 'something else'}))
+    with pytest.raises(PolicyLoadError, match='not a lander_guidance.policy'):
+        load_policy(foreign)
+    with pytest.raises(ValueError, match='shape'):
+        policy(np.zeros(4))
+
+
+def test_default_model_dir_points_into_the_source_tree():
+    path = default_model_dir('quad-qc')
+    assert path.name == 'quad_qc' and path.parent.name == 'models'
+
+
+def test_policy_module_does_not_import_torch():
+    code = ('import sys, numpy as np; from lander_guidance.learning import policy; '
+            'assert "torch" not in sys.modules, "torch imported"; print("ok")')
+    result = subprocess.run([sys.executable, '-c', code], cwd=REPO, capture_output=True, text=True, timeout=60,
+                            env={'PYTHONPATH': str(REPO), 'PATH': '/usr/bin:/bin'})
+    assert result.returncode == 0 and 'ok' in result.stdout, result.stderr
+
+
+def test_tiny_training_run_learns_a_known_function(tmp_path):
+    data = synthetic_dataset(tmp_path / 'data.h5', n_trajectories=100, per_trajectory=40)
+    result = train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'model', layers=2, units=32,
+                          seed=0, max_epochs=25, progress=False, threads=1)
+    policy = load_policy(result.out_dir)
+    assert policy.control_names == ('u1', 'u2')
+    meta = policy.metadata
+    assert meta['data']['validation_source'] == 'validation' and meta['training']['preset'] == 'default'
+    assert set(meta['data']['sha256']) == {'train', 'validation'}
+    history = meta['history']['u2']['validation_mae']
+    # predicting the mean would give an MAE of about 0.6 (u1) and 0.7 (u2); a fitted network is far better
+    assert result.validation_mae['u1'] < 0.06 and result.validation_mae['u2'] < 0.12, result.validation_mae
+    assert history[-1] < 0.5 * history[0]
+    # the numpy policy reproduces the training-side MAE
+    rng = np.random.default_rng(9)
+    states = rng.uniform(MODEL.initial_area_lower, MODEL.initial_area_upper, size=(2000, MODEL.n_state))
+    mae = np.mean(np.abs(policy(states) - synthetic_control(states)), axis=0)
+    assert mae[0] < 0.08 and mae[1] < 0.15
+
+
+def test_interrupt_keeps_the_best_model_so_far(tmp_path, monkeypatch):
+    import lander_guidance.learning.train as training
+
+    data = synthetic_dataset(tmp_path / 'data.h5', n_trajectories=20, per_trajectory=20)
+    calls, real_mse = [], training._mse
+
+    def mse_then_interrupt(*args):
+        calls.append(1)
+        if len(calls) == 3:  # during the third epoch of u1
+            raise KeyboardInterrupt
+        return real_mse(*args)
+
+    monkeypatch.setattr(training, '_mse', mse_then_interrupt)
+    result = train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'model', layers=1, units=8,
+                          max_epochs=10, progress=False, threads=1)
+    assert result.interrupted and result.epochs == {'u1': 2, 'u2': 0}
+    meta = load_policy(tmp_path / 'model').metadata
+    assert meta['interrupted'] and meta['trained'] == {'u1': True, 'u2': False}
+
+
+def test_training_refuses_a_dataset_of_another_problem(tmp_path):
+    data = synthetic_dataset(tmp_path / 'other.h5', n_trajectories=4, per_trajectory=5, problem='ssc-moc')
+    with pytest.raises(ValueError, match='ssc-moc'):
+        train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'm', progress=False)
+
+
+def test_cli_train(tmp_path):
+    data = synthetic_dataset(tmp_path / 'data.h5', n_trajectories=20, per_trajectory=20, validation=False)
+    cli = [sys.executable, '-c', 'import sys; from lander_guidance.commands import train; import argparse; '
+           'p = argparse.ArgumentParser(); s = p.add_subparsers(); train.register(s); '
+           'a = p.parse_args(sys.argv[1:]); sys.exit(a.handler(a))', 'train']
+    env = {'PYTHONPATH': str(REPO), 'PATH': '/usr/bin:/bin'}
+    ok = subprocess.run([*cli, '--problem', 'quad-qc', '--data', str(data), '--out', str(tmp_path / 'm'),
+                         '--layers', '2', '--units', '8', '--max-epochs', '2', '--no-progress', '--threads', '1'],
+                        capture_output=True, text=True, timeout=120, env=env)
+    assert ok.returncode == 0, ok.stderr
+    assert 'u1: validation MAE' in ok.stdout and 'u2: validation MAE' in ok.stdout
+    assert load_policy(tmp_path / 'm').metadata['data']['validation_source'] == 'holdout'
+    bad = subprocess.run([*cli, '--problem', 'quad-qc', '--data', str(tmp_path / 'absent.h5'),
+                          '--out', str(tmp_path / 'x')], capture_output=True, text=True, timeout=120, env=env)
+    assert bad.returncode != 0 and 'absent.h5' in bad.stderr and 'Traceback' not in bad.stderr

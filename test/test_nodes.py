@@ -1,0 +1,166 @@
+"""The three nodes as processes: a lockstep landing, bad input to the policy node, a missing model, realtime."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from lander_guidance.learning.policy import load_policy
+from lander_guidance.nodes.recorder import read_run
+from lander_guidance.nodes.supervisor import reserve_domain_id, run_landing
+from lander_guidance.problems import get_problem
+from lander_sim.episode import EpisodeLimits, EpisodeMonitor
+from lander_sim.integrator import hold_and_propagate
+from ros_helpers import ROOT, ros_env, start_module, write_pd_model, write_random_model
+
+X0 = [2.0, 10.0, 0.0, 0.0, 0.0]
+
+
+@pytest.fixture
+def domain_id():
+    with reserve_domain_id(None) as domain:  # distinct from every other run holding one
+        yield domain
+
+
+def _offline_run(policy, x0, rate_hz=100.0, physics_dt=0.001):
+    """The reference closed loop: the same stepping as the simulator node."""
+    problem = get_problem('quad-qc')
+    monitor = EpisodeMonitor(altitude_index=problem.model.altitude_index, in_target=problem.in_success_region,
+                             limits=EpisodeLimits())
+    x = np.asarray(x0, float)
+    states, k = [x], 0
+    monitor.update(0.0, x)
+    while True:
+        x = hold_and_propagate(model=problem.model, x=x, u=policy(x), duration=1 / rate_hz, physics_dt=physics_dt)
+        k += 1
+        states.append(x)
+        if monitor.update(k / rate_hz, x):
+            return np.array(states), monitor.reason
+
+
+def test_lockstep_landing_matches_the_offline_loop(tmp_path, domain_id):
+    model_dir = write_pd_model(tmp_path / 'model')
+    path = run_landing(problem='quad-qc', initial_state=X0, out_dir=tmp_path / 'run', model_dir=model_dir,
+                       domain_id=domain_id, timeout_s=60.0)
+    run = read_run(path)
+    expected, reason = _offline_run(load_policy(model_dir), X0)
+    assert run.episode['reason'] == reason == 'touchdown'
+    assert run.states.shape == expected.shape and run.state_names == ('x', 'z', 'vx', 'vz', 'theta')
+    np.testing.assert_allclose(run.states, expected, rtol=0, atol=1e-12)  # deterministic, identical stepping
+    np.testing.assert_allclose(run.state_times, np.arange(len(expected)) / 100.0, atol=1e-9)
+    np.testing.assert_allclose(run.control_times, run.state_times)  # every state answered, the last one included
+    assert run.episode['t'] == pytest.approx(run.state_times[-1])
+    assert run.episode['control_timeouts'] == 0 and run.episode['ignored_controls'] == 0
+    log_times = _state_log_times(path)
+    assert (log_times[-1] - log_times[0]) / 1e9 < run.episode['t']  # faster than real time
+
+
+def _state_message(values, stamp_s: float):
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = int(stamp_s), int(round((stamp_s % 1) * 1e9))
+    msg.name = ['x', 'z', 'vx', 'vz', 'theta']
+    msg.position = [float(v) for v in values]
+    return msg
+
+
+def test_dnn_node_survives_bad_states(tmp_path, domain_id, monkeypatch):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    model_dir = write_random_model(tmp_path / 'model')
+    log = tmp_path / 'dnn_node.log'
+    dnn = start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir)}, domain_id=domain_id, log=log)
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    try:
+        node = rclpy.create_node('bad_state_probe', context=context)
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        controls = []
+        node.create_subscription(JointState, '/lander/control', controls.append, qos)
+        pub = node.create_publisher(JointState, '/lander/state', qos)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + 15.0
+        while (pub.get_subscription_count() < 1 or node.count_publishers('/lander/control') < 1) \
+                and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            assert dnn.poll() is None, log.read_text()
+        time.sleep(0.3)
+        bad = [[math.nan, 10, 0, 0, 0], [math.inf, 1, 0, 0, 0], [1.0, 2.0, 3.0]]
+        for i, values in enumerate(bad):
+            pub.publish(_state_message(values, 1.0 + i))
+        wrong_names = _state_message(X0, 5.0)
+        wrong_names.name = ['a', 'b', 'c', 'd', 'e']
+        pub.publish(wrong_names)
+        pub.publish(_state_message([100.0, 500.0, 50.0, 0.0, 3.0], 6.0))  # outside the envelope
+        pub.publish(_state_message(X0, 7.0))
+        deadline = time.monotonic() + 5.0
+        while len(controls) < 2 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert dnn.poll() is None, log.read_text()
+        stamps = [m.header.stamp.sec for m in controls]
+        assert stamps == [6, 7]  # nothing for the rejected states, a clipped control out of the envelope
+        model = get_problem('quad-qc').model
+        for msg in controls:
+            u = np.array(msg.effort)
+            assert msg.name == ['u1', 'u2'] and np.all(np.isfinite(u))
+            assert np.all(u >= model.control_lower) and np.all(u <= model.control_upper)
+        np.testing.assert_allclose(controls[1].effort, load_policy(model_dir)(np.array(X0)))
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        dnn.send_signal(2)
+        code = dnn.wait(timeout=10)
+    text = log.read_text()
+    assert code == 0, text
+    assert 'rejecting state' in text and 'outside the envelope' in text
+
+
+def test_missing_model_is_a_clear_start_error(tmp_path, domain_id):
+    missing = tmp_path / 'no_model_here'
+    result = subprocess.run(
+        [sys.executable, '-m', 'lander_guidance.nodes.dnn_node', '--ros-args', '-p', f'model_dir:={missing}'],
+        env=ros_env(domain_id), cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert result.returncode != 0
+    assert 'cannot start' in result.stderr and str(missing) in result.stderr
+
+
+def test_dnn_node_does_not_import_torch(domain_id):
+    code = ('import sys, lander_guidance.nodes.dnn_node; '
+            'sys.exit(1 if "torch" in sys.modules else 0)')
+    assert subprocess.run([sys.executable, '-c', code], env=ros_env(domain_id), cwd=ROOT, timeout=30).returncode == 0
+
+
+def test_sim_node_rejects_a_bad_initial_state(domain_id):
+    result = subprocess.run(
+        [sys.executable, '-m', 'lander_sim.sim_node', '--ros-args', '-p', 'initial_state:=[1.0,2.0]'],
+        env=ros_env(domain_id), cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2 and 'initial_state must be 5 finite values' in result.stderr
+
+
+def test_realtime_short_run(tmp_path, domain_id):
+    model_dir = write_pd_model(tmp_path / 'model')
+    path = run_landing(problem='quad-qc', initial_state=X0, out_dir=tmp_path / 'run', model_dir=model_dir,
+                       domain_id=domain_id, clock_mode='realtime', timeout_s=60.0,
+                       sim_parameters={'time_limit_s': 1.0})
+    run = read_run(path)
+    assert run.episode['reason'] == 'time limit' and run.episode['clock_mode'] == 'realtime'
+    assert run.episode['t'] == pytest.approx(1.0)
+    assert len(run.states) == 101 and np.all(np.isfinite(run.states))
+    assert len(run.controls) >= 90  # about one control per state, answered from the latest state
+    log_times = [m for m in _state_log_times(path)]
+    assert (log_times[-1] - log_times[0]) / 1e9 == pytest.approx(1.0, abs=0.3)  # paced by the wall clock
+
+
+def _state_log_times(path):
+    from mcap_ros2.reader import read_ros2_messages
+    return [m.log_time_ns for m in read_ros2_messages(str(path), topics=['/lander/state'])]

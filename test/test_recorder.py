@@ -1,0 +1,153 @@
+"""McapRecorder: read-back by two independent readers, schemas, and recovery of a SIGKILLed recording."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.reader import read_ros2_messages
+from rosbags.typesys import Stores, get_typestore
+
+from lander_guidance.nodes.recorder import (McapRecorder, read_run, recover_mcap, ros2msg_schema,
+                                            schema_starts_with_stamp, stamp_ns_from_cdr)
+
+ROOT = Path(__file__).resolve().parents[1]
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+# Test messages are serialized by an independent CDR implementation (the nodes record the bytes DDS delivers).
+TYPES = get_typestore(Stores.ROS2_JAZZY)
+_EMPTY = np.array([], dtype=float)
+
+
+def _time(k: int):
+    sec, nanosec = divmod(k * 10_000_000, 1_000_000_000)
+    return TYPES.types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec)
+
+
+def _joint_state(k: int, *, names, position=_EMPTY, effort=_EMPTY) -> bytes:
+    header = TYPES.types['std_msgs/msg/Header'](stamp=_time(k), frame_id='landing_site')
+    msg = TYPES.types[JOINT_STATE](header=header, name=list(names), position=np.asarray(position, float),
+                                   velocity=_EMPTY, effort=np.asarray(effort, float))
+    return bytes(TYPES.serialize_cdr(msg, JOINT_STATE))
+
+
+def _state(k: int) -> bytes:
+    return _joint_state(k, names=('x', 'z', 'vx', 'vz', 'theta'), position=[float(k), 10.0 - 0.01 * k, 0.0, -0.1, 0.001 * k])
+
+
+def _control(k: int) -> bytes:
+    return _joint_state(k, names=('u1', 'u2'), effort=[0.5, -0.01 * k])
+
+
+def _clock(k: int) -> bytes:
+    return bytes(TYPES.serialize_cdr(TYPES.types['rosgraph_msgs/msg/Clock'](clock=_time(k)), 'rosgraph_msgs/msg/Clock'))
+
+
+def _string(text: str) -> bytes:
+    return bytes(TYPES.serialize_cdr(TYPES.types['std_msgs/msg/String'](data=text), 'std_msgs/msg/String'))
+
+
+def _write_run(path: Path, n: int) -> None:
+    with McapRecorder(path) as rec:
+        rec.register('/lander/state', JOINT_STATE, ros2msg_schema(JOINT_STATE))
+        rec.register('/lander/control', JOINT_STATE, ros2msg_schema(JOINT_STATE))
+        rec.register('/lander/episode', 'std_msgs/msg/String', ros2msg_schema('std_msgs/msg/String'))
+        rec.register('/clock', 'rosgraph_msgs/msg/Clock', None)
+        for k in range(n):
+            t = k * 10_000_000
+            rec.write('/clock', _clock(k), t, t)
+            rec.write('/lander/state', _state(k), t, t)
+            rec.write('/lander/control', _control(k), t + 1, t)
+        rec.write('/lander/episode', _string('{"reason": "touchdown", "t": 1.0}'), n * 10**7, n * 10**7)
+        rec.close()  # explicit close, then the context manager's: safe twice
+
+
+def test_schema_text_follows_the_ros2msg_layout():
+    text = ros2msg_schema(JOINT_STATE)
+    assert text.startswith(Path(sys.prefix, 'share/sensor_msgs/msg/JointState.msg').read_text().rstrip('\n')[:40])
+    assert text.count('=' * 80 + '\nMSG: std_msgs/Header\n') == 1
+    assert text.count('=' * 80 + '\nMSG: builtin_interfaces/Time\n') == 1
+    assert text.count('MSG: ') == 2
+    assert schema_starts_with_stamp(text) and schema_starts_with_stamp(ros2msg_schema('rosgraph_msgs/Clock'))
+    assert not schema_starts_with_stamp(ros2msg_schema('std_msgs/msg/String'))
+    assert stamp_ns_from_cdr(_state(123)) == 1_230_000_000
+    with pytest.raises(FileNotFoundError):
+        ros2msg_schema('no_such_pkg/msg/Nothing')
+
+
+def test_write_then_read_back_with_two_readers(tmp_path):
+    path = tmp_path / 'run.mcap'
+    _write_run(path, 50)
+    decoded = list(read_ros2_messages(str(path), topics=['/lander/state']))
+    assert len(decoded) == 50
+    assert decoded[7].ros_msg.position[0] == 7.0 and decoded[7].ros_msg.name == ['x', 'z', 'vx', 'vz', 'theta']
+
+    from rosbags.highlevel import AnyReader
+    with AnyReader([path], default_typestore=TYPES) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts == {'/lander/state': 50, '/lander/control': 50, '/clock': 50, '/lander/episode': 1}
+        connections = [c for c in reader.connections if c.topic == '/lander/control']
+        controls = [reader.deserialize(raw, c.msgtype).effort for c, _, raw in reader.messages(connections)]
+    np.testing.assert_allclose(np.array(controls)[:, 1], -0.01 * np.arange(50))
+
+    run = read_run(path)
+    assert not run.recovered and run.state_names == ('x', 'z', 'vx', 'vz', 'theta')
+    assert run.states.shape == (50, 5) and run.controls.shape == (50, 2)
+    np.testing.assert_allclose(run.state_times, 0.01 * np.arange(50), atol=1e-12)
+    np.testing.assert_allclose(run.control_times, run.state_times)
+    assert run.episode == {'reason': 'touchdown', 't': 1.0}
+
+
+WRITER = r'''
+import sys, time
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from lander_guidance.nodes.recorder import McapRecorder
+rec = McapRecorder(sys.argv[1])
+rec.register('/lander/state', 'sensor_msgs/msg/JointState')
+k = 0
+while True:
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
+    msg.name = ['x', 'z', 'vx', 'vz', 'theta']
+    msg.position = [float(k), 1.0, 2.0, 3.0, 4.0]
+    rec.write('/lander/state', serialize_message(msg), time.time_ns(), k * 1_000_000)
+    if k == 200:
+        print('writing', flush=True)
+    k += 1
+    time.sleep(0.001)
+'''
+
+
+def test_killed_writer_leaves_a_recoverable_file(tmp_path):
+    path, fixed = tmp_path / 'killed.mcap', tmp_path / 'fixed.mcap'
+    env = dict(os.environ, PYTHONPATH=str(ROOT), ROS_DOMAIN_ID='0', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    writer = subprocess.Popen([sys.executable, '-c', WRITER, str(path)], stdout=subprocess.PIPE, env=env)
+    try:
+        assert writer.stdout.readline().strip() == b'writing'
+        time.sleep(1.5)
+    finally:
+        writer.send_signal(signal.SIGKILL)
+        writer.wait()
+    killed_at_ns = time.time_ns()
+    with open(path, 'rb') as f, pytest.raises(Exception):
+        list(make_reader(f).iter_messages())  # no footer: the ordinary reader refuses it
+
+    count = recover_mcap(path, fixed)
+    assert count > 500
+    values = [m.ros_msg.position[0] for m in read_ros2_messages(str(fixed))]
+    assert values == [float(k) for k in range(count)]  # a gap-free prefix
+    last_log_ns = max(m.log_time_ns for m in read_ros2_messages(str(fixed)))
+    assert killed_at_ns - last_log_ns < 0.5e9  # all but the last fraction of a second
+
+    from rosbags.rosbag2 import Reader
+    with Reader(fixed) as reader:
+        assert sum(1 for _ in reader.messages()) == count
+
+    run = read_run(path)
+    assert run.recovered and run.states.shape == (count, 5)
