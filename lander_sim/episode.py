@@ -9,17 +9,25 @@ import numpy as np
 
 @dataclass(frozen=True, kw_only=True)
 class EpisodeLimits:
-    """How long a run may last [s], and how long it goes on once the target region is entered [s]."""
+    """How long a run may last [s], how long it goes on once the target region is entered [s], and the
+    altitude [m] below which the vehicle has crashed.
+
+    The paper's state space has no ground: a run that passes slightly below the landing point and
+    comes back into the tolerance region counts. ``floor_altitude_m`` ends runs that sink far below it
+    (default -1 m: ten position tolerances of QUAD); the first crossing of z = 0 is evaluated apart.
+    """
 
     time_limit_s: float = 30.0
     after_target_s: float = 2.0
+    floor_altitude_m: float = -1.0
 
 
 class EpisodeMonitor:
-    """Decides, state after state, whether a run is over: touchdown, target held, or time limit.
+    """Decides, state after state, whether a run is over: crash, target held, or time limit.
 
-    The run ends at the first of: altitude below 0 (touchdown), ``after_target_s`` after the state first
-    enters the tolerance box (so that the closest approach is still recorded), or ``time_limit_s``.
+    The run ends at the first of: altitude below ``floor_altitude_m`` ('crash'), ``after_target_s`` after
+    the state first enters the target region (so that the closest approach is still recorded, and the
+    behaviour after it), or ``time_limit_s``.
     """
 
     def __init__(self, *, altitude_index: int, in_target: Callable[[np.ndarray], bool],
@@ -34,8 +42,8 @@ class EpisodeMonitor:
         """Record the state ``x`` at time ``t`` [s]; return True when the run is over (see ``reason``)."""
         if not np.all(np.isfinite(x)):
             self.reason = 'non-finite state'
-        elif x[self._altitude_index] < 0.0:
-            self.reason = 'touchdown'
+        elif x[self._altitude_index] < self._limits.floor_altitude_m:
+            self.reason = 'crash'
         else:
             if self.target_reached_at is None and self._in_target(x):
                 self.target_reached_at = t

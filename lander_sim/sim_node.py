@@ -8,7 +8,7 @@ Topics (all reliable):
 - ``/lander/control`` (in, ``sensor_msgs/JointState``): ``name`` = ['u1', 'u2'], ``effort`` = the controls
   (quad: thrust fraction, pitch-rate fraction), ``header.stamp`` = stamp of the state it answers.
 - ``/clock`` (out, ``rosgraph_msgs/Clock``): the simulated time of each published state.
-- ``/lander/episode`` (out, ``std_msgs/String``): once, at the end, JSON with ``reason`` ('touchdown', 'target',
+- ``/lander/episode`` (out, ``std_msgs/String``): once, at the end, JSON with ``reason`` ('crash', 'target',
   'time limit', 'non-finite state', 'startup timeout'), ``t`` [s], ``state`` (SI), ``state_names``, ``ticks`` and counters.
 
 Stepping (identical to the offline closed-loop evaluation): at tick k the state x_k is published with stamp t_k,
@@ -85,6 +85,7 @@ class SimNode(Node):
         self.declare_parameter('clock_mode', 'lockstep', _descriptor("'lockstep' (wait for each control) or 'realtime' (wall timer)", p.PARAMETER_STRING))
         self.declare_parameter('time_limit_s', EpisodeLimits.time_limit_s, _descriptor('run length limit [s] of simulated time', p.PARAMETER_DOUBLE))
         self.declare_parameter('after_target_s', EpisodeLimits.after_target_s, _descriptor('simulated time [s] the run goes on after entering the target region', p.PARAMETER_DOUBLE))
+        self.declare_parameter('floor_altitude_m', EpisodeLimits.floor_altitude_m, _descriptor('altitude [m] below which the run ends as a crash', p.PARAMETER_DOUBLE))
         self.declare_parameter('control_timeout_s', 1.0, _descriptor('lockstep: wall time [s] to wait for the control of a tick before holding the last one', p.PARAMETER_DOUBLE))
         self.declare_parameter('startup_timeout_s', 30.0, _descriptor('wall time [s] to wait for subscribers and the controller before giving up', p.PARAMETER_DOUBLE))
         self.declare_parameter('min_state_subscribers', 1, _descriptor('matched subscriptions [count] on /lander/state needed to start', p.PARAMETER_INTEGER))
@@ -101,7 +102,8 @@ class SimNode(Node):
         self.min_state_subscribers = int(gp('min_state_subscribers').value)
         self.min_episode_subscribers = int(gp('min_episode_subscribers').value)
         limits = EpisodeLimits(time_limit_s=float(gp('time_limit_s').value),
-                               after_target_s=float(gp('after_target_s').value))
+                               after_target_s=float(gp('after_target_s').value),
+                               floor_altitude_m=float(gp('floor_altitude_m').value))
         x0 = np.asarray(gp('initial_state').value, dtype=float)
         if x0.shape != (self.model.n_state,) or not np.all(np.isfinite(x0)):
             raise ValueError(f'initial_state must be {self.model.n_state} finite values '

@@ -8,14 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from lander_guidance.data.store import Split, write_dataset
 from lander_guidance.learning.policy import Policy, PolicyLoadError, default_model_dir, load_policy, save_policy
 from lander_guidance.problems import get_problem
 
-torch = pytest.importorskip('torch')
-from lander_guidance.learning.network import ControlNetwork, normalisation  # noqa: E402
-from lander_guidance.learning.train import train_policy  # noqa: E402
+from lander_guidance.learning.network import ControlNetwork, normalisation
+from lander_guidance.learning.train import train_policy
 
 PROBLEM = get_problem('quad-qc')
 MODEL = PROBLEM.model

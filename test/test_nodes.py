@@ -9,12 +9,11 @@ import time
 import numpy as np
 import pytest
 
+from lander_guidance.evaluation.closed_loop import fly
 from lander_guidance.learning.policy import load_policy
 from lander_guidance.nodes.recorder import read_run
 from lander_guidance.nodes.supervisor import reserve_domain_id, run_landing
 from lander_guidance.problems import get_problem
-from lander_sim.episode import EpisodeLimits, EpisodeMonitor
-from lander_sim.integrator import hold_and_propagate
 from ros_helpers import ROOT, ros_env, start_module, write_pd_model, write_random_model
 
 X0 = [2.0, 10.0, 0.0, 0.0, 0.0]
@@ -26,29 +25,14 @@ def domain_id():
         yield domain
 
 
-def _offline_run(policy, x0, rate_hz=100.0, physics_dt=0.001):
-    """The reference closed loop: the same stepping as the simulator node."""
-    problem = get_problem('quad-qc')
-    monitor = EpisodeMonitor(altitude_index=problem.model.altitude_index, in_target=problem.in_success_region,
-                             limits=EpisodeLimits())
-    x = np.asarray(x0, float)
-    states, k = [x], 0
-    monitor.update(0.0, x)
-    while True:
-        x = hold_and_propagate(model=problem.model, x=x, u=policy(x), duration=1 / rate_hz, physics_dt=physics_dt)
-        k += 1
-        states.append(x)
-        if monitor.update(k / rate_hz, x):
-            return np.array(states), monitor.reason
-
-
 def test_lockstep_landing_matches_the_offline_loop(tmp_path, domain_id):
     model_dir = write_pd_model(tmp_path / 'model')
     path = run_landing(problem='quad-qc', initial_state=X0, out_dir=tmp_path / 'run', model_dir=model_dir,
                        domain_id=domain_id, timeout_s=60.0)
     run = read_run(path)
-    expected, reason = _offline_run(load_policy(model_dir), X0)
-    assert run.episode['reason'] == reason == 'touchdown'
+    offline = fly(problem=get_problem('quad-qc'), policy=load_policy(model_dir), initial_state=np.array(X0))
+    expected, reason = offline.states, offline.end_reason
+    assert run.episode['reason'] == reason == 'target'
     assert run.states.shape == expected.shape and run.state_names == ('x', 'z', 'vx', 'vz', 'theta')
     np.testing.assert_allclose(run.states, expected, rtol=0, atol=1e-12)  # deterministic, identical stepping
     np.testing.assert_allclose(run.state_times, np.arange(len(expected)) / 100.0, atol=1e-9)
@@ -76,7 +60,8 @@ def test_dnn_node_survives_bad_states(tmp_path, domain_id, monkeypatch):
 
     model_dir = write_random_model(tmp_path / 'model')
     log = tmp_path / 'dnn_node.log'
-    dnn = start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir)}, domain_id=domain_id, log=log)
+    dnn = start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir), 'trigger': 'state'},
+                       domain_id=domain_id, log=log)
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
@@ -123,6 +108,52 @@ def test_dnn_node_survives_bad_states(tmp_path, domain_id, monkeypatch):
     text = log.read_text()
     assert code == 0, text
     assert 'rejecting state' in text and 'outside the envelope' in text
+
+
+def test_dnn_node_timer_publishes_at_its_rate_and_rides_out_a_nan_state(tmp_path, domain_id, monkeypatch):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    model_dir = write_random_model(tmp_path / 'model')
+    log = tmp_path / 'dnn_node.log'
+    dnn = start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir), 'rate_hz': 50.0},
+                       domain_id=domain_id, log=log)
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    try:
+        node = rclpy.create_node('timer_probe', context=context)
+        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+        arrivals = []
+        node.create_subscription(JointState, '/lander/control', lambda m: arrivals.append((time.monotonic(), m)), qos)
+        pub = node.create_publisher(JointState, '/lander/state', qos)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + 15.0
+        while (pub.get_subscription_count() < 1 or node.count_publishers('/lander/control') < 1) \
+                and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        time.sleep(0.3)
+        pub.publish(_state_message(X0, 1.0))
+        start = time.monotonic()
+        while time.monotonic() - start < 1.0:
+            executor.spin_once(timeout_sec=0.01)
+        pub.publish(_state_message([math.nan, 10, 0, 0, 0], 2.0))  # rejected: the last valid state stays in use
+        while time.monotonic() - start < 2.0:
+            executor.spin_once(timeout_sec=0.01)
+        assert dnn.poll() is None, log.read_text()
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        dnn.send_signal(2)
+        dnn.wait(timeout=10)
+    window = [m for t, m in arrivals if start + 0.2 <= t <= start + 1.8]
+    assert 0.8 * 50 * 1.6 <= len(window) <= 1.2 * 50 * 1.6  # 50 Hz, within 20 % on a loaded machine
+    assert all(m.header.stamp.sec == 1 for m in window)  # every control answers the one valid state
+    assert all(np.all(np.isfinite(m.effort)) for _, m in arrivals)
 
 
 def test_missing_model_is_a_clear_start_error(tmp_path, domain_id):

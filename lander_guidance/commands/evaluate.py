@@ -1,3 +1,47 @@
-"""placeholder"""
-def register(subparsers):
-    pass
+"""``lander evaluate``: DNN-driven landings from random initial states, evaluated as in the paper."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from lander_guidance.commands.common import positive_int
+from lander_guidance.problems import PROBLEMS
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser('evaluate', help='evaluate a trained model on DNN-driven landings')
+    parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
+    parser.add_argument('--model', default=None, help='model directory (default: the shipped model)')
+    parser.add_argument('--n', type=positive_int, default=1000, help='number of landings')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the initial states')
+    parser.add_argument('--workers', type=positive_int, default=None)
+    parser.add_argument('--records', default=None, help='write every landing as JSON lines here')
+    parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from lander_guidance.evaluation.offline import evaluate_policy
+    from lander_guidance.learning.policy import PolicyLoadError, default_model_dir
+
+    model_dir = Path(args.model) if args.model else default_model_dir(args.problem)
+    try:
+        summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
+                                           workers=args.workers, progress=not args.json)
+    except PolicyLoadError as error:
+        print(f'lander evaluate: {error}', file=sys.stderr)
+        return 2
+    if args.records:
+        with open(args.records, 'w') as f:
+            for record in records:
+                f.write(json.dumps(record) + '\n')
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for key, value in summary.items():
+            if key != 'failures':
+                print(f'{key:>32}: {value}')
+        print(f'{"failures":>32}: {len(summary["failures"])}')
+    return 0

@@ -59,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
         print(f'lander train: {error}', file=sys.stderr)
         return 2
     for name, mae in result.validation_mae.items():
-        print(f'{name}: validation MAE {mae:.6g}  ({result.epochs[name]} epochs, {result.train_time_s[name]:.1f} s)')
+        shown = 'n/a (diverged)' if mae is None else f'{mae:.6g}'
+        print(f'{name}: validation MAE {shown}  ({result.epochs[name]} epochs, {result.train_time_s[name]:.1f} s)')
     print(f'model written to {result.out_dir}')
     if result.interrupted:
         untrained = [name for name, epochs in result.epochs.items() if epochs == 0]

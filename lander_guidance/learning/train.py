@@ -77,7 +77,7 @@ class TrainResult:
     """Where the model went and how training went, per control."""
 
     out_dir: Path
-    validation_mae: dict[str, float]
+    validation_mae: dict[str, float | None]  # None where training diverged
     train_time_s: dict[str, float]
     epochs: dict[str, int]
     interrupted: bool = False
@@ -154,7 +154,7 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
             interrupted = record['interrupted']
             histories[name], times[name], epochs[name] = record['history'], record['time_s'], record['epochs']
             runs[name] = {'best_epoch': record['best_epoch'], 'batch': record['batch']}
-        maes[name] = _mae(net, data['val_x'], data['val_u'][:, index], bounds)
+        maes[name] = _json_number(_mae(net, data['val_x'], data['val_u'][:, index], bounds))
         specs.append(net.to_spec())
 
     metadata = {
@@ -282,7 +282,7 @@ def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch
             mae = _mae(net, data['val_x'], data['val_u'][:, index], bounds)
             for key, value in (('epoch', epoch), ('train_loss', total / n), ('holdout_loss', holdout),
                                ('validation_mae', mae), ('lr', lr), ('time_s', time.perf_counter() - start)):
-                history[key].append(float(value))
+                history[key].append(_json_number(value))
             if holdout < best_loss:
                 best_loss, best_state, best_epoch = holdout, copy.deepcopy(net.state_dict()), epoch
             bar.update(1)
@@ -299,6 +299,12 @@ def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch
     net.eval()
     return {'history': history, 'time_s': time.perf_counter() - start, 'epochs': len(history['epoch']),
             'best_epoch': best_epoch, 'batch': batch, 'interrupted': interrupted}
+
+
+def _json_number(value: float) -> float | None:
+    """``value`` as a float, None when not finite (diverged training), so that the metadata stays JSON."""
+    value = float(value)
+    return value if math.isfinite(value) else None
 
 
 def _cosine(done: float, final_fraction: float) -> float:

@@ -71,7 +71,7 @@ class DnnNode(Node):
         self.declare_parameter('problem', '', _descriptor(
             f"problem name; '' = the model's (or {DEFAULT_PROBLEM!r} to find the shipped model)", p.PARAMETER_STRING))
         self.declare_parameter('rate_hz', 100.0, _descriptor("publication rate [Hz] of the 'timer' trigger", p.PARAMETER_DOUBLE))
-        self.declare_parameter('trigger', 'state', _descriptor("'state' (answer each state) or 'timer' (publish at rate_hz)", p.PARAMETER_STRING))
+        self.declare_parameter('trigger', 'timer', _descriptor("'timer' (publish at rate_hz from the latest state) or 'state' (answer each state at once: lockstep simulation)", p.PARAMETER_STRING))
         self.declare_parameter('state_timeout_s', 1.0, _descriptor('wall time [s] without a valid state before warning', p.PARAMETER_DOUBLE))
         self.declare_parameter('envelope_scale', 3.0, _descriptor('envelope half-size [multiples of the initial-area reach from the target]', p.PARAMETER_DOUBLE))
 

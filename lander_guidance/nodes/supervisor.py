@@ -109,7 +109,7 @@ def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, 
     out_dir.mkdir(parents=True, exist_ok=True)
     recording = out_dir / RECORDING_NAME
     recording.unlink(missing_ok=True)
-    dnn_parameters = {'problem': problem, 'trigger': 'state'}
+    dnn_parameters = {'problem': problem, 'trigger': 'state' if clock_mode == 'lockstep' else 'timer'}
     if model_dir is not None:
         dnn_parameters['model_dir'] = str(Path(model_dir).resolve())
     sim = {'problem': problem, 'initial_state': [float(v) for v in initial_state], 'clock_mode': clock_mode,

@@ -213,6 +213,20 @@ class MultipleShooting:
         solution.solve_time_s = time.perf_counter() - started
         return solution
 
+    def dense_trajectory(self, solution: OptimalSolution) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every integration grid point of the extremal: times [s], (x, λ) rows, and ∫_0^t L dt."""
+        cfg, n = self.config, self.n
+        h = solution.final_time / cfg.segments
+        rows, offset = [], 0.0
+        for seg in range(cfg.segments):
+            grid = self.kernels.sample(solution.nodes[seg], h, cfg.steps_per_segment, self.problem.alpha, 1)
+            grid[:, 2 * n] += offset
+            offset = grid[-1, 2 * n]
+            rows.append(grid if seg == cfg.segments - 1 else grid[:-1])
+        grid = np.concatenate(rows)
+        times = np.arange(grid.shape[0]) * (h / cfg.steps_per_segment)
+        return times, grid[:, :2 * n], grid[:, 2 * n]
+
     # --- the stored trajectory and its figures of merit --------------------------------------------
     def fill_trajectory(self, solution: OptimalSolution) -> None:
         """Sample the extremal uniformly in time, integrate its cost, and measure its errors."""

@@ -1,0 +1,93 @@
+"""Many DNN-driven landings from random initial states, each against its optimal trajectory."""
+from __future__ import annotations
+
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from lander_guidance.evaluation.closed_loop import LoopSettings, fly
+from lander_guidance.evaluation.metrics import evaluate_landing
+from lander_guidance.learning.policy import load_policy
+from lander_guidance.problems import get_problem
+
+_worker: dict = {}
+
+
+def draw_initial_states(*, problem_name: str, n: int, seed: int) -> np.ndarray:
+    """``n`` states uniform in the initialization area A of the problem, from ``seed``."""
+    model = get_problem(problem_name).model
+    rng = np.random.default_rng(seed)
+    return rng.uniform(model.initial_area_lower, model.initial_area_upper, size=(n, model.n_state))
+
+
+def _init(problem_name: str, model_dir: str) -> None:
+    from lander_guidance.optimal.solve import IndirectSolver
+
+    problem = get_problem(problem_name)
+    _worker.update(problem=problem, policy=load_policy(model_dir), solver=IndirectSolver(problem=problem))
+
+
+def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = None) -> dict:
+    """Fly the worker's policy from ``initial_state`` and evaluate it against the optimal solution."""
+    problem, policy, solver = _worker['problem'], _worker['policy'], _worker['solver']
+    run = fly(problem=problem, policy=policy, initial_state=initial_state, settings=settings)
+    optimal = solver.solve(initial_state=initial_state)
+    accepted = solver.criteria.rejects(optimal) is None
+    dense = solver.shooting.dense_trajectory(optimal) if accepted else None
+    evaluation = evaluate_landing(problem=problem, times=run.times, states=run.states, controls=run.controls,
+                                  optimal=optimal if accepted else None, optimal_dense=dense)
+    record = evaluation.as_dict()
+    record.update(initial_state=[float(v) for v in initial_state], end_reason=run.end_reason,
+                  optimal_solved=bool(accepted), flight_time=float(run.times[-1]))
+    return record
+
+
+def summarise(records: list[dict]) -> dict:
+    """The trajectory table's row: success rate, mean distances, mean optimality error (fractions)."""
+    n = len(records)
+    successes = [r for r in records if r['success']]
+    optimality = [r['optimality_error'] for r in successes if r['optimality_error'] is not None]
+
+    def mean(key, rows):
+        return float(np.mean([r[key] for r in rows])) if rows else None
+
+    return {
+        'n': n,
+        'success_rate': len(successes) / n if n else None,
+        'soft_touchdown_rate': sum(1 for r in records if r['soft_touchdown']) / n if n else None,
+        'optimality_error': float(np.mean(optimality)) if optimality else None,
+        'optimality_error_median': float(np.median(optimality)) if optimality else None,
+        'optimality_error_max': float(np.max(optimality)) if optimality else None,
+        'optimal_unsolved': sum(1 for r in records if not r['optimal_solved']),
+        'distance_r': mean('distance_r', records),
+        'distance_v': mean('distance_v', records),
+        'distance_theta_deg': mean('distance_theta_deg', records),
+        'distance_r_successful': mean('distance_r', successes),
+        'distance_v_successful': mean('distance_v', successes),
+        'distance_theta_deg_successful': mean('distance_theta_deg', successes),
+        'failures': [{'initial_state': r['initial_state'], 'end_reason': r['end_reason'],
+                      'distance_tolerance_units': r['distance_tolerance_units']}
+                     for r in records if not r['success']],
+    }
+
+
+def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, workers: int | None = None,
+                    progress: bool = True) -> tuple[dict, list[dict]]:
+    """Evaluate the model on ``n`` landings from A; returns (summary, per-landing records)."""
+    from tqdm import tqdm
+
+    load_policy(model_dir)  # fail early, in this process, on a bad model
+    states = draw_initial_states(problem_name=problem, n=n, seed=seed)
+    workers = max(1, min(workers or os.cpu_count() or 1, n))
+    records = []
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init, initargs=(problem, str(model_dir))) as pool:
+        iterator = pool.map(evaluate_state, states, chunksize=max(1, min(16, n // (4 * workers) or 1)))
+        for record in tqdm(iterator, total=n, desc=f'{problem} landings', unit='landing', file=sys.stderr,
+                           disable=not progress):
+            records.append(record)
+    summary = summarise(records)
+    summary.update(problem=problem, model=str(model_dir), seed=seed)
+    return summary, records

@@ -1,0 +1,81 @@
+"""The package builds with colcon, and its executables are found and start the way `ros2 run` does it:
+ament_index_python.get_package_prefix(PKG) + lib/PKG/EXE."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ros_helpers import ROOT, ros_env
+
+VENV_BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope='module')
+def install(tmp_path_factory):
+    base = tmp_path_factory.mktemp('colcon')
+    colcon = VENV_BIN / 'colcon'
+    result = subprocess.run(
+        [str(colcon), '--log-base', str(base / 'log'), 'build', '--base-paths', str(ROOT),
+         '--build-base', str(base / 'build'), '--install-base', str(base / 'install')],
+        cwd=base, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return base / 'install'
+
+
+def _env(install: Path, domain_id: int) -> dict:
+    env = ros_env(domain_id)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(install / 'lander_guidance'), str(Path(sys.prefix))])
+    env.pop('PYTHONPATH', None)
+    # the installed package, not the source tree, must be the one imported
+    site = next((install / 'lander_guidance' / 'lib').glob('python3*/site-packages'))
+    env['PYTHONPATH'] = str(site)
+    return env
+
+
+def _ros2_run_path(install: Path, executable: str, env: dict) -> Path:
+    code = ('from ament_index_python.packages import get_package_prefix; '
+            "print(get_package_prefix('lander_guidance'))")
+    prefix = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, check=True,
+                            cwd='/').stdout.strip()
+    assert Path(prefix) == install / 'lander_guidance'
+    return Path(prefix) / 'lib' / 'lander_guidance' / executable
+
+
+def test_shipped_model_and_index_entry_are_installed(install):
+    share = install / 'lander_guidance' / 'share'
+    assert (share / 'ament_index' / 'resource_index' / 'packages' / 'lander_guidance').is_file()
+    assert (share / 'lander_guidance' / 'package.xml').is_file()
+    assert (share / 'lander_guidance' / 'models' / 'quad_qc' / 'model.json').is_file()
+
+
+@pytest.mark.parametrize('executable, parameters', [
+    ('dnn_node', []),
+    ('sim_node', ['-p', 'startup_timeout_s:=30.0']),
+    ('recorder_node', ['-p', 'output:={tmp}/run.mcap']),
+])
+def test_executables_are_found_and_start(install, tmp_path, executable, parameters):
+    from lander_guidance.nodes.supervisor import reserve_domain_id
+
+    with reserve_domain_id(None) as domain:
+        env = _env(install, domain)
+        path = _ros2_run_path(install, executable, env)
+        assert path.is_file() and os.access(path, os.X_OK)
+        command = [str(path), '--ros-args', *[p.format(tmp=tmp_path) for p in parameters]]
+        process = subprocess.Popen(command, env=env, cwd=tmp_path, stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, text=True)
+        time.sleep(4.0)
+        alive = process.poll() is None
+        process.send_signal(signal.SIGINT)
+        try:
+            output, _ = process.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            output, _ = process.communicate()
+        assert alive, f'{executable} exited early:\n{output}'
+        assert process.returncode in (0, -signal.SIGINT, 130), output
+        if executable == 'dnn_node':  # it loaded the shipped model from the install's share directory
+            assert 'Traceback' not in output

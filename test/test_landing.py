@@ -1,0 +1,52 @@
+"""The main job: `lander run` lands with the shipped model through the nodes over DDS, and its evaluation
+from the MCAP equals the offline evaluation of the same initial state (same stepping, same metrics)."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lander_guidance.commands.run import DEFAULT_INITIAL_STATES
+from lander_guidance.evaluation.closed_loop import fly
+from lander_guidance.evaluation.metrics import evaluate_landing
+from lander_guidance.learning.policy import default_model_dir, load_policy
+from lander_guidance.nodes.supervisor import reserve_domain_id
+from lander_guidance.optimal.solve import IndirectSolver
+from lander_guidance.problems import get_problem
+from ros_helpers import ros_env
+
+PROBLEM = get_problem('quad-qc')
+
+
+def test_lander_run_lands_and_matches_the_offline_evaluation(tmp_path):
+    x0 = np.array([float(v) for v in DEFAULT_INITIAL_STATES['quad-qc'].split(',')])
+    with reserve_domain_id(None) as domain:
+        result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'run', '--problem', 'quad-qc',
+                                 '--out', str(tmp_path)], env=ros_env(domain), capture_output=True, text=True,
+                                timeout=240)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert 'SUCCESS' in result.stdout
+    recorded = json.loads((tmp_path / 'evaluation.json').read_text())
+    assert (tmp_path / 'landing.png').stat().st_size > 10_000
+    assert (tmp_path / 'landing.mcap').stat().st_size > 0
+    assert recorded['success'] is True and isinstance(recorded['optimality_error'], float)
+
+    solver = IndirectSolver(problem=PROBLEM)
+    optimal = solver.solve(initial_state=x0)
+    run = fly(problem=PROBLEM, policy=load_policy(default_model_dir('quad-qc')), initial_state=x0)
+    offline = evaluate_landing(problem=PROBLEM, times=run.times, states=run.states, controls=run.controls,
+                               optimal=optimal, optimal_dense=solver.shooting.dense_trajectory(optimal))
+    online = recorded['evaluation']
+    assert online['success'] == offline.success
+    for key in ('distance_r', 'distance_v', 'distance_theta', 'distance_tolerance_units'):
+        assert online[key] == pytest.approx(getattr(offline, key), abs=1e-3)
+    assert online['optimality_error'] == pytest.approx(offline.optimality_error, abs=1e-6)
+    assert recorded['end_reason'] == run.end_reason
+
+
+def test_lander_run_refuses_a_malformed_state(tmp_path):
+    result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'run', '--problem', 'quad-qc',
+                             '--x0', '1,2,three', '--out', str(tmp_path)], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2 and 'comma-separated' in result.stderr
