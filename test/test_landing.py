@@ -45,6 +45,30 @@ def test_lander_run_lands_and_matches_the_offline_evaluation(tmp_path):
     assert recorded['end_reason'] == run.end_reason
 
 
+def test_the_recording_reads_with_two_independent_readers(tmp_path):
+    """The MCAP written by the recorder node during `lander run` decodes with mcap-ros2-support and rosbags."""
+    from mcap_ros2.reader import read_ros2_messages
+    from rosbags.highlevel import AnyReader
+
+    with reserve_domain_id(None) as domain:
+        result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'run', '--problem', 'quad-qc',
+                                 '--x0=-2,6,0.2,-0.4,-0.1', '--out', str(tmp_path)], env=ros_env(domain),
+                                capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stdout + result.stderr
+    path = tmp_path / 'landing.mcap'
+    counts = {}
+    for item in read_ros2_messages(str(path)):
+        counts[item.channel.topic] = counts.get(item.channel.topic, 0) + 1
+    assert counts['/lander/state'] > 100 and counts['/lander/control'] >= counts['/lander/state'] - 1
+    assert counts['/lander/episode'] == 1
+    with AnyReader([path]) as reader:
+        states = [reader.deserialize(raw, conn.msgtype) for conn, _, raw in reader.messages()
+                  if conn.topic == '/lander/state']
+    assert len(states) == counts['/lander/state']
+    assert list(states[0].name) == ['x', 'z', 'vx', 'vz', 'theta']
+    np.testing.assert_allclose(states[0].position, [-2, 6, 0.2, -0.4, -0.1])
+
+
 def test_lander_run_refuses_a_malformed_state(tmp_path):
     result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'run', '--problem', 'quad-qc',
                              '--x0', '1,2,three', '--out', str(tmp_path)], capture_output=True, text=True,

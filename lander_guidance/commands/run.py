@@ -20,7 +20,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser('run', help='run one DNN-guided landing through the ROS 2 nodes')
     parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
     parser.add_argument('--x0', default=None, help='initial state, comma-separated, SI units '
-                        '(default: a fixed state in A, e.g. ' + DEFAULT_INITIAL_STATES['quad-qc'] + ')')
+                        '(default: a fixed state in A, for quad-qc ' + DEFAULT_INITIAL_STATES['quad-qc']
+                        + '); write --x0=-1,... when the first value is negative')
     parser.add_argument('--out', default='runs/latest', help='folder for the MCAP, the JSON and the PNG')
     parser.add_argument('--model', default=None, help='model directory (default: the shipped model)')
     parser.add_argument('--clock', choices=('lockstep', 'realtime'), default='lockstep')

@@ -12,7 +12,7 @@ from lander_guidance.problems import PROBLEMS, get_problem
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser('solve', help='solve one optimal landing (Pontryagin, multiple shooting)')
     parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
-    parser.add_argument('--x0', required=True, help='initial state, comma-separated, SI units (X,Z,VX,VZ,THETA)')
+    parser.add_argument('--x0', required=True, help='initial state, comma-separated, SI units (X,Z,VX,VZ,THETA); write --x0=-1,... when the first value is negative')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.set_defaults(handler=run)
 
