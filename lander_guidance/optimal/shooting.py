@@ -89,10 +89,10 @@ class MultipleShooting:
         final_time, nodes = self.unpack(z, initial_state)
         h = final_time / cfg.segments
         dim = 2 * n
-        # batch rows: per segment, the nominal start, one perturbed start per free component, and dt_f
+        # batch rows, per segment: the nominal start, one perturbed start per free component, and dt_f
         free = [list(range(n, dim))] + [list(range(dim))] * (cfg.segments - 1)
-        starts, durations, owners = [], [], []
-        steps_of = []
+        dt_step = cfg.difference_step * max(1.0, final_time)
+        starts, durations, steps = [], [], []
         for seg in range(cfg.segments):
             starts.append(nodes[seg])
             durations.append(h)
@@ -102,11 +102,9 @@ class MultipleShooting:
                 perturbed[component] += step
                 starts.append(perturbed)
                 durations.append(h)
-                steps_of.append(step)
-            dt_step = cfg.difference_step * max(1.0, final_time)
+                steps.append(step)
             starts.append(nodes[seg])
             durations.append((final_time + dt_step) / cfg.segments)
-            owners.append(len(starts))
         ends_all = self.kernels.propagate_batch(np.array(starts), np.array(durations),
                                                 cfg.steps_per_segment, alpha)[:, :dim]
         m = z.shape[0]
@@ -121,8 +119,7 @@ class MultipleShooting:
                        else [1 + n + (seg - 1) * dim + i for i in range(dim)])
             derivative = np.empty((dim, len(columns) + 1))
             for j in range(len(columns)):
-                derivative[:, j] = (ends_all[row_cursor + 1 + j] - base) / steps_of[step_cursor + j]
-            dt_step = cfg.difference_step * max(1.0, final_time)
+                derivative[:, j] = (ends_all[row_cursor + 1 + j] - base) / steps[step_cursor + j]
             derivative[:, -1] = (ends_all[row_cursor + 1 + len(columns)] - base) / dt_step
             step_cursor += len(columns)
             if seg < cfg.segments - 1:

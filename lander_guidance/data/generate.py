@@ -1,0 +1,200 @@
+"""Dataset generation: random walks in parallel, resumable, assembled into one HDF5 file.
+
+Walk w of split s is seeded by SeedSequence((seed, s, w)), so its content does not depend on which
+worker runs it or when. Each finished walk is saved at once (write, then rename) under
+``<out>.parts/``; a run that is killed and started again skips the walks already saved. The dataset
+takes whole walks in index order until the requested number of trajectories, cutting the last one:
+an interrupted and resumed run gives exactly the file of an uninterrupted run with the same seed.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from lander_guidance.data.store import Split, write_dataset
+from lander_guidance.data.walks import WalkSettings, random_walk
+from lander_guidance.optimal.solve import IndirectSolver
+from lander_guidance.problems import get_problem
+from lander_guidance.version import code_version
+
+SPLITS = {'train': 0, 'validation': 1}
+
+_solver_cache: dict[str, IndirectSolver] = {}
+
+
+def _solver(problem_name: str) -> IndirectSolver:
+    if problem_name not in _solver_cache:
+        _solver_cache[problem_name] = IndirectSolver(problem=get_problem(problem_name))
+    return _solver_cache[problem_name]
+
+
+def run_walk(*, problem_name: str, seed: int, split_id: int, walk: int, settings: WalkSettings,
+             part_path: str) -> tuple[int, int, int, float]:
+    """Solve walk ``walk`` and save it to ``part_path``; returns (walk, length, rejected, seconds)."""
+    started = time.perf_counter()
+    rng = np.random.default_rng(np.random.SeedSequence((seed, split_id, walk)))
+    result = random_walk(solver=_solver(problem_name), rng=rng, settings=settings)
+    arrays = {}
+    sols = result.trajectories
+    if sols:
+        arrays['state'] = np.concatenate([s.states for s in sols])
+        arrays['control'] = np.concatenate([s.controls for s in sols])
+        arrays['time'] = np.concatenate([s.times for s in sols])
+        arrays['step'] = np.concatenate([np.full(len(s.times), i) for i, s in enumerate(sols)])
+        arrays['initial_state'] = np.array([s.initial_state for s in sols])
+        arrays['costate0'] = np.array([s.costate0 for s in sols])
+        arrays['final_time'] = np.array([s.final_time for s in sols])
+        arrays['cost'] = np.array([s.cost for s in sols])
+        arrays['table_step'] = np.arange(len(sols))
+    arrays['rejected'] = np.array(result.rejected)
+    arrays['end_reason'] = np.array(result.end_reason)
+    tmp = part_path + '.tmp.npz'
+    np.savez(tmp, **arrays)
+    os.replace(tmp, part_path)
+    return walk, len(sols), result.rejected, time.perf_counter() - started
+
+
+def _part_path(parts: Path, split: str, walk: int) -> Path:
+    return parts / f'{split}_walk{walk:06d}.npz'
+
+
+def _part_length(path: Path) -> int:
+    with np.load(path, allow_pickle=False) as part:
+        return int(part['final_time'].shape[0]) if 'final_time' in part else 0
+
+
+def _generate_split(*, problem_name: str, split: str, trajectories: int, seed: int, workers: int,
+                    settings: WalkSettings, parts: Path, progress) -> None:
+    """Run walks of ``split`` until the prefix of walks 0..K holds ``trajectories`` trajectories."""
+    split_id = SPLITS[split]
+    lengths: dict[int, int] = {}
+    walk = 0
+    while _part_path(parts, split, walk).exists():
+        lengths[walk] = _part_length(_part_path(parts, split, walk))
+        walk += 1
+
+    def prefix_total() -> int:
+        total, w = 0, 0
+        while w in lengths:
+            total += lengths[w]
+            w += 1
+        return total
+
+    done = min(prefix_total(), trajectories)
+    progress.update(done)
+    next_walk = walk
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        pending: dict = {}
+        while prefix_total() < trajectories:
+            # keep every worker busy, two walks each, while the completed prefix is short of the target
+            while len(pending) < 2 * workers:
+                path = _part_path(parts, split, next_walk)
+                if path.exists():
+                    lengths[next_walk] = _part_length(path)
+                else:
+                    future = pool.submit(run_walk, problem_name=problem_name, seed=seed, split_id=split_id,
+                                         walk=next_walk, settings=settings, part_path=str(path))
+                    pending[future] = next_walk
+                next_walk += 1
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                pending.pop(future)
+                walk_index, length, _, _ = future.result()
+                lengths[walk_index] = length
+            new_done = min(prefix_total(), trajectories)
+            progress.update(new_done - done)
+            done = new_done
+        for future in pending:  # walks beyond the prefix are not needed; running ones finish and are kept
+            future.cancel()
+
+
+def _assemble(*, parts: Path, split: str, trajectories: int) -> tuple[Split, dict]:
+    """Whole walks in index order until ``trajectories``, the last one cut; trajectory ids renumbered."""
+    pairs = {name: [] for name in ('state', 'control', 'time', 'trajectory')}
+    table = {name: [] for name in ('initial_state', 'costate0', 'final_time', 'cost', 'walk', 'step')}
+    rejected, taken, walk = 0, 0, 0
+    while taken < trajectories:
+        with np.load(_part_path(parts, split, walk), allow_pickle=False) as part:
+            rejected += int(part['rejected'])
+            length = int(part['final_time'].shape[0]) if 'final_time' in part else 0
+            keep = min(length, trajectories - taken)
+            if keep:
+                mask = part['step'] < keep
+                for name in ('state', 'control', 'time'):
+                    pairs[name].append(part[name][mask])
+                pairs['trajectory'].append(part['step'][mask] + taken)
+                for name in ('initial_state', 'costate0', 'final_time', 'cost'):
+                    table[name].append(part[name][:keep])
+                table['walk'].append(np.full(keep, walk))
+                table['step'].append(np.arange(keep))
+                taken += keep
+        walk += 1
+    split_data = Split(
+        **{name: np.concatenate(values) for name, values in pairs.items()},
+        trajectories={name: np.concatenate(values) for name, values in table.items()},
+    )
+    split_data.trajectory = split_data.trajectory.astype(np.int64)
+    return split_data, {'walks': walk, 'rejected_solves': rejected}
+
+
+def generate_dataset(*, problem: str, trajectories: int, validation_trajectories: int, out: str | Path,
+                     workers: int | None = None, seed: int = 0, settings: WalkSettings | None = None,
+                     progress: bool = True) -> Path:
+    """Generate train and validation splits of ``problem`` into ``out`` (HDF5); resumable."""
+    from tqdm import tqdm
+
+    problem_def = get_problem(problem)
+    if trajectories < 1 or validation_trajectories < 0:
+        raise ValueError('need at least one training trajectory and a non-negative validation count')
+    settings = settings or WalkSettings()
+    workers = workers or os.cpu_count() or 1
+    out = Path(out)
+    parts = out.with_name(out.name + '.parts')
+    parts.mkdir(parents=True, exist_ok=True)
+    manifest = parts / 'manifest.json'
+    request = {'problem': problem, 'seed': seed, 'settings': asdict(settings)}
+    if manifest.exists() and json.loads(manifest.read_text()) != request:
+        raise ValueError(f'{parts} holds walks of another request ({manifest.read_text()}); '
+                         'remove it or use the same problem, seed and settings')
+    manifest.write_text(json.dumps(request))
+    started = time.perf_counter()
+    counts = {'train': trajectories, 'validation': validation_trajectories}
+    for split, count in counts.items():
+        if count == 0:
+            continue
+        with tqdm(total=count, desc=f'{problem} {split}', unit='traj', file=sys.stderr,
+                  disable=not progress, smoothing=0.05) as bar:
+            _generate_split(problem_name=problem, split=split, trajectories=count, seed=seed,
+                            workers=workers, settings=settings, parts=parts, progress=bar)
+    splits, stats = {}, {}
+    for split, count in counts.items():
+        if count:
+            splits[split], stats[split] = _assemble(parts=parts, split=split, trajectories=count)
+    model = problem_def.model
+    attrs = {
+        'problem': problem,
+        'model': model.name,
+        'model_parameters': model.parameters,
+        'state_columns': list(model.state_names),
+        'state_units': list(model.state_units),
+        'control_columns': list(model.control_names),
+        'control_units': list(model.control_units),
+        'initial_area': {'lower': list(model.initial_area_lower), 'upper': list(model.initial_area_upper)},
+        'seed': seed,
+        'code_version': code_version(),
+        'generator': {'eta': settings.eta, 'max_walk_length': settings.max_length,
+                      'pairs_per_trajectory': 100, 'pair_times': 't_i = i t_f / 100, i = 0..99',
+                      'method': 'indirect multiple shooting, warm-started along random walks',
+                      'walk_stats': stats, 'elapsed_s_this_run': time.perf_counter() - started},
+    }
+    path = write_dataset(out, attrs=attrs, splits=splits)
+    shutil.rmtree(parts)
+    return path

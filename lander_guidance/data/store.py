@@ -1,0 +1,143 @@
+"""Datasets of optimal state-action pairs: one self-describing HDF5 file per problem.
+
+Layout (format ``lander_guidance.dataset`` version 1)::
+
+    /                      attrs: format, format_version, problem, model, model_parameters (JSON),
+                                  state_columns, state_units, control_columns, control_units (JSON),
+                                  seed, code_version, generator (JSON: η, pairs per trajectory, ...)
+    /<split>/state         (N, n_state) float64   state of each pair, SI units (columns above)
+    /<split>/control       (N, n_control) float64 optimal control u*(x) of each pair
+    /<split>/time          (N,) float64 [s]       time of the pair along its trajectory
+    /<split>/trajectory    (N,) int64             index of the trajectory (row of the tables below)
+    /<split>/trajectories/ one row per trajectory: initial_state (T, n_state), costate0 (T, n_state),
+                           final_time (T,) [s], cost (T,), walk (T,) int64, step (T,) int64
+
+``<split>`` is ``train`` or ``validation``. Every split carries a SHA-256 of its arrays (attr
+``sha256``), checked on reading: a truncated or altered file is refused with ``DatasetError``.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+FORMAT = 'lander_guidance.dataset'
+FORMAT_VERSION = 1
+PAIR_ARRAYS = ('state', 'control', 'time', 'trajectory')
+TRAJECTORY_ARRAYS = ('initial_state', 'costate0', 'final_time', 'cost', 'walk', 'step')
+
+
+class DatasetError(ValueError):
+    """A dataset file that cannot be used: missing, truncated, corrupt or of another format."""
+
+
+@dataclass(kw_only=True)
+class Split:
+    """The pairs of one split and the table of the trajectories they come from."""
+
+    state: np.ndarray
+    control: np.ndarray
+    time: np.ndarray
+    trajectory: np.ndarray
+    trajectories: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.state.shape[0])
+
+    @property
+    def n_trajectories(self) -> int:
+        return int(len(self.trajectories.get('final_time', ())))
+
+
+def _digest(split: Split) -> str:
+    sha = hashlib.sha256()
+    for name in PAIR_ARRAYS:
+        sha.update(np.ascontiguousarray(getattr(split, name)).tobytes())
+    for name in TRAJECTORY_ARRAYS:
+        if name in split.trajectories:
+            sha.update(np.ascontiguousarray(split.trajectories[name]).tobytes())
+    return sha.hexdigest()
+
+
+def write_dataset(path: str | Path, *, attrs: dict, splits: dict[str, Split]) -> Path:
+    """Write ``splits`` and the file attributes ``attrs`` to ``path`` atomically (write, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + '.tmp')
+    with h5py.File(tmp, 'w') as f:
+        f.attrs['format'] = FORMAT
+        f.attrs['format_version'] = FORMAT_VERSION
+        for key, value in attrs.items():
+            f.attrs[key] = value if isinstance(value, (str, int, float)) else json.dumps(value)
+        for split_name, split in splits.items():
+            group = f.create_group(split_name)
+            for name in PAIR_ARRAYS:
+                group.create_dataset(name, data=getattr(split, name), compression='gzip', compression_opts=4)
+            table = group.create_group('trajectories')
+            for name, values in split.trajectories.items():
+                table.create_dataset(name, data=values)
+            group.attrs['sha256'] = _digest(split)
+            group.attrs['n_pairs'] = split.n_pairs
+            group.attrs['n_trajectories'] = split.n_trajectories
+        f.flush()
+    os.replace(tmp, path)
+    return path
+
+
+def read_attrs(path: str | Path) -> dict:
+    """The file attributes, JSON values decoded."""
+    with _open(path) as f:
+        return _decode_attrs(f.attrs)
+
+
+def read_split(path: str | Path, split: str = 'train') -> Split:
+    """Read one split and verify its checksum; ``DatasetError`` if anything is wrong."""
+    with _open(path) as f:
+        if split not in f:
+            raise DatasetError(f'{path}: no split {split!r} (has {", ".join(f.keys())})')
+        group = f[split]
+        try:
+            loaded = Split(**{name: group[name][()] for name in PAIR_ARRAYS},
+                           trajectories={k: v[()] for k, v in group['trajectories'].items()})
+        except (KeyError, OSError) as error:
+            raise DatasetError(f'{path}: split {split!r} is incomplete or unreadable: {error}') from error
+        expected = group.attrs.get('sha256')
+    if expected is None or _digest(loaded) != expected:
+        raise DatasetError(f'{path}: checksum of split {split!r} does not match its content (corrupt file)')
+    return loaded
+
+
+def _open(path: str | Path) -> h5py.File:
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f'{path}: no such dataset file')
+    try:
+        f = h5py.File(path, 'r')
+    except OSError as error:
+        raise DatasetError(f'{path}: not a readable HDF5 file (truncated or corrupt?): {error}') from error
+    if f.attrs.get('format') != FORMAT:
+        f.close()
+        raise DatasetError(f'{path}: not a {FORMAT} file')
+    return f
+
+
+def _decode_attrs(raw) -> dict:
+    out = {}
+    for key, value in raw.items():
+        if isinstance(value, bytes):
+            value = value.decode()
+        if isinstance(value, str):
+            try:
+                value = json.loads(value)
+            except ValueError:
+                pass
+        elif isinstance(value, np.generic):
+            value = value.item()
+        out[key] = value
+    return out

@@ -1,0 +1,64 @@
+"""Random walks of optimal trajectories (paper, data generation; symmetric step per ERRATA.md).
+
+A walk starts at a state drawn uniformly in the area A, solved cold; each next initial state is the
+previous one plus δ_i ~ U(-η r_i, η r_i) per variable (r_i the range of A), solved warm from the
+previous solution. A walk ends when it leaves A or after ``max_length`` trajectories. Every stored
+trajectory passed the solver's acceptance criteria; a rejected solve ends the walk and is counted.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lander_guidance.optimal.solution import OptimalSolution
+from lander_guidance.optimal.solve import IndirectSolver
+
+
+@dataclass(frozen=True, kw_only=True)
+class WalkSettings:
+    eta: float = 0.02
+    max_length: int = 300
+    start_attempts: int = 10
+
+
+@dataclass(kw_only=True)
+class WalkResult:
+    """The accepted trajectories of one walk, and how many solves were rejected on the way."""
+
+    trajectories: list[OptimalSolution]
+    rejected: int
+    end_reason: str
+
+
+def random_walk(*, solver: IndirectSolver, rng: np.random.Generator, settings: WalkSettings) -> WalkResult:
+    """One random walk in the initialization area of ``solver.problem``."""
+    model = solver.problem.model
+    lower = np.asarray(model.initial_area_lower)
+    upper = np.asarray(model.initial_area_upper)
+    step = settings.eta * (upper - lower)
+    rejected = 0
+    current = None
+    for _ in range(settings.start_attempts):
+        candidate = solver.solve(initial_state=rng.uniform(lower, upper))
+        if solver.criteria.rejects(candidate) is None:
+            current = candidate
+            break
+        rejected += 1
+    if current is None:
+        return WalkResult(trajectories=[], rejected=rejected, end_reason='no start solved')
+    trajectories = [current]
+    end_reason = 'length'
+    while len(trajectories) < settings.max_length:
+        x_next = current.initial_state + rng.uniform(-step, step)
+        if not model.in_initial_area(x_next):
+            end_reason = 'left the area'
+            break
+        candidate = solver.solve(initial_state=x_next, previous=current)
+        if solver.criteria.rejects(candidate) is not None:
+            rejected += 1
+            end_reason = 'solve rejected'
+            break
+        trajectories.append(candidate)
+        current = candidate
+    return WalkResult(trajectories=trajectories, rejected=rejected, end_reason=end_reason)
