@@ -1,6 +1,7 @@
 """The three nodes as processes: a lockstep landing, bad input to the policy node, a missing model, realtime."""
 from __future__ import annotations
 
+import contextlib
 import math
 import subprocess
 import sys
@@ -52,102 +53,93 @@ def _state_message(values, stamp_s: float):
     return msg
 
 
-def test_dnn_node_survives_bad_states(tmp_path, domain_id, monkeypatch):
+@contextlib.contextmanager
+def _policy_probe(*, domain_id: int, name: str):
+    """A node in the test process that publishes states and collects (arrival time, control) pairs, matched
+    with the dnn_node under test before it is handed over."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    model_dir = write_random_model(tmp_path / 'model')
-    log = tmp_path / 'dnn_node.log'
-    dnn = start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir), 'trigger': 'state'},
-                       domain_id=domain_id, log=log)
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
+    node = rclpy.create_node(name, context=context)
+    executor = SingleThreadedExecutor(context=context)
     try:
-        node = rclpy.create_node('bad_state_probe', context=context)
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        controls = []
-        node.create_subscription(JointState, '/lander/control', controls.append, qos)
-        pub = node.create_publisher(JointState, '/lander/state', qos)
-        executor = SingleThreadedExecutor(context=context)
+        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+        arrivals = []
+        node.create_subscription(JointState, '/lander/control', lambda m: arrivals.append((time.monotonic(), m)), qos)
+        publisher = node.create_publisher(JointState, '/lander/state', qos)
         executor.add_node(node)
         deadline = time.monotonic() + 15.0
-        while (pub.get_subscription_count() < 1 or node.count_publishers('/lander/control') < 1) \
+        while (publisher.get_subscription_count() < 1 or node.count_publishers('/lander/control') < 1) \
                 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-            assert dnn.poll() is None, log.read_text()
         time.sleep(0.3)
-        bad = [[math.nan, 10, 0, 0, 0], [math.inf, 1, 0, 0, 0], [1.0, 2.0, 3.0]]
-        for i, values in enumerate(bad):
-            pub.publish(_state_message(values, 1.0 + i))
-        wrong_names = _state_message(X0, 5.0)
-        wrong_names.name = ['a', 'b', 'c', 'd', 'e']
-        pub.publish(wrong_names)
-        pub.publish(_state_message([100.0, 500.0, 50.0, 0.0, 3.0], 6.0))  # outside the envelope
-        pub.publish(_state_message(X0, 7.0))
-        deadline = time.monotonic() + 5.0
-        while len(controls) < 2 and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        assert dnn.poll() is None, log.read_text()
-        stamps = [m.header.stamp.sec for m in controls]
-        assert stamps == [6, 7]  # nothing for the rejected states, a clipped control out of the envelope
-        model = get_problem('quad-qc').model
-        for msg in controls:
-            u = np.array(msg.effort)
-            assert msg.name == ['u1', 'u2'] and np.all(np.isfinite(u))
-            assert np.all(u >= model.control_lower) and np.all(u <= model.control_upper)
-        np.testing.assert_allclose(controls[1].effort, load_policy(model_dir)(np.array(X0)))
+        yield publisher, executor, arrivals
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def _spin_for(executor, seconds: float, until=lambda: False) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and not until():
+        executor.spin_once(timeout_sec=0.01)
+
+
+def test_dnn_node_survives_bad_states(tmp_path, domain_id, monkeypatch):
+    model_dir = write_random_model(tmp_path / 'model')
+    log = tmp_path / 'dnn_node.log'
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    dnn = start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir), 'trigger': 'state'},
+                       domain_id=domain_id, log=log)
+    try:
+        with _policy_probe(domain_id=domain_id, name='bad_state_probe') as (pub, executor, arrivals):
+            assert dnn.poll() is None, log.read_text()
+            bad = [[math.nan, 10, 0, 0, 0], [math.inf, 1, 0, 0, 0], [1.0, 2.0, 3.0]]
+            for i, values in enumerate(bad):
+                pub.publish(_state_message(values, 1.0 + i))
+            wrong_names = _state_message(X0, 5.0)
+            wrong_names.name = ['a', 'b', 'c', 'd', 'e']
+            pub.publish(wrong_names)
+            pub.publish(_state_message([100.0, 500.0, 50.0, 0.0, 3.0], 6.0))  # outside the envelope
+            pub.publish(_state_message(X0, 7.0))
+            _spin_for(executor, 5.0, until=lambda: len(arrivals) >= 2)
+            assert dnn.poll() is None, log.read_text()
+    finally:
         dnn.send_signal(2)
         code = dnn.wait(timeout=10)
+    controls = [m for _, m in arrivals]
+    assert [m.header.stamp.sec for m in controls] == [6, 7]  # nothing for the rejected states
+    model = get_problem('quad-qc').model
+    for msg in controls:
+        u = np.array(msg.effort)
+        assert msg.name == ['u1', 'u2'] and np.all(np.isfinite(u))
+        assert np.all(u >= model.control_lower) and np.all(u <= model.control_upper)
+    np.testing.assert_allclose(controls[1].effort, load_policy(model_dir)(np.array(X0)))
     text = log.read_text()
     assert code == 0, text
     assert 'rejecting state' in text and 'outside the envelope' in text
 
 
 def test_dnn_node_timer_publishes_at_its_rate_and_rides_out_a_nan_state(tmp_path, domain_id, monkeypatch):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-
     model_dir = write_random_model(tmp_path / 'model')
     log = tmp_path / 'dnn_node.log'
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     dnn = start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir), 'rate_hz': 50.0},
                        domain_id=domain_id, log=log)
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id)
     try:
-        node = rclpy.create_node('timer_probe', context=context)
-        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
-        arrivals = []
-        node.create_subscription(JointState, '/lander/control', lambda m: arrivals.append((time.monotonic(), m)), qos)
-        pub = node.create_publisher(JointState, '/lander/state', qos)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        deadline = time.monotonic() + 15.0
-        while (pub.get_subscription_count() < 1 or node.count_publishers('/lander/control') < 1) \
-                and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        time.sleep(0.3)
-        pub.publish(_state_message(X0, 1.0))
-        start = time.monotonic()
-        while time.monotonic() - start < 1.0:
-            executor.spin_once(timeout_sec=0.01)
-        pub.publish(_state_message([math.nan, 10, 0, 0, 0], 2.0))  # rejected: the last valid state stays in use
-        while time.monotonic() - start < 2.0:
-            executor.spin_once(timeout_sec=0.01)
-        assert dnn.poll() is None, log.read_text()
+        with _policy_probe(domain_id=domain_id, name='timer_probe') as (pub, executor, arrivals):
+            pub.publish(_state_message(X0, 1.0))
+            start = time.monotonic()
+            _spin_for(executor, 1.0)
+            pub.publish(_state_message([math.nan, 10, 0, 0, 0], 2.0))  # rejected: the last valid state stays
+            _spin_for(executor, 1.0)
+            assert dnn.poll() is None, log.read_text()
     finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
         dnn.send_signal(2)
         dnn.wait(timeout=10)
     window = [m for t, m in arrivals if start + 0.2 <= t <= start + 1.8]
