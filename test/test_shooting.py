@@ -79,7 +79,7 @@ def test_warm_start_from_a_neighbour_converges_quickly(hundred_solutions, solver
         x0 = np.clip(previous.initial_state + rng.uniform(-0.02, 0.02, 5) * (UPPER - LOWER), LOWER, UPPER)
         solution = solver.shooting.solve(initial_state=x0, guess=solver.warm_guess(previous, x0))
         assert solver.criteria.rejects(solution) is None
-        assert solution.iterations <= 8
+        assert solution.jacobian_evaluations <= 4 and solution.iterations <= 20
         previous = solution
 
 

@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 from lander_guidance.optimal.kernels import kernels_for
 from lander_guidance.optimal.solution import OptimalSolution
@@ -29,6 +30,7 @@ class ShootingConfig:
     max_iterations: int = 30
     tolerance: float = 1e-10
     difference_step: float = 1e-7
+    keep_jacobian_below: float = 0.5  # reuse the Jacobian after a step that cut the residual by this factor
 
     def __post_init__(self) -> None:
         if self.segments < 1 or self.steps_per_segment < 1:
@@ -151,6 +153,34 @@ class MultipleShooting:
         return grad
 
     # --- Newton ---------------------------------------------------------------------------------
+    @staticmethod
+    def _factor(jac: np.ndarray):
+        try:
+            return scipy.linalg.lu_factor(jac, check_finite=True)
+        except (ValueError, np.linalg.LinAlgError):
+            return None
+
+    @staticmethod
+    def _step(factors, jac: np.ndarray, r: np.ndarray) -> np.ndarray:
+        if factors is not None:
+            dz = scipy.linalg.lu_solve(factors, -r)
+            if np.all(np.isfinite(dz)):
+                return dz
+        return np.linalg.lstsq(jac, -r, rcond=None)[0]
+
+    def _line_search(self, z: np.ndarray, dz: np.ndarray, norm: float, x0: np.ndarray):
+        """Backtracking on the weighted max-norm; (z, r, norm) of the accepted point or (None, None, None)."""
+        step = 1.0
+        while step >= 1.0 / 1024:
+            trial = z + step * dz
+            if trial[0] > 0.0:
+                r_trial = self.residual(trial, x0)
+                trial_norm = np.abs(r_trial * self._scale(trial, x0)).max()
+                if np.isfinite(trial_norm) and trial_norm < (1.0 - 1e-4 * step) * norm:
+                    return trial, r_trial, trial_norm
+            step *= 0.5
+        return None, None, None
+
     def _scale(self, z: np.ndarray, initial_state: np.ndarray) -> np.ndarray:
         """Residual weights: costate rows relative to the costate magnitude, the rest absolute."""
         _, nodes = self.unpack(z, initial_state)
@@ -172,28 +202,20 @@ class MultipleShooting:
         converged = False
         iterations = 0
         r, jac = self.residual_and_jacobian(z, x0)
+        factors, fresh, jacobians = self._factor(jac), True, 1
         for iterations in range(1, self.config.max_iterations + 1):
             weights = self._scale(z, x0)
             norm = np.abs(r * weights).max()
             if not np.isfinite(norm):
                 message = 'non-finite residual'
                 break
-            try:
-                dz = np.linalg.solve(jac, -r)
-            except np.linalg.LinAlgError:
-                dz = np.linalg.lstsq(jac, -r, rcond=None)[0]
-            step = 1.0
-            accepted = False
-            while step >= 1.0 / 1024:
-                trial = z + step * dz
-                if trial[0] > 0.0:
-                    r_trial = self.residual(trial, x0)
-                    trial_norm = np.abs(r_trial * self._scale(trial, x0)).max()
-                    if np.isfinite(trial_norm) and trial_norm < (1.0 - 1e-4 * step) * norm:
-                        accepted = True
-                        break
-                step *= 0.5
-            if not accepted:
+            dz = self._step(factors, jac, r)
+            trial, r_trial, trial_norm = self._line_search(z, dz, norm, x0)
+            if trial is None:
+                if not fresh:  # a kept Jacobian went stale: refresh it and try again
+                    r, jac = self.residual_and_jacobian(z, x0)
+                    factors, fresh, jacobians = self._factor(jac), True, jacobians + 1
+                    continue
                 message = 'line search failed'
                 break
             z = trial
@@ -201,10 +223,15 @@ class MultipleShooting:
                 converged = True
                 message = 'converged'
                 break
-            r, jac = self.residual_and_jacobian(z, x0)
+            if trial_norm < self.config.keep_jacobian_below * norm:
+                r, fresh = r_trial, False  # strong contraction: the next step reuses the factorised Jacobian
+            else:
+                r, jac = self.residual_and_jacobian(z, x0)
+                factors, fresh, jacobians = self._factor(jac), True, jacobians + 1
         final_time, nodes = self.unpack(z, x0)
         solution = OptimalSolution(problem=self.problem.name, converged=converged, message=message,
-                                   initial_state=x0, final_time=final_time, nodes=nodes, iterations=iterations)
+                                   initial_state=x0, final_time=final_time, nodes=nodes, iterations=iterations,
+                                   jacobian_evaluations=jacobians)
         if converged:
             self.fill_trajectory(solution)
         solution.solve_time_s = time.perf_counter() - started

@@ -22,6 +22,7 @@ class OptimalSolution:
     final_time: float
     nodes: np.ndarray
     iterations: int
+    jacobian_evaluations: int = 0
     cost: float = float('nan')
     times: np.ndarray | None = None
     states: np.ndarray | None = None
@@ -53,5 +54,6 @@ class OptimalSolution:
             'max_costate_defect': float(self.max_costate_defect),
             'max_abs_hamiltonian': float(self.max_abs_hamiltonian),
             'iterations': int(self.iterations),
+            'jacobian_evaluations': int(self.jacobian_evaluations),
             'solve_time_s': float(self.solve_time_s),
         }
