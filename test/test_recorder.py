@@ -14,8 +14,9 @@ from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 from rosbags.typesys import Stores, get_typestore
 
-from lander_guidance.nodes.recorder import (McapRecorder, read_run, recover_mcap, ros2msg_schema,
-                                            schema_starts_with_stamp, stamp_ns_from_cdr)
+from lander_guidance.nodes.recorder import (McapRecorder, recover_mcap, ros2msg_schema, schema_starts_with_stamp,
+                                            stamp_ns_from_cdr)
+from lander_guidance.nodes.run_record import read_run
 
 ROOT = Path(__file__).resolve().parents[1]
 JOINT_STATE = 'sensor_msgs/msg/JointState'

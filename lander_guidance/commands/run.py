@@ -61,7 +61,7 @@ def run_and_evaluate(*, problem_name: str, initial_state: np.ndarray, out_dir: P
     """Run the three nodes, evaluate the recording against the optimal solution, write JSON and PNG."""
     from lander_guidance.evaluation.plots import plot_landing
     from lander_guidance.evaluation.recorded import evaluate_recording
-    from lander_guidance.nodes.recorder import read_run
+    from lander_guidance.nodes.run_record import read_run
     from lander_guidance.nodes.supervisor import run_landing
     from lander_guidance.optimal.solve import IndirectSolver
 

@@ -219,7 +219,7 @@ def _load_data(problem: Problem, path: Path, *, seed: int) -> dict:
     else:
         out['val_x'], out['val_u'], source = out['hold_x'], out['hold_u'], 'holdout'
     out['record'] = {
-        'path': str(path.resolve()), 'sha256': sha, 'problem': attrs.get('problem'),
+        'path': str(path), 'sha256': sha, 'problem': attrs.get('problem'),
         'code_version': attrs.get('code_version'), 'seed': attrs.get('seed'),
         'n_fit_pairs': int((~hold).sum()), 'n_holdout_pairs': int(hold.sum()), 'holdout_by': holdout_by,
         'n_validation_pairs': int(len(out['val_x'])), 'validation_source': source,

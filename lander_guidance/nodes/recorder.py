@@ -1,4 +1,4 @@
-"""MCAP recording of ROS 2 messages (pure: no rclpy), recovery of killed recordings, and read-back of a run.
+"""MCAP recording of ROS 2 messages (pure: no rclpy) and recovery of killed recordings.
 
 File layout: MCAP profile ``ros2``, schema encoding ``ros2msg`` (the type's .msg text followed by each
 dependency once, each preceded by a line of 80 ``=`` and ``MSG: pkg/Type``), message encoding ``cdr``,
@@ -11,17 +11,13 @@ disk; :func:`recover_mcap` copies those into a valid file. What is lost is the c
 """
 from __future__ import annotations
 
-import json
 import os
 import re
 import struct
 import sys
-import tempfile
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
 
-import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
@@ -296,80 +292,3 @@ def recover_mcap(src: str | os.PathLike, dst: str | os.PathLike) -> int:
             recorder.write(channel.topic, message.data, message.log_time, message.publish_time)
             count += 1
     return count
-
-
-# --------------------------------------------------------------------------------------------- read-back
-
-
-@dataclass(frozen=True, kw_only=True)
-class RunRecord:
-    """One recorded landing run, as numpy arrays.
-
-    ``state_times`` [s] (simulated time, header stamps), ``states`` (K, n_state) SI, ``state_names``;
-    ``control_times`` [s] (stamp of the state each control answers), ``controls`` (M, n_control);
-    ``episode``: the parsed /lander/episode JSON ({} if none was recorded); ``recovered``: the file was truncated.
-    """
-
-    state_times: np.ndarray
-    states: np.ndarray
-    state_names: tuple[str, ...]
-    control_times: np.ndarray
-    controls: np.ndarray
-    control_names: tuple[str, ...]
-    episode: dict = field(default_factory=dict)
-    recovered: bool = False
-
-
-def _stamp_s(msg) -> float:
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-
-
-def _decode_run(path: Path, *, recovered: bool) -> RunRecord:
-    from mcap_ros2.reader import read_ros2_messages
-
-    state_t, states, control_t, controls = [], [], [], []
-    state_names: tuple[str, ...] = ()
-    control_names: tuple[str, ...] = ()
-    episode: dict = {}
-    topics = [STATE_TOPIC, CONTROL_TOPIC, EPISODE_TOPIC]
-    for item in read_ros2_messages(str(path), topics=topics):
-        msg = item.ros_msg
-        topic = item.channel.topic
-        if topic == STATE_TOPIC:
-            state_t.append(_stamp_s(msg))
-            states.append(list(msg.position))
-            state_names = state_names or tuple(msg.name)
-        elif topic == CONTROL_TOPIC:
-            control_t.append(_stamp_s(msg))
-            controls.append(list(msg.effort))
-            control_names = control_names or tuple(msg.name)
-        else:
-            try:
-                episode = json.loads(msg.data)
-            except json.JSONDecodeError:
-                episode = {'raw': msg.data}
-    n_state = len(states[0]) if states else len(state_names)
-    n_control = len(controls[0]) if controls else 2
-    return RunRecord(
-        state_times=np.asarray(state_t, dtype=float),
-        states=np.asarray(states, dtype=float).reshape(-1, n_state),
-        state_names=state_names,
-        control_times=np.asarray(control_t, dtype=float),
-        controls=np.asarray(controls, dtype=float).reshape(-1, n_control),
-        control_names=control_names,
-        episode=episode,
-        recovered=recovered,
-    )
-
-
-def read_run(path: str | os.PathLike) -> RunRecord:
-    """Read a recorded run (states, controls, episode); a truncated file is read through :func:`recover_mcap`."""
-    path = Path(path)
-    try:
-        return _decode_run(path, recovered=False)
-    except (McapError, EOFError, struct.error):
-        pass
-    with tempfile.TemporaryDirectory() as tmp:
-        repaired = Path(tmp) / 'recovered.mcap'
-        recover_mcap(path, repaired)
-        return _decode_run(repaired, recovered=True)

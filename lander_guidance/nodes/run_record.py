@@ -1,0 +1,89 @@
+"""Read-back of a recorded landing run as numpy arrays (the recording's own topics and messages)."""
+from __future__ import annotations
+
+import json
+import os
+import struct
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mcap.exceptions import McapError
+
+from lander_guidance.nodes.recorder import CONTROL_TOPIC, EPISODE_TOPIC, STATE_TOPIC, recover_mcap
+
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunRecord:
+    """One recorded landing run, as numpy arrays.
+
+    ``state_times`` [s] (simulated time, header stamps), ``states`` (K, n_state) SI, ``state_names``;
+    ``control_times`` [s] (stamp of the state each control answers), ``controls`` (M, n_control);
+    ``episode``: the parsed /lander/episode JSON ({} if none was recorded); ``recovered``: the file was truncated.
+    """
+
+    state_times: np.ndarray
+    states: np.ndarray
+    state_names: tuple[str, ...]
+    control_times: np.ndarray
+    controls: np.ndarray
+    control_names: tuple[str, ...]
+    episode: dict = field(default_factory=dict)
+    recovered: bool = False
+
+
+def _stamp_s(msg) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def _decode_run(path: Path, *, recovered: bool) -> RunRecord:
+    from mcap_ros2.reader import read_ros2_messages
+
+    state_t, states, control_t, controls = [], [], [], []
+    state_names: tuple[str, ...] = ()
+    control_names: tuple[str, ...] = ()
+    episode: dict = {}
+    topics = [STATE_TOPIC, CONTROL_TOPIC, EPISODE_TOPIC]
+    for item in read_ros2_messages(str(path), topics=topics):
+        msg = item.ros_msg
+        topic = item.channel.topic
+        if topic == STATE_TOPIC:
+            state_t.append(_stamp_s(msg))
+            states.append(list(msg.position))
+            state_names = state_names or tuple(msg.name)
+        elif topic == CONTROL_TOPIC:
+            control_t.append(_stamp_s(msg))
+            controls.append(list(msg.effort))
+            control_names = control_names or tuple(msg.name)
+        else:
+            try:
+                episode = json.loads(msg.data)
+            except json.JSONDecodeError:
+                episode = {'raw': msg.data}
+    n_state = len(states[0]) if states else len(state_names)
+    n_control = len(controls[0]) if controls else 2
+    return RunRecord(
+        state_times=np.asarray(state_t, dtype=float),
+        states=np.asarray(states, dtype=float).reshape(-1, n_state),
+        state_names=state_names,
+        control_times=np.asarray(control_t, dtype=float),
+        controls=np.asarray(controls, dtype=float).reshape(-1, n_control),
+        control_names=control_names,
+        episode=episode,
+        recovered=recovered,
+    )
+
+
+def read_run(path: str | os.PathLike) -> RunRecord:
+    """Read a recorded run (states, controls, episode); a truncated file is read through :func:`recover_mcap`."""
+    path = Path(path)
+    try:
+        return _decode_run(path, recovered=False)
+    except (McapError, EOFError, struct.error):
+        pass
+    with tempfile.TemporaryDirectory() as tmp:
+        repaired = Path(tmp) / 'recovered.mcap'
+        recover_mcap(path, repaired)
+        return _decode_run(repaired, recovered=True)
