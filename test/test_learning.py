@@ -234,3 +234,19 @@ def test_cli_train(tmp_path):
     bad = subprocess.run([*cli, '--problem', 'quad-qc', '--data', str(tmp_path / 'absent.h5'),
                           '--out', str(tmp_path / 'x')], capture_output=True, text=True, timeout=120, env=env)
     assert bad.returncode != 0 and 'absent.h5' in bad.stderr and 'Traceback' not in bad.stderr
+
+
+def test_paper_preset_is_sgd_with_momentum_and_patience(tmp_path):
+    """The paper's training: SGD, learning rate 1e-3, momentum 0.9, batch 8, patience 5 on a held-out 5 %."""
+    data = synthetic_dataset(tmp_path / 'data.h5', n_trajectories=40, per_trajectory=10)
+    result = train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'model', preset='paper', layers=2,
+                          units=8, seed=1, max_epochs=400, progress=False, threads=1)
+    meta = load_policy(result.out_dir).metadata
+    optimizer = meta['training']['optimizer']
+    assert meta['training']['preset'] == 'paper'
+    assert (optimizer['optimizer'], optimizer['lr'], optimizer['momentum'], optimizer['batch'],
+            optimizer['patience']) == ('sgd', 1e-3, 0.9, 8, 5)
+    for control in ('u1', 'u2'):
+        epochs, best = meta['epochs'][control], meta['best_epoch'][control]
+        # early stopping: training ends exactly `patience` epochs after the last improvement (or at the cap)
+        assert epochs == best + 5 < 400
