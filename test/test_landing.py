@@ -31,6 +31,7 @@ def test_lander_run_lands_and_matches_the_offline_evaluation(tmp_path):
     assert (tmp_path / 'landing.png').stat().st_size > 10_000
     assert (tmp_path / 'landing.mcap').stat().st_size > 0
     assert recorded['success'] is True and isinstance(recorded['optimality_error'], float)
+    assert 'outside the envelope' not in (tmp_path / 'dnn_node.log').read_text()  # a nominal flight
 
     solver = IndirectSolver(problem=PROBLEM)
     optimal = solver.solve(initial_state=x0)

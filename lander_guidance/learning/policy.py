@@ -156,6 +156,13 @@ class Policy:
         np.maximum(u, self.lower, out=u)
         return u
 
+    def input_box(self, *, sigmas: float) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) of mean ± ``sigmas`` standard deviations of the training states, SI units
+        (the widest over the networks): where the policy has seen data."""
+        lower = np.min([np.asarray(s['input_mean']) - sigmas * np.asarray(s['input_std']) for s in self.networks], axis=0)
+        upper = np.max([np.asarray(s['input_mean']) + sigmas * np.asarray(s['input_std']) for s in self.networks], axis=0)
+        return lower, upper
+
     def __repr__(self) -> str:
         shapes = ', '.join(f'{s["name"]}: {"x".join(map(str, s["layer_sizes"]))} {s["hidden"]}/{s["output"]}'
                            for s in self.networks)

@@ -12,10 +12,11 @@ the latest valid state.
 
 Input checks: a state of the wrong size, with names that differ from the model's, or with non-finite values is
 rejected (logged, throttled): no control is computed from it (in 'timer' mode the last valid state is used).
-A state outside the envelope still gets a finite clipped control, with a throttled warning. The envelope is the box
-target ± ``envelope_scale`` × (largest distance from the target to a bound of the initialization area A), per state
-component (quad, scale 3: |x| <= 15 m, |z| <= 60 m, |v| <= 3 m/s, |theta| <= 0.94 rad). A non-finite policy output is
-never published. No valid state for longer than ``state_timeout_s`` -> throttled warning.
+A state outside the envelope still gets a finite clipped control, with a throttled warning. The envelope is, per
+state component, the hull of two boxes: target ± ``envelope_scale`` × (largest distance from the target to a bound
+of the initialization area A), and the training states' mean ± ``envelope_sigmas`` standard deviations (stored with
+the model; the optimal descents from A reach speeds well beyond A's). A non-finite policy output is never
+published. No valid state for longer than ``state_timeout_s`` -> throttled warning.
 
 A missing or corrupt model directory: an error on stderr and exit status 1 before spinning.
 """
@@ -43,13 +44,14 @@ TRIGGERS = ('state', 'timer')
 _QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def state_envelope(problem: Problem, *, scale: float) -> tuple[np.ndarray, np.ndarray]:
+def state_envelope(problem: Problem, policy, *, scale: float, sigmas: float) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) of the envelope box in SI units (see the module docstring)."""
     m = problem.model
     target = np.asarray(m.target, dtype=float)
     reach = np.maximum(np.abs(np.asarray(m.initial_area_lower) - target),
                        np.abs(np.asarray(m.initial_area_upper) - target))
-    return target - scale * reach, target + scale * reach
+    data_lower, data_upper = policy.input_box(sigmas=sigmas)
+    return np.minimum(target - scale * reach, data_lower), np.maximum(target + scale * reach, data_upper)
 
 
 def _descriptor(description: str, kind: int) -> ParameterDescriptor:
@@ -74,6 +76,7 @@ class DnnNode(Node):
         self.declare_parameter('trigger', 'timer', _descriptor("'timer' (publish at rate_hz from the latest state) or 'state' (answer each state at once: lockstep simulation)", p.PARAMETER_STRING))
         self.declare_parameter('state_timeout_s', 1.0, _descriptor('wall time [s] without a valid state before warning', p.PARAMETER_DOUBLE))
         self.declare_parameter('envelope_scale', 3.0, _descriptor('envelope half-size [multiples of the initial-area reach from the target]', p.PARAMETER_DOUBLE))
+        self.declare_parameter('envelope_sigmas', 4.0, _descriptor('envelope: also mean ± this many standard deviations of the training states', p.PARAMETER_DOUBLE))
 
         gp = self.get_parameter
         problem_name = gp('problem').value
@@ -94,7 +97,8 @@ class DnnNode(Node):
         if tuple(self.policy.state_columns) != tuple(self.model.state_names):
             raise ValueError(f'model {model_dir} reads states {list(self.policy.state_columns)}, '
                              f'problem {self.problem.name} has {list(self.model.state_names)}')
-        self.envelope = state_envelope(self.problem, scale=float(gp('envelope_scale').value))
+        self.envelope = state_envelope(self.problem, self.policy, scale=float(gp('envelope_scale').value),
+                                       sigmas=float(gp('envelope_sigmas').value))
 
         self._latest: JointState | None = None  # the last valid state message
         self._latest_x: np.ndarray | None = None
