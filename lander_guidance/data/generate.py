@@ -88,7 +88,10 @@ def _generate_split(*, problem_name: str, split: str, trajectories: int, seed: i
             w += 1
         return total
 
-    done = min(prefix_total(), trajectories)
+    def finished_total() -> int:  # for the progress bar: every finished walk, in order or not
+        return min(sum(lengths.values()), trajectories)
+
+    done = finished_total()
     progress.update(done)
     next_walk = walk
     with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -109,7 +112,7 @@ def _generate_split(*, problem_name: str, split: str, trajectories: int, seed: i
                 pending.pop(future)
                 walk_index, length, _, _ = future.result()
                 lengths[walk_index] = length
-            new_done = min(prefix_total(), trajectories)
+            new_done = finished_total()
             progress.update(new_done - done)
             done = new_done
         for future in pending:  # walks beyond the prefix are not needed; running ones finish and are kept
