@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lander_sim.episode import EpisodeLimits
 from lander_sim.models import LandingModel, get_model
 
 
@@ -26,6 +27,7 @@ class Problem:
     model: LandingModel
     alpha: float
     tolerances: Tolerances
+    episode_limits: EpisodeLimits
 
     @property
     def slug(self) -> str:
@@ -67,6 +69,8 @@ PROBLEMS: dict[str, Problem] = {
         model=get_model('quad'),
         alpha=0.0,
         tolerances=Tolerances(position_m=0.1, velocity_m_s=0.1, angle_rad=math.radians(1.0)),
+        # optimal t_f is 1.4-3.6 s from A; a crash is 1 m (ten position tolerances) below the landing point
+        episode_limits=EpisodeLimits(floor_altitude_m=-1.0, time_limit_s=30.0, after_target_s=2.0),
     ),
 }
 

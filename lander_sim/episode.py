@@ -14,12 +14,12 @@ class EpisodeLimits:
 
     The paper's state space has no ground: a run that passes slightly below the landing point and
     comes back into the tolerance region counts. ``floor_altitude_m`` ends runs that sink far below it
-    (default -1 m: ten position tolerances of QUAD); the first crossing of z = 0 is evaluated apart.
+    (each problem sets its own); the first crossing of z = 0 is evaluated apart.
     """
 
+    floor_altitude_m: float
     time_limit_s: float = 30.0
     after_target_s: float = 2.0
-    floor_altitude_m: float = -1.0
 
 
 class EpisodeMonitor:

@@ -28,7 +28,9 @@ publisher on /lander/control; it exits with status 1 when they do not appear.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import sys
 import time
 
@@ -45,7 +47,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from lander_guidance.problems import get_problem
-from lander_sim.episode import EpisodeLimits, EpisodeMonitor
+from lander_sim.episode import EpisodeMonitor
 from lander_sim.integrator import hold_and_propagate
 
 STATE_TOPIC = '/lander/state'
@@ -83,9 +85,10 @@ class SimNode(Node):
         self.declare_parameter('control_rate_hz', 100.0, _descriptor('control rate [Hz]; tick k is at t = k / rate', p.PARAMETER_DOUBLE))
         self.declare_parameter('physics_dt_s', 0.001, _descriptor('largest integration step [s] (RK4)', p.PARAMETER_DOUBLE))
         self.declare_parameter('clock_mode', 'lockstep', _descriptor("'lockstep' (wait for each control) or 'realtime' (wall timer)", p.PARAMETER_STRING))
-        self.declare_parameter('time_limit_s', EpisodeLimits.time_limit_s, _descriptor('run length limit [s] of simulated time', p.PARAMETER_DOUBLE))
-        self.declare_parameter('after_target_s', EpisodeLimits.after_target_s, _descriptor('simulated time [s] the run goes on after entering the target region', p.PARAMETER_DOUBLE))
-        self.declare_parameter('floor_altitude_m', EpisodeLimits.floor_altitude_m, _descriptor('altitude [m] below which the run ends as a crash', p.PARAMETER_DOUBLE))
+        nan = float('nan')  # episode limits: NaN = the problem's own (lander_guidance.problems)
+        self.declare_parameter('time_limit_s', nan, _descriptor('run length limit [s] of simulated time (NaN: the problem\'s)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('after_target_s', nan, _descriptor('simulated time [s] the run goes on after entering the target region (NaN: the problem\'s)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('floor_altitude_m', nan, _descriptor('altitude [m] below which the run ends as a crash (NaN: the problem\'s)', p.PARAMETER_DOUBLE))
         self.declare_parameter('control_timeout_s', 1.0, _descriptor('lockstep: wall time [s] to wait for the control of a tick before holding the last one', p.PARAMETER_DOUBLE))
         self.declare_parameter('startup_timeout_s', 30.0, _descriptor('wall time [s] to wait for subscribers and the controller before giving up', p.PARAMETER_DOUBLE))
         self.declare_parameter('min_state_subscribers', 1, _descriptor('matched subscriptions [count] on /lander/state needed to start', p.PARAMETER_INTEGER))
@@ -101,9 +104,9 @@ class SimNode(Node):
         self.startup_timeout_s = float(gp('startup_timeout_s').value)
         self.min_state_subscribers = int(gp('min_state_subscribers').value)
         self.min_episode_subscribers = int(gp('min_episode_subscribers').value)
-        limits = EpisodeLimits(time_limit_s=float(gp('time_limit_s').value),
-                               after_target_s=float(gp('after_target_s').value),
-                               floor_altitude_m=float(gp('floor_altitude_m').value))
+        overrides = {name: float(gp(name).value) for name in ('time_limit_s', 'after_target_s', 'floor_altitude_m')}
+        limits = dataclasses.replace(self.problem.episode_limits,
+                                     **{k: v for k, v in overrides.items() if not math.isnan(v)})
         x0 = np.asarray(gp('initial_state').value, dtype=float)
         if x0.shape != (self.model.n_state,) or not np.all(np.isfinite(x0)):
             raise ValueError(f'initial_state must be {self.model.n_state} finite values '

@@ -20,7 +20,7 @@ from lander_sim.integrator import hold_and_propagate
 class LoopSettings:
     control_rate_hz: float = 100.0
     physics_dt_s: float = 0.001
-    limits: EpisodeLimits = EpisodeLimits()
+    limits: EpisodeLimits | None = None  # None: the problem's own
 
 
 @dataclass(kw_only=True)
@@ -40,7 +40,7 @@ def fly(*, problem: Problem, policy: Callable[[np.ndarray], np.ndarray], initial
     model = problem.model
     period = 1.0 / settings.control_rate_hz
     monitor = EpisodeMonitor(altitude_index=model.altitude_index, in_target=problem.in_success_region,
-                             limits=settings.limits)
+                             limits=settings.limits or problem.episode_limits)
     x = np.asarray(initial_state, dtype=float)
     times, states, controls = [0.0], [x], []
     k = 0
