@@ -18,6 +18,9 @@ of the initialization area A), and the training states' mean ± ``envelope_sigma
 the model; the optimal descents from A reach speeds well beyond A's). A non-finite policy output is never
 published. No valid state for longer than ``state_timeout_s`` -> throttled warning.
 
+States are taken only once ``min_control_subscribers`` readers (the simulator and the recorder, in a supervised run)
+are matched on /lander/control, so that no answered control goes unrecorded.
+
 A missing or corrupt model directory: an error on stderr and exit status 1 before spinning.
 """
 from __future__ import annotations
@@ -76,6 +79,7 @@ class DnnNode(Node):
         self.declare_parameter('trigger', 'timer', _descriptor("'timer' (publish at rate_hz from the latest state) or 'state' (answer each state at once: lockstep simulation)", p.PARAMETER_STRING))
         self.declare_parameter('state_timeout_s', 1.0, _descriptor('wall time [s] without a valid state before warning', p.PARAMETER_DOUBLE))
         self.declare_parameter('envelope_scale', 3.0, _descriptor('envelope half-size [multiples of the initial-area reach from the target]', p.PARAMETER_DOUBLE))
+        self.declare_parameter('min_control_subscribers', 0, _descriptor('matched readers [count] of /lander/control needed before states are taken', p.PARAMETER_INTEGER))
         self.declare_parameter('envelope_sigmas', 4.0, _descriptor('envelope: also mean ± this many standard deviations of the training states', p.PARAMETER_DOUBLE))
 
         gp = self.get_parameter
@@ -104,11 +108,24 @@ class DnnNode(Node):
         self._latest_x: np.ndarray | None = None
         self._last_state_wall = time.monotonic()
         self.control_pub = self.create_publisher(JointState, CONTROL_TOPIC, _QOS)
-        self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, _QOS)
+        # The state subscription waits for the control readers (e.g. simulator and recorder): a simulator that
+        # sees this node on its state topic then knows that every control it answers reaches them all.
+        self.min_control_subscribers = int(gp('min_control_subscribers').value)
+        self.state_sub = None
+        self.subscribe_timer = self.create_timer(0.02, self._on_subscribe_check)
+        self._on_subscribe_check()
         self.timeout_timer = self.create_timer(min(self.state_timeout_s, 1.0), self._on_timeout_check)
         self.rate_timer = (self.create_timer(1.0 / self.rate_hz, self._on_rate_timer)
                            if self.trigger == 'timer' else None)
         self.get_logger().info(f'model {model_dir} ({self.problem.name}), trigger {self.trigger}')
+
+    def _on_subscribe_check(self) -> None:
+        try:
+            if self.state_sub is None and self.control_pub.get_subscription_count() >= self.min_control_subscribers:
+                self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, _QOS)
+                self.subscribe_timer.cancel()
+        except Exception as error:  # noqa: BLE001
+            self.get_logger().error(f'subscription check failed: {error!r}', throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ pure-ish helpers
 

@@ -109,7 +109,9 @@ def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, 
     out_dir.mkdir(parents=True, exist_ok=True)
     recording = out_dir / RECORDING_NAME
     recording.unlink(missing_ok=True)
-    dnn_parameters = {'problem': problem, 'trigger': 'state' if clock_mode == 'lockstep' else 'timer'}
+    # the controller takes states only once the simulator and the recorder read its controls
+    dnn_parameters = {'problem': problem, 'trigger': 'state' if clock_mode == 'lockstep' else 'timer',
+                      'min_control_subscribers': 2}
     if model_dir is not None:
         dnn_parameters['model_dir'] = str(Path(model_dir).resolve())
     sim = {'problem': problem, 'initial_state': [float(v) for v in initial_state], 'clock_mode': clock_mode,
