@@ -12,37 +12,64 @@ from lander_sim.models import LandingModel, get_model
 
 @dataclass(frozen=True, kw_only=True)
 class Tolerances:
-    """Success region around the target (paper, table of tolerances): SI units."""
+    """Success region around the target (paper, table of tolerances): SI units; ``math.inf`` where the
+    model has no such state (SSC has no attitude)."""
 
     position_m: float
     velocity_m_s: float
     angle_rad: float
+    angular_rate_rad_s: float = math.inf
 
 
 @dataclass(frozen=True, kw_only=True)
 class Problem:
-    """A landing problem: ``model`` driven to its target minimising ∫L(u, α) dt, free final time."""
+    """A landing problem: ``model`` driven to its target minimising ∫L(u, α) dt, free final time.
+
+    ``walk_start_lower``/``upper`` (SI, default the initial area A) bound the first state of each random
+    walk; TVR starts its walks from a vertical descent, as the paper does. ``shooting_segments`` is the
+    number of multiple-shooting segments (1: single shooting). ``note`` documents choices that depart
+    from the paper (the QUAD-TOC regularisation).
+    """
 
     name: str
     model: LandingModel
     alpha: float
     tolerances: Tolerances
     episode_limits: EpisodeLimits
+    shooting_segments: int = 10
+    walk_start_lower: tuple[float, ...] | None = None
+    walk_start_upper: tuple[float, ...] | None = None
+    note: str = ''
+
+    @property
+    def walk_start_area(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds (SI) of the first state of a random walk."""
+        m = self.model
+        lower = m.initial_area_lower if self.walk_start_lower is None else self.walk_start_lower
+        upper = m.initial_area_upper if self.walk_start_upper is None else self.walk_start_upper
+        return np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
 
     @property
     def slug(self) -> str:
         """File-system form of the name: 'quad-qc' -> 'quad_qc'."""
         return self.name.replace('-', '_')
 
-    def target_distances(self, states: np.ndarray) -> np.ndarray:
-        """Distances to the target (…, 3): |r| [m], |v| [m/s], |θ| [rad] (groups as the model defines)."""
+    @property
+    def distance_groups(self) -> tuple[tuple[int, ...], ...]:
+        """State groups measured against the tolerances: position, velocity, angle (and angular rate)."""
         m = self.model
-        error = np.asarray(states, dtype=float) - np.asarray(m.target)
         groups = (m.position_indices, m.velocity_indices, m.angle_indices)
-        return np.stack([np.linalg.norm(error[..., list(g)], axis=-1) for g in groups], axis=-1)
+        return groups + ((m.angular_rate_indices,) if m.angular_rate_indices else ())
+
+    def target_distances(self, states: np.ndarray) -> np.ndarray:
+        """Distances to the target (…, 3 or 4): |r| [m], |v| [m/s], |θ| [rad] (0 without attitude), and
+        |ω| [rad/s] where the model has it."""
+        m = self.model
+        error = np.asarray(states, dtype=float) - np.nan_to_num(np.asarray(m.target, dtype=float))
+        return np.stack([np.linalg.norm(error[..., list(g)], axis=-1) for g in self.distance_groups], axis=-1)
 
     def tolerance_units_distance(self, states: np.ndarray) -> np.ndarray:
-        """Distance to the target in tolerance units: sqrt((|r|/τr)² + (|v|/τv)² + (|θ|/τθ)²)."""
+        """Distance to the target in tolerance units: sqrt((|r|/τr)² + (|v|/τv)² + (|θ|/τθ)² [+ (|ω|/τω)²])."""
         scaled = self.target_distances(states) / self.tolerance_vector
         return np.linalg.norm(scaled, axis=-1)
 
@@ -53,7 +80,10 @@ class Problem:
     @property
     def tolerance_vector(self) -> np.ndarray:
         t = self.tolerances
-        return np.array([t.position_m, t.velocity_m_s, t.angle_rad])
+        values = [t.position_m, t.velocity_m_s, t.angle_rad]
+        if self.model.angular_rate_indices:
+            values.append(t.angular_rate_rad_s)
+        return np.array(values)
 
     def running_cost(self, controls: np.ndarray) -> np.ndarray:
         """L along an array of controls (…, n_control)."""
@@ -63,16 +93,47 @@ class Problem:
         return values.reshape(controls.shape[:-1])
 
 
-PROBLEMS: dict[str, Problem] = {
-    'quad-qc': Problem(
-        name='quad-qc',
-        model=get_model('quad'),
-        alpha=0.0,
-        tolerances=Tolerances(position_m=0.1, velocity_m_s=0.1, angle_rad=math.radians(1.0)),
-        # optimal t_f is 1.4-3.6 s from A; a crash is 1 m (ten position tolerances) below the landing point
-        episode_limits=EpisodeLimits(floor_altitude_m=-1.0, time_limit_s=30.0, after_target_s=2.0),
-    ),
-}
+QUAD_TOLERANCES = Tolerances(position_m=0.1, velocity_m_s=0.1, angle_rad=math.radians(1.0))
+# optimal t_f is 1.4-3.6 s from A; a crash is 1 m (ten position tolerances) below the landing point
+QUAD_LIMITS = EpisodeLimits(floor_altitude_m=-1.0, time_limit_s=30.0, after_target_s=2.0)
+SPACECRAFT_TOLERANCES = Tolerances(position_m=10.0, velocity_m_s=0.7, angle_rad=math.radians(1.0))
+TVR_TOLERANCES = Tolerances(position_m=10.0, velocity_m_s=0.7, angle_rad=math.radians(0.02),
+                            angular_rate_rad_s=math.radians(0.004))
+# lunar landings from A take 20-100 s; a crash is 100 m (ten position tolerances) below the target
+SPACECRAFT_LIMITS = EpisodeLimits(floor_altitude_m=-100.0, time_limit_s=300.0, after_target_s=10.0)
+# QUAD-TOC: u2 has singular arcs at α = 1 (ERRATA.md); the extremal solved is that of α = 1 - ε
+QUAD_TOC_EPSILON = 1e-3
+
+
+def _problem(name: str, model: str, alpha: float, tolerances: Tolerances, limits: EpisodeLimits,
+             **extra) -> Problem:
+    return Problem(name=name, model=get_model(model), alpha=alpha, tolerances=tolerances,
+                   episode_limits=limits, **extra)
+
+
+def _tvr_walk_start() -> dict:
+    """TVR walks start from a vertical descent (x = vx = θ = ω = 0), the rest uniform in A (paper)."""
+    model = get_model('tvr')
+    lower, upper = list(model.initial_area_lower), list(model.initial_area_upper)
+    for name in ('x', 'vx', 'theta', 'omega'):
+        i = model.state_names.index(name)
+        lower[i] = upper[i] = 0.0
+    return {'walk_start_lower': tuple(lower), 'walk_start_upper': tuple(upper)}
+
+
+PROBLEMS: dict[str, Problem] = {p.name: p for p in (
+    _problem('quad-qc', 'quad', 0.0, QUAD_TOLERANCES, QUAD_LIMITS),
+    _problem('quad-toc', 'quad', 1.0 - QUAD_TOC_EPSILON, QUAD_TOLERANCES, QUAD_LIMITS,
+             note=f'time-optimal, regularised: alpha = 1 - {QUAD_TOC_EPSILON:g}, i.e. a running cost of '
+                  f'1 + {QUAD_TOC_EPSILON / (1 - QUAD_TOC_EPSILON):.4g} x the quadratic one (up to a '
+                  'constant factor), which removes the singular arcs of u2'),
+    _problem('ssc-qc', 'ssc', 0.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, shooting_segments=1),
+    _problem('ssc-moc', 'ssc', 1.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, shooting_segments=1),
+    _problem('rwsc-qc', 'rwsc', 0.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS),
+    _problem('rwsc-moc', 'rwsc', 1.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS),
+    _problem('tvr-qc', 'tvr', 0.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **_tvr_walk_start()),
+    _problem('tvr-moc', 'tvr', 1.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **_tvr_walk_start()),
+)}
 
 
 def get_problem(name: str) -> Problem:

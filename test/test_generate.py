@@ -1,4 +1,5 @@
 """Dataset generation: content, self-description, integrity, and an exact resume after a kill."""
+import logging
 import os
 import signal
 import subprocess
@@ -90,3 +91,49 @@ def test_a_corrupt_or_truncated_file_is_refused(reference, tmp_path):
         read_split(truncated, 'train')
     with pytest.raises(DatasetError, match='no such'):
         read_split(tmp_path / 'missing.h5')
+
+
+SMALL = dict(problem='quad-qc', trajectories=6, validation_trajectories=2, seed=5)
+SMALL_SETTINGS = WalkSettings(max_length=3)
+
+
+def _assert_same_splits(a_path, b_path):
+    for split in ('train', 'validation'):
+        with h5py.File(a_path, 'r') as a, h5py.File(b_path, 'r') as b:
+            assert a[split].attrs['sha256'] == b[split].attrs['sha256']
+        a, b = read_split(a_path, split), read_split(b_path, split)
+        for name in ('state', 'control', 'time', 'trajectory'):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert a.trajectories.keys() == b.trajectories.keys()
+        for name, values in a.trajectories.items():
+            np.testing.assert_array_equal(values, b.trajectories[name])
+
+
+def test_a_dask_cluster_gives_exactly_the_dataset_of_the_local_pool(tmp_path):
+    distributed = pytest.importorskip('distributed')
+    local = generate_dataset(out=tmp_path / 'local.h5', workers=2, settings=SMALL_SETTINGS, progress=False, **SMALL)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=logging.ERROR) as cluster:
+        remote = generate_dataset(out=tmp_path / 'dask.h5', scheduler=cluster.scheduler_address,
+                                  settings=SMALL_SETTINGS, progress=False, **SMALL)
+        assert not cluster.scheduler.tasks  # the client is closed and nothing is left on the cluster
+    _assert_same_splits(local, remote)
+    assert read_attrs(remote)['generator']['backend_this_run']['kind'] == 'dask'
+    assert read_attrs(local)['generator']['backend_this_run'] == {'kind': 'local processes', 'workers': 2}
+    assert not (tmp_path / 'dask.h5.parts').exists()
+
+
+def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, capsys):
+    from lander_guidance.cli import main
+
+    out = tmp_path / 'never.h5'
+    started = time.monotonic()
+    code = main(['generate', '--problem', 'quad-qc', '--trajectories', '2', '--out', str(out), '--no-progress',
+                 '--scheduler', 'tcp://127.0.0.1:9'])
+    assert code == 2 and time.monotonic() - started < 30
+    error = capsys.readouterr().err
+    assert 'lander generate: cannot connect to the Dask scheduler' in error and 'tcp://127.0.0.1:9' in error
+    assert not out.exists() and not (tmp_path / 'never.h5.parts').exists()
+    assert main(['generate', '--problem', 'quad-qc', '--trajectories', '2', '--out', str(out), '--workers', '2',
+                 '--scheduler', 'tcp://127.0.0.1:9']) == 2
+    assert '--scheduler' in capsys.readouterr().err

@@ -15,7 +15,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--validation-trajectories', type=int, default=None,
                         help='validation trajectories from independent walks (default: trajectories / 9)')
     parser.add_argument('--out', required=True, help='output HDF5 file')
-    parser.add_argument('--workers', type=int, default=None, help='processes (default: all cores)')
+    parser.add_argument('--workers', type=int, default=None,
+                        help='local processes (default: all cores); not with --scheduler')
+    parser.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                        help='run the walks on the Dask cluster of this scheduler (e.g. tcp://host:8786) '
+                             'instead of local processes; its workers need lander_guidance installed')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--walk-length', type=int, default=300, help='maximum trajectories per walk')
     parser.add_argument('--eta', type=float, default=0.02, help='walk step, fraction of each range of A')
@@ -29,6 +33,10 @@ def run(args: argparse.Namespace) -> int:
     if args.trajectories < 1 or (args.workers is not None and args.workers < 1):
         print('lander generate: --trajectories and --workers must be positive', file=sys.stderr)
         return 2
+    if args.workers is not None and args.scheduler is not None:
+        print('lander generate: --workers sets the local process pool; with --scheduler the cluster has its '
+              'own workers', file=sys.stderr)
+        return 2
     validation = args.validation_trajectories
     if validation is None:
         validation = max(1, round(args.trajectories / 9))
@@ -36,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
         path = generate_dataset(problem=args.problem, trajectories=args.trajectories,
                                 validation_trajectories=validation, out=args.out, workers=args.workers,
                                 seed=args.seed, settings=WalkSettings(eta=args.eta, max_length=args.walk_length),
-                                progress=not args.no_progress)
+                                progress=not args.no_progress, scheduler=args.scheduler)
     except ValueError as error:
         print(f'lander generate: {error}', file=sys.stderr)
         return 2

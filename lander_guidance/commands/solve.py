@@ -12,13 +12,17 @@ from lander_guidance.problems import PROBLEMS, get_problem
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser('solve', help='solve one optimal landing (Pontryagin, multiple shooting)')
     parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
-    parser.add_argument('--x0', required=True, help='initial state, comma-separated, SI units (X,Z,VX,VZ,THETA); write --x0=-1,... when the first value is negative')
+    parser.add_argument('--x0', required=True,
+                        help='initial state, comma-separated, SI units, in the order of the model\'s state '
+                             '(quad: X,Z,VX,VZ,THETA; ssc: X,Z,VX,VZ,M; rwsc: X,Z,VX,VZ,THETA,M; '
+                             'tvr: X,Z,VX,VZ,THETA,OMEGA,M); write --x0=-1,... when the first value is negative')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from lander_guidance.optimal.solve import IndirectSolver
+    from lander_guidance.optimal.switches import switching_times
 
     problem = get_problem(args.problem)
     try:
@@ -30,6 +34,13 @@ def run(args: argparse.Namespace) -> int:
     solution = solver.solve(initial_state=x0)
     summary = solution.summary()
     summary['rejected_because'] = solver.criteria.rejects(solution)
+    summary['method'] = solver.last_path
+    if solver.last_homotopy is not None:
+        summary['homotopy_solves'] = solver.last_homotopy.solves
+    summary['switching_times'] = [switch.as_dict() for switch in
+                                  switching_times(shooting=solver.shooting, solution=solution)]
+    if problem.note:
+        summary['note'] = problem.note
     if args.json:
         print(json.dumps(summary))
     else:

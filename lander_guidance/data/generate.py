@@ -1,10 +1,13 @@
 """Dataset generation: random walks in parallel, resumable, assembled into one HDF5 file.
 
 Walk w of split s is seeded by SeedSequence((seed, s, w)), so its content does not depend on which
-worker runs it or when. Each finished walk is saved at once (write, then rename) under
-``<out>.parts/``; a run that is killed and started again skips the walks already saved. The dataset
-takes whole walks in index order until the requested number of trajectories, cutting the last one:
-an interrupted and resumed run gives exactly the file of an uninterrupted run with the same seed.
+worker runs it, when, or on which backend: a process pool on this machine (default) or the workers
+of a Dask cluster (``scheduler``). A worker only computes: ``run_walk`` returns the walk's arrays and
+this process saves each finished walk at once (write, then rename) under ``<out>.parts/``, so remote
+workers need no shared file system. A run that is killed and started again, on either backend, skips
+the walks already saved. The dataset takes whole walks in index order until the requested number of
+trajectories, cutting the last one: an interrupted and resumed run gives exactly the file of an
+uninterrupted run with the same seed.
 """
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ import json
 import os
 import shutil
 import sys
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict
@@ -26,19 +30,27 @@ from lander_guidance.problems import get_problem
 from lander_guidance.version import code_version
 
 SPLITS = {'train': 0, 'validation': 1}
+IN_FLIGHT_PER_WORKER = 2  # walks submitted per worker process (local) or worker thread (Dask)
+CONNECT_TIMEOUT_S = 10.0
 
-_solver_cache: dict[str, IndirectSolver] = {}
+_local = threading.local()  # one solver per thread and problem: a Dask worker may run walks in several threads
 
 
 def _solver(problem_name: str) -> IndirectSolver:
-    if problem_name not in _solver_cache:
-        _solver_cache[problem_name] = IndirectSolver(problem=get_problem(problem_name))
-    return _solver_cache[problem_name]
+    cache = getattr(_local, 'solvers', None)
+    if cache is None:
+        cache = _local.solvers = {}
+    if problem_name not in cache:
+        cache[problem_name] = IndirectSolver(problem=get_problem(problem_name))
+    return cache[problem_name]
 
 
-def run_walk(*, problem_name: str, seed: int, split_id: int, walk: int, settings: WalkSettings,
-             part_path: str) -> tuple[int, int, int, float]:
-    """Solve walk ``walk`` and save it to ``part_path``; returns (walk, length, rejected, seconds)."""
+def run_walk(*, problem_name: str, seed: int, split_id: int, walk: int, settings: WalkSettings) -> dict:
+    """Solve walk ``walk`` of split ``split_id``; no file is touched, so it runs on any machine.
+
+    Returns ``{'walk', 'arrays', 'length', 'rejected', 'seconds'}``: ``arrays`` (name -> numpy array)
+    is the content of the walk's part file.
+    """
     started = time.perf_counter()
     rng = np.random.default_rng(np.random.SeedSequence((seed, split_id, walk)))
     result = random_walk(solver=_solver(problem_name), rng=rng, settings=settings)
@@ -56,10 +68,103 @@ def run_walk(*, problem_name: str, seed: int, split_id: int, walk: int, settings
         arrays['table_step'] = np.arange(len(sols))
     arrays['rejected'] = np.array(result.rejected)
     arrays['end_reason'] = np.array(result.end_reason)
-    tmp = part_path + '.tmp.npz'
-    np.savez(tmp, **arrays)
-    os.replace(tmp, part_path)
-    return walk, len(sols), result.rejected, time.perf_counter() - started
+    return {'walk': walk, 'arrays': arrays, 'length': len(sols), 'rejected': int(result.rejected),
+            'seconds': time.perf_counter() - started}
+
+
+def _save_part(path: Path, arrays: dict) -> None:
+    """Write a walk's part file atomically: a temporary name (not matching ``*_walk*.npz``), then rename."""
+    tmp = path.with_name(path.name + '.tmp')
+    with open(tmp, 'wb') as f:
+        np.savez(f, **arrays)
+    os.replace(tmp, path)
+
+
+class _LocalBackend:
+    """A process pool on this machine."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.pool = ProcessPoolExecutor(max_workers=workers)
+
+    def describe(self) -> dict:
+        return {'kind': 'local processes', 'workers': self.workers}
+
+    def capacity(self) -> int:
+        return IN_FLIGHT_PER_WORKER * self.workers
+
+    def submit(self, **kwargs):
+        return self.pool.submit(run_walk, **kwargs)
+
+    def wait_first(self, pending) -> set:
+        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+        return set(finished)
+
+    def result(self, future) -> dict:
+        return future.result()
+
+    def cancel(self, pending) -> None:
+        for future in pending:  # a walk already running finishes in its process; its result is dropped
+            future.cancel()
+
+    def close(self, *, failed: bool) -> None:
+        self.pool.shutdown(wait=not failed, cancel_futures=True)
+
+
+class _DaskBackend:
+    """The workers of an existing Dask cluster, reached through its scheduler."""
+
+    def __init__(self, address: str) -> None:
+        try:
+            import distributed
+        except ImportError as error:  # distributed is pinned in requirements.txt
+            raise ValueError('--scheduler needs the distributed package (pip install distributed)') from error
+        self.distributed = distributed
+        self.address = address
+        try:
+            self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+        except Exception as error:  # a malformed address, a refused or timed-out connection
+            detail = str(error) or type(error).__name__
+            raise ValueError(f'cannot connect to the Dask scheduler at {address!r} '
+                             f'(within {CONNECT_TIMEOUT_S:g} s): {detail}') from error
+
+    def threads(self) -> int:
+        return sum(self.client.nthreads().values())
+
+    def describe(self) -> dict:
+        return {'kind': 'dask', 'scheduler': self.address, 'threads': self.threads()}
+
+    def capacity(self) -> int:
+        # read each time: workers may join or leave; with none yet, a couple of walks wait for the first one
+        return IN_FLIGHT_PER_WORKER * max(1, self.threads())
+
+    def submit(self, **kwargs):
+        return self.client.submit(run_walk, pure=False, **kwargs)
+
+    def wait_first(self, pending) -> set:
+        with self.client.as_current():  # wait() uses the current client; ours is not the global default
+            done, _ = self.distributed.wait(list(pending), return_when='FIRST_COMPLETED')
+        return set(done)
+
+    def result(self, future) -> dict:
+        try:
+            return future.result()
+        except ModuleNotFoundError as error:  # a worker without our package
+            raise ValueError(f'a worker of the Dask cluster at {self.address!r} cannot import {error.name!r}: '
+                             'every worker needs lander_guidance (the same code) installed') from error
+
+    def cancel(self, pending) -> None:
+        if pending:
+            self.client.cancel(list(pending))
+
+    def close(self, *, failed: bool) -> None:
+        self.client.close()
+
+
+def _open_backend(*, workers: int | None, scheduler: str | None):
+    if scheduler is not None:
+        return _DaskBackend(scheduler)
+    return _LocalBackend(workers or os.cpu_count() or 1)
 
 
 def _part_path(parts: Path, split: str, walk: int) -> Path:
@@ -71,7 +176,7 @@ def _part_length(path: Path) -> int:
         return int(part['final_time'].shape[0]) if 'final_time' in part else 0
 
 
-def _generate_split(*, problem_name: str, split: str, trajectories: int, seed: int, workers: int,
+def _generate_split(*, problem_name: str, split: str, trajectories: int, seed: int, backend,
                     settings: WalkSettings, parts: Path, progress) -> None:
     """Run walks of ``split`` until the prefix of walks 0..K holds ``trajectories`` trajectories."""
     split_id = SPLITS[split]
@@ -94,29 +199,30 @@ def _generate_split(*, problem_name: str, split: str, trajectories: int, seed: i
     done = finished_total()
     progress.update(done)
     next_walk = walk
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        pending: dict = {}
+    pending: dict = {}
+    try:
         while prefix_total() < trajectories:
             # keep every worker busy, two walks each, while the completed prefix is short of the target
-            while len(pending) < 2 * workers:
+            capacity = backend.capacity()
+            while len(pending) < capacity:
                 path = _part_path(parts, split, next_walk)
                 if path.exists():
                     lengths[next_walk] = _part_length(path)
                 else:
-                    future = pool.submit(run_walk, problem_name=problem_name, seed=seed, split_id=split_id,
-                                         walk=next_walk, settings=settings, part_path=str(path))
+                    future = backend.submit(problem_name=problem_name, seed=seed, split_id=split_id,
+                                            walk=next_walk, settings=settings)
                     pending[future] = next_walk
                 next_walk += 1
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                pending.pop(future)
-                walk_index, length, _, _ = future.result()
-                lengths[walk_index] = length
+            for future in backend.wait_first(pending):
+                walk_index = pending.pop(future)
+                result = backend.result(future)
+                _save_part(_part_path(parts, split, walk_index), result['arrays'])
+                lengths[walk_index] = result['length']
             new_done = finished_total()
             progress.update(new_done - done)
             done = new_done
-        for future in pending:  # walks beyond the prefix are not needed; running ones finish and are kept
-            future.cancel()
+    finally:
+        backend.cancel(list(pending))  # walks beyond the prefix are not needed (or the run is stopping)
 
 
 def _assemble(*, parts: Path, split: str, trajectories: int) -> tuple[Split, dict]:
@@ -150,33 +256,50 @@ def _assemble(*, parts: Path, split: str, trajectories: int) -> tuple[Split, dic
 
 def generate_dataset(*, problem: str, trajectories: int, validation_trajectories: int, out: str | Path,
                      workers: int | None = None, seed: int = 0, settings: WalkSettings | None = None,
-                     progress: bool = True) -> Path:
-    """Generate train and validation splits of ``problem`` into ``out`` (HDF5); resumable."""
+                     progress: bool = True, scheduler: str | None = None) -> Path:
+    """Generate train and validation splits of ``problem`` into ``out`` (HDF5); resumable.
+
+    The walks run in ``workers`` local processes (default: all cores) or, with ``scheduler`` (the
+    address of a Dask scheduler, e.g. ``tcp://host:8786``), on that cluster's workers, which need
+    ``lander_guidance`` (the same code) installed but no access to ``out``. The file does not depend
+    on the backend, and a run started on one can be resumed on the other. ``ValueError`` for a bad
+    request or a scheduler that cannot be reached.
+    """
     from tqdm import tqdm
 
     problem_def = get_problem(problem)
     if trajectories < 1 or validation_trajectories < 0:
         raise ValueError('need at least one training trajectory and a non-negative validation count')
+    if workers is not None and workers < 1:
+        raise ValueError('workers must be positive')
+    if workers is not None and scheduler is not None:
+        raise ValueError('workers sets the local process pool; with a scheduler the cluster has its own workers')
     settings = settings or WalkSettings()
-    workers = workers or os.cpu_count() or 1
     out = Path(out)
     parts = out.with_name(out.name + '.parts')
-    parts.mkdir(parents=True, exist_ok=True)
     manifest = parts / 'manifest.json'
     request = {'problem': problem, 'seed': seed, 'settings': asdict(settings)}
     if manifest.exists() and json.loads(manifest.read_text()) != request:
         raise ValueError(f'{parts} holds walks of another request ({manifest.read_text()}); '
                          'remove it or use the same problem, seed and settings')
-    manifest.write_text(json.dumps(request))
+    backend = _open_backend(workers=workers, scheduler=scheduler)  # before any file is written
     started = time.perf_counter()
     counts = {'train': trajectories, 'validation': validation_trajectories}
-    for split, count in counts.items():
-        if count == 0:
-            continue
-        with tqdm(total=count, desc=f'{problem} {split}', unit='traj', file=sys.stderr,
-                  disable=not progress, smoothing=0.05) as bar:
-            _generate_split(problem_name=problem, split=split, trajectories=count, seed=seed,
-                            workers=workers, settings=settings, parts=parts, progress=bar)
+    failed = True
+    try:
+        backend_description = backend.describe()
+        parts.mkdir(parents=True, exist_ok=True)
+        manifest.write_text(json.dumps(request))
+        for split, count in counts.items():
+            if count == 0:
+                continue
+            with tqdm(total=count, desc=f'{problem} {split}', unit='traj', file=sys.stderr,
+                      disable=not progress, smoothing=0.05) as bar:
+                _generate_split(problem_name=problem, split=split, trajectories=count, seed=seed,
+                                backend=backend, settings=settings, parts=parts, progress=bar)
+        failed = False
+    finally:
+        backend.close(failed=failed)
     splits, stats = {}, {}
     for split, count in counts.items():
         if count:
@@ -196,7 +319,8 @@ def generate_dataset(*, problem: str, trajectories: int, validation_trajectories
         'generator': {'eta': settings.eta, 'max_walk_length': settings.max_length,
                       'pairs_per_trajectory': 100, 'pair_times': 't_i = i t_f / 100, i = 0..99',
                       'method': 'indirect multiple shooting, warm-started along random walks',
-                      'walk_stats': stats, 'elapsed_s_this_run': time.perf_counter() - started},
+                      'walk_stats': stats, 'backend_this_run': backend_description,
+                      'elapsed_s_this_run': time.perf_counter() - started},
     }
     path = write_dataset(out, attrs=attrs, splits=splits)
     shutil.rmtree(parts)

@@ -1,6 +1,7 @@
 """Random walks of optimal trajectories (paper, data generation; symmetric step per ERRATA.md).
 
-A walk starts at a state drawn uniformly in the area A, solved cold; each next initial state is the
+A walk starts at a state drawn uniformly in the problem's walk-start area (A itself, or for TVR a
+vertical descent), solved cold; each next initial state is the
 previous one plus δ_i ~ U(-η r_i, η r_i) per variable (r_i the range of A), solved warm from the
 previous solution. A walk ends when it leaves A or after ``max_length`` trajectories. Every stored
 trajectory passed the solver's acceptance criteria; a rejected solve ends the walk and is counted.
@@ -34,9 +35,8 @@ class WalkResult:
 def random_walk(*, solver: IndirectSolver, rng: np.random.Generator, settings: WalkSettings) -> WalkResult:
     """One random walk in the initialization area of ``solver.problem``."""
     model = solver.problem.model
-    lower = np.asarray(model.initial_area_lower)
-    upper = np.asarray(model.initial_area_upper)
-    step = settings.eta * (upper - lower)
+    lower, upper = solver.problem.walk_start_area
+    step = settings.eta * (np.asarray(model.initial_area_upper) - np.asarray(model.initial_area_lower))
     rejected = 0
     current = None
     for _ in range(settings.start_attempts):

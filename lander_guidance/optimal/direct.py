@@ -46,7 +46,9 @@ METHODS = ('hermite-simpson', 'trapezoidal')
 
 @dataclass(kw_only=True)
 class DirectSolution:
-    """A direct solution. Controls and costates live on the K+1 nodes (SI units, time in s).
+    """A direct solution. Controls and costates live on the K+1 nodes. ``times``, ``final_time`` [s],
+    ``states`` and ``cost`` (= ∫L dt, t in s) are SI; costates are in model units (the NLP is solved in
+    the model's units, ``LandingModel``), as the indirect solver's are.
 
     ``costates`` are λ(t_k) in the convention H = L + λ·f, λ̇ = -∂H/∂x (λ(0) = ∂J*/∂x0). For
     Hermite-Simpson the ``midpoint_*`` arrays (K, ·) hold the interval midpoints (λ there is -μ_k);
@@ -135,7 +137,10 @@ class _Transcription:
     g_init: np.ndarray      # (n,)
     g_defect: np.ndarray    # (K, n)
     g_mid: np.ndarray | None  # (K, n)
-    g_final: np.ndarray     # (n,)
+    g_final: np.ndarray     # (n_fixed,)
+    fixed: np.ndarray       # indices of the states fixed at t_f
+    time_scale: float       # s per model time unit
+    scales: np.ndarray      # SI per model unit, per state
 
 
 _CACHE: dict[tuple, _Transcription] = {}
@@ -188,19 +193,21 @@ def _build(problem: Problem, intervals: int, method: str, max_iterations: int) -
         defects = X[:, 1:] - X[:, :-1] - h / 2 * (F[:, :-1] + F[:, 1:])
         J = h / 2 * ca.sum2(Lk[:, :-1] + Lk[:, 1:])
         g_blocks += [ca.vec(defects)]
-    g_blocks.append(X[:, K] - ca.DM(model.target))
+    fixed = list(model.fixed_final_indices)
+    target = np.asarray(model.target, dtype=float)[fixed] / model.scales[fixed]
+    g_blocks.append(X[fixed, K] - ca.DM(target))
     g = ca.vertcat(*g_blocks)
     g_init = np.arange(n)
     g_defect = n + np.arange(n * K).reshape(K, n)
     g_mid = (n + n * K + np.arange(n * K).reshape(K, n)) if hs else None
-    g_final = g.shape[0] - n + np.arange(n)
+    g_final = g.shape[0] - len(fixed) + np.arange(len(fixed))
 
     lbw = np.full(w.shape[0], -np.inf)
     ubw = np.full(w.shape[0], np.inf)
     for idx in [iu] + ([ium] if hs else []):
         lbw[idx] = np.asarray(model.control_lower)
         ubw[idx] = np.asarray(model.control_upper)
-    lbw[it], ubw[it] = 0.05, 100.0
+    lbw[it], ubw[it] = 0.05 / model.time_scale_s, 1000.0 / model.time_scale_s
 
     nlp = {'x': w, 'p': ca.vertcat(x0, alpha), 'f': J, 'g': g}
     options = dict(_IPOPT_OPTIONS)
@@ -209,7 +216,8 @@ def _build(problem: Problem, intervals: int, method: str, max_iterations: int) -
     return _Transcription(solver=solver, n_state=n, n_control=m, intervals=K, method=method,
                           n_w=w.shape[0], lbw=lbw, ubw=ubw, n_g=g.shape[0], ix=ix, iu=iu, ixm=ixm,
                           ium=ium, it=it, g_init=g_init, g_defect=g_defect, g_mid=g_mid,
-                          g_final=g_final)
+                          g_final=g_final, fixed=np.array(fixed, dtype=int), time_scale=model.time_scale_s,
+                          scales=model.scales)
 
 
 def _transcription(problem: Problem, intervals: int, method: str, max_iterations: int) -> _Transcription:
@@ -230,30 +238,30 @@ def default_final_time(*, problem: Problem, initial_state: np.ndarray) -> float:
 
 
 def _cold_guess(tr: _Transcription, problem: Problem, x0: np.ndarray, tf: float) -> np.ndarray:
+    """Straight line from x0 to the target (free final states held), constant control; model units."""
     model = problem.model
     K = tr.intervals
     w = np.zeros(tr.n_w)
-    target = np.asarray(model.target, dtype=float)
+    target = np.where(np.isnan(model.target), x0, np.asarray(model.target, dtype=float) / model.scales)
     s = np.linspace(0.0, 1.0, K + 1)[:, None]
     w[tr.ix] = x0 + s * (target - x0)
-    hover = np.zeros(tr.n_control)
-    gravity = float(model.parameters.get('gravity_m_s2', 0.0))
-    if 'c1_N' in model.parameters:
-        hover[0] = model.parameters.get('mass_kg', 1.0) * gravity / model.parameters['c1_N']
-    hover = np.clip(hover, model.control_lower, model.control_upper)
+    guess = np.zeros(tr.n_control) if model.control_guess is None else np.asarray(model.control_guess)
+    hover = np.clip(guess, model.control_lower, model.control_upper)
     w[tr.iu] = hover
     if tr.ixm is not None:
         sm = (s[:-1] + s[1:]) / 2
         w[tr.ixm] = x0 + sm * (target - x0)
         w[tr.ium] = hover
-    w[tr.it] = tf
+    w[tr.it] = tf / model.time_scale_s
     return w
 
 
 def solve_direct(*, problem: Problem, initial_state: np.ndarray, intervals: int = 60,
                  method: str = 'hermite-simpson', final_time_guess: float | None = None,
-                 warm_start: DirectSolution | None = None, max_iterations: int = 500) -> DirectSolution:
-    """Minimise ∫L dt from ``initial_state`` (SI) to the model's target, free final time.
+                 warm_start: DirectSolution | None = None, max_iterations: int = 500,
+                 alpha: float | None = None) -> DirectSolution:
+    """Minimise ∫L dt from ``initial_state`` (SI) to the model's target, free final time, at ``alpha``
+    (default: the problem's).
 
     ``warm_start`` (a solution with the same intervals and method, e.g. of a nearby initial state)
     replaces the cold guess: straight-line states, hover thrust, t_f from ``final_time_guess`` [s] or
@@ -264,16 +272,17 @@ def solve_direct(*, problem: Problem, initial_state: np.ndarray, intervals: int 
     if intervals < 2:
         raise ValueError('intervals must be >= 2')
     model = problem.model
-    x0 = np.asarray(initial_state, dtype=float).reshape(model.n_state)
+    x_si = np.asarray(initial_state, dtype=float).reshape(model.n_state)
+    x0 = model.to_model_units(x_si)
     tr = _transcription(problem, intervals, method, max_iterations)
-    p = np.concatenate([x0, [problem.alpha]])
+    p = np.concatenate([x0, [problem.alpha if alpha is None else float(alpha)]])
     args = dict(p=p, lbx=tr.lbw, ubx=tr.ubw, lbg=0.0, ubg=0.0)
     if warm_start is not None and warm_start._primal is not None \
             and warm_start._primal.shape[0] == tr.n_w and warm_start.method == method:
         args['x0'] = warm_start._primal
     else:
         tf = final_time_guess if final_time_guess is not None else default_final_time(
-            problem=problem, initial_state=x0)
+            problem=problem, initial_state=x_si)
         args['x0'] = _cold_guess(tr, problem, x0, float(tf))
     start = time.perf_counter()
     result = tr.solver(**args)
@@ -288,8 +297,8 @@ def _unpack(tr: _Transcription, result: dict, stats: dict, elapsed: float) -> Di
     lam = np.asarray(result['lam_g']).ravel()
     tf = float(w[tr.it])
     h = tf / K
-    times = np.linspace(0.0, tf, K + 1)
-    states = w[tr.ix]
+    times = np.linspace(0.0, tf, K + 1) * tr.time_scale
+    states = w[tr.ix] * tr.scales
     controls = w[tr.iu]
     mu = lam[tr.g_defect]
     zeros = np.zeros((1, tr.n_state))
@@ -302,7 +311,7 @@ def _unpack(tr: _Transcription, result: dict, stats: dict, elapsed: float) -> Di
         weights = np.full(K + 1, h / 3)
         weights[[0, K]] = h / 6
         costates = -(h / 6 * (mu_left + mu_right) + h / 8 * (nu_right - nu_left)) / weights[:, None]
-        mid = dict(midpoint_times=(times[:-1] + times[1:]) / 2, midpoint_states=w[tr.ixm],
+        mid = dict(midpoint_times=(times[:-1] + times[1:]) / 2, midpoint_states=w[tr.ixm] * tr.scales,
                    midpoint_controls=w[tr.ium], midpoint_costates=-mu)
     else:
         weights = np.full(K + 1, h)
@@ -310,11 +319,13 @@ def _unpack(tr: _Transcription, result: dict, stats: dict, elapsed: float) -> Di
         costates = -(h / 2 * (mu_left + mu_right)) / weights[:, None]
         mid = {}
     costates[0] = -lam[tr.g_init]
-    costates[K] = lam[tr.g_final]
+    costates[K] = 0.0  # transversality for the free final states
+    costates[K, tr.fixed] = lam[tr.g_final]
     status = stats.get('return_status', '')
     success = bool(stats.get('success', False)) or status == 'Solved_To_Acceptable_Level'
     return DirectSolution(
-        success=success, final_time=tf, cost=float(result['f']), times=times, states=states,
+        success=success, final_time=tf * tr.time_scale, cost=float(result['f']) * tr.time_scale,
+        times=times, states=states,
         controls=controls, costates=costates,
         iterations=int(stats.get('iter_count', -1)), solve_time_s=elapsed, message=status,
         method=tr.method, intervals=K, _primal=w, **mid)

@@ -4,8 +4,11 @@ The right-hand side comes from the model (``augmented_rhs``, written once on sca
 with numba. Integration is on a uniform grid (scaled with the segment length, so that shooting
 residuals are smooth in the unknowns); a step across which a switching function changes sign is
 split at its root (regula falsi), so that the kinks of the saturated control keep RK4 at 4th order
-instead of the 2nd order one gets by stepping over them. The integrated vector is (x, λ, J) with
-J̇ = L(u*): the running cost comes out of the same integration.
+instead of the 2nd order one gets by stepping over them. Where the control jumps there (bang-bang,
+α = 1), the steps that approach the root hold the jumping components at their value before the
+switch (``rhs_with_control``): the arc is continued exactly to the switching surface, so that no
+Runge-Kutta stage mixes the two arcs and the end state stays a smooth function of the initial one.
+The integrated vector is (x, λ, J) with J̇ = L(u*): the running cost comes out of the same integration.
 """
 from __future__ import annotations
 
@@ -24,12 +27,13 @@ class Kernels(NamedTuple):
     sample: object  # (y0, duration, steps, alpha, every) -> (steps // every + 1, 2n+1) grid rows
     hamiltonian: object  # (y, alpha) -> H under u*(y)
     control: object  # (y, alpha) -> u*(y)
+    switching: object  # (y, alpha) -> the model's switching functions at y
 
 
 @lru_cache(maxsize=None)
 def kernels_for(model: LandingModel) -> Kernels:
     """Compile (once per process and model) the integration kernels of ``model``."""
-    rhs = numba.njit(model.augmented_rhs)
+    rhs_at = numba.njit(model.rhs_with_control)
     control_law = numba.njit(model.optimal_control)
     hamiltonian_of = numba.njit(model.hamiltonian)
     cost_rate = numba.njit(model.running_cost)
@@ -37,33 +41,38 @@ def kernels_for(model: LandingModel) -> Kernels:
     n_control = model.n_control
     n_switch = model.n_switching
     dim = 2 * model.n_state
+    span = np.asarray(model.control_upper, dtype=np.float64) - np.asarray(model.control_lower, dtype=np.float64)
 
     @numba.njit
-    def full_rhs(y, alpha, out, u):
-        rhs(y[:dim], alpha, out[:dim])
+    def full_rhs(y, alpha, out, u, frozen, held):
+        """(ẋ, λ̇, L) at y under u*(y), with the components where ``frozen`` is set held at ``held``."""
         control_law(y[:dim], alpha, u)
+        for i in range(n_control):
+            if frozen[i]:
+                u[i] = held[i]
+        rhs_at(y[:dim], u, alpha, out[:dim])
         out[dim] = cost_rate(u, alpha)
 
     @numba.njit
-    def rk4_step(y, dt, alpha, out, work):
+    def rk4_step(y, dt, alpha, out, work, frozen, held):
         """One RK4 step from y into out; work is (6, dim+1) scratch."""
         k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
         u = work[5, :n_control]
-        full_rhs(y, alpha, k1, u)
+        full_rhs(y, alpha, k1, u, frozen, held)
         for i in range(dim + 1):
             tmp[i] = y[i] + 0.5 * dt * k1[i]
-        full_rhs(tmp, alpha, k2, u)
+        full_rhs(tmp, alpha, k2, u, frozen, held)
         for i in range(dim + 1):
             tmp[i] = y[i] + 0.5 * dt * k2[i]
-        full_rhs(tmp, alpha, k3, u)
+        full_rhs(tmp, alpha, k3, u, frozen, held)
         for i in range(dim + 1):
             tmp[i] = y[i] + dt * k3[i]
-        full_rhs(tmp, alpha, k4, u)
+        full_rhs(tmp, alpha, k4, u, frozen, held)
         for i in range(dim + 1):
             out[i] = y[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
     @numba.njit
-    def first_crossing(y, dt, alpha, s0, s1, work, trial, s_trial):
+    def first_crossing(y, dt, alpha, s0, s1, work, trial, s_trial, frozen, held):
         """Fraction of the step at the earliest sign change of a switching function (regula falsi)."""
         best = 1.0
         for j in range(n_switch):
@@ -74,7 +83,7 @@ def kernels_for(model: LandingModel) -> Kernels:
             side = 0
             for _ in range(60):
                 frac = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
-                rk4_step(y, frac * dt, alpha, trial, work)
+                rk4_step(y, frac * dt, alpha, trial, work, frozen, held)
                 switching(trial[:dim], alpha, s_trial)
                 f = s_trial[j]
                 if (f < 0.0) == (f_lo < 0.0):
@@ -105,12 +114,16 @@ def kernels_for(model: LandingModel) -> Kernels:
         s0 = np.empty(n_switch)
         s1 = np.empty(n_switch)
         s_trial = np.empty(n_switch)
+        free = np.zeros(n_control, dtype=np.bool_)
+        frozen = np.zeros(n_control, dtype=np.bool_)
+        u_before = np.empty(n_control)
+        u_after = np.empty(n_control)
         for _ in range(steps):
             remaining = dt
             done = False
             for _split in range(8):
                 switching(y[:dim], alpha, s0)
-                rk4_step(y, remaining, alpha, y_next, work)
+                rk4_step(y, remaining, alpha, y_next, work, free, u_before)
                 switching(y_next[:dim], alpha, s1)
                 crossed = False
                 for j in range(n_switch):
@@ -119,16 +132,23 @@ def kernels_for(model: LandingModel) -> Kernels:
                 if not crossed:
                     done = True
                     break
-                frac = first_crossing(y, remaining, alpha, s0, s1, work, trial, s_trial)
+                # components that jump across the step (only a bang-bang law, α = 1, has jumps; for
+                # α < 1 the control is continuous and its kinks are roots like any other): hold them
+                # while approaching the root
+                control_law(y[:dim], alpha, u_before)
+                control_law(y_next[:dim], alpha, u_after)
+                for i in range(n_control):
+                    frozen[i] = alpha >= 1.0 and abs(u_after[i] - u_before[i]) > 0.25 * span[i]
+                frac = first_crossing(y, remaining, alpha, s0, s1, work, trial, s_trial, frozen, u_before)
                 if frac >= 1.0 - 1e-12:
                     done = True
                     break
                 # sub-step to just past the root (regula falsi keeps that end), then the rest of the step
-                rk4_step(y, frac * remaining, alpha, y_next, work)
+                rk4_step(y, frac * remaining, alpha, y_next, work, frozen, u_before)
                 y[:] = y_next
                 remaining = remaining * (1.0 - frac)
             if not done:
-                rk4_step(y, remaining, alpha, y_next, work)
+                rk4_step(y, remaining, alpha, y_next, work, free, u_before)
             y[:] = y_next
 
     @numba.njit
@@ -176,5 +196,11 @@ def kernels_for(model: LandingModel) -> Kernels:
         control_law(y[:dim], alpha, u)
         return u
 
+    @numba.njit
+    def switching_values(y, alpha):
+        out = np.empty(n_switch)
+        switching(y[:dim], alpha, out)
+        return out
+
     return Kernels(propagate=propagate, propagate_batch=propagate_batch, sample=sample,
-                   hamiltonian=hamiltonian, control=control)
+                   hamiltonian=hamiltonian, control=control, switching=switching_values)

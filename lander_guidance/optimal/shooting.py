@@ -1,7 +1,11 @@
 """Indirect multiple shooting for free-final-time landing problems.
 
+Everything here is in the model's units (``LandingModel`` docstring); the solution it returns is
+converted back to SI (times, states, cost) in ``fill_trajectory``, the one place where that happens.
+
 Unknowns z = (t_f, λ0, y_1, …, y_{N-1}) with y_k = (x, λ)(t_k), t_k = k t_f / N. Residuals: continuity
-y_k(t_{k+1}) - y_{k+1} at the N-1 inner nodes, x(t_f) - x_target, and H(t_f) = 0 (free final time).
+y_k(t_{k+1}) - y_{k+1} at the N-1 inner nodes, x_i(t_f) - x_target,i for the fixed final states and
+λ_i(t_f) = 0 for the free ones (transversality: the mass), and H(t_f) = 0 (free final time).
 Multiple shooting because the attitude subsystem is a saddle: over a QUAD landing its growth is about
 e^28, so one forward integration from the exact λ0 misses the target by metres (ERRATA.md).
 Each segment is integrated by fixed-step RK4 (``kernels``); the Jacobian is block-sparse and comes
@@ -31,7 +35,7 @@ class ShootingConfig:
     samples: int = 100
     max_iterations: int = 30
     tolerance: float = 1e-10
-    difference_step: float = 1e-7
+    difference_step: float = 1e-6
     keep_jacobian_below: float = 0.5  # reuse the Jacobian after a step that cut the residual by this factor
 
     def __post_init__(self) -> None:
@@ -53,12 +57,21 @@ class ShootingGuess:
 class MultipleShooting:
     """Newton's method on the multiple-shooting conditions of ``problem``."""
 
-    def __init__(self, *, problem: Problem, config: ShootingConfig | None = None) -> None:
+    def __init__(self, *, problem: Problem, config: ShootingConfig | None = None,
+                 alpha: float | None = None) -> None:
         self.problem = problem
+        self.model = problem.model
         self.config = config or ShootingConfig()
+        self.alpha = problem.alpha if alpha is None else float(alpha)
         self.kernels = kernels_for(problem.model)
         self.n = problem.model.n_state
-        self.target = np.asarray(problem.model.target, dtype=float)
+        self.fixed = np.array(self.model.fixed_final_indices, dtype=int)
+        self.free = np.array(self.model.free_final_indices, dtype=int)
+        # terminal rows: the fixed states, then the costates of the free ones (indices into (x, λ))
+        self.terminal_rows = np.concatenate((self.fixed, self.n + self.free)).astype(int)
+        self.terminal_values = np.concatenate((np.asarray(self.model.target, dtype=float)[self.fixed]
+                                               / self.model.scales[self.fixed], np.zeros(len(self.free))))
+        self.time_scale = self.model.time_scale_s
 
     # --- unknowns <-> nodes ------------------------------------------------------------------
     def pack(self, guess: ShootingGuess) -> np.ndarray:
@@ -76,20 +89,20 @@ class MultipleShooting:
     def _residual_from_ends(self, nodes: np.ndarray, ends: np.ndarray) -> np.ndarray:
         n = self.n
         defects = (ends[:-1] - nodes[1:]).ravel()
-        terminal = ends[-1, :n] - self.target
-        hamiltonian = self.kernels.hamiltonian(ends[-1], self.problem.alpha)
+        terminal = ends[-1, self.terminal_rows] - self.terminal_values
+        hamiltonian = self.kernels.hamiltonian(ends[-1], self.alpha)
         return np.concatenate((defects, terminal, [hamiltonian]))
 
     def residual(self, z: np.ndarray, initial_state: np.ndarray) -> np.ndarray:
         final_time, nodes = self.unpack(z, initial_state)
         k, cfg = self.kernels, self.config
         durations = np.full(cfg.segments, final_time / cfg.segments)
-        ends = k.propagate_batch(nodes, durations, cfg.steps_per_segment, self.problem.alpha)
+        ends = k.propagate_batch(nodes, durations, cfg.steps_per_segment, self.alpha)
         return self._residual_from_ends(nodes, ends[:, :2 * self.n])
 
     def residual_and_jacobian(self, z: np.ndarray, initial_state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residual r(z) and its forward-difference Jacobian, exploiting the block structure."""
-        n, cfg, alpha = self.n, self.config, self.problem.alpha
+        n, cfg, alpha = self.n, self.config, self.alpha
         final_time, nodes = self.unpack(z, initial_state)
         h = final_time / cfg.segments
         dim = 2 * n
@@ -134,8 +147,8 @@ class MultipleShooting:
                 jac[rows, next_columns] -= np.eye(dim)
             else:
                 rows = slice(seg * dim, seg * dim + n)
-                jac[rows, columns] = derivative[:n, :-1]
-                jac[rows, 0] = derivative[:n, -1]
+                jac[rows, columns] = derivative[self.terminal_rows, :-1]
+                jac[rows, 0] = derivative[self.terminal_rows, -1]
                 # H(t_f) row: chain rule through the end state, gradient of H by central differences
                 grad = self._hamiltonian_gradient(base)
                 jac[-1, columns] = grad @ derivative[:, :-1]
@@ -144,7 +157,7 @@ class MultipleShooting:
         return self._residual_from_ends(nodes, ends), jac
 
     def _hamiltonian_gradient(self, y: np.ndarray) -> np.ndarray:
-        alpha = self.problem.alpha
+        alpha = self.alpha
         grad = np.empty_like(y)
         for i in range(y.shape[0]):
             step = 1e-6 * max(1.0, abs(y[i]))
@@ -194,9 +207,11 @@ class MultipleShooting:
         return weights
 
     def solve(self, *, initial_state: np.ndarray, guess: ShootingGuess) -> OptimalSolution:
-        """Newton with backtracking from ``guess``; the returned solution carries its own figures of merit."""
+        """Newton with backtracking from ``guess`` (model units) for the SI ``initial_state``; the returned
+        solution carries its own figures of merit."""
         started = time.perf_counter()
-        x0 = np.asarray(initial_state, dtype=float)
+        x_si = np.asarray(initial_state, dtype=float)
+        x0 = self.model.to_model_units(x_si)
         nodes0 = np.array(guess.nodes, dtype=float)
         nodes0[0, :self.n] = x0
         z = self.pack(ShootingGuess(final_time=guess.final_time, nodes=nodes0))
@@ -232,34 +247,48 @@ class MultipleShooting:
                 factors, fresh, jacobians = self._factor(jac), True, jacobians + 1
         final_time, nodes = self.unpack(z, x0)
         solution = OptimalSolution(problem=self.problem.name, converged=converged, message=message,
-                                   initial_state=x0, final_time=final_time, nodes=nodes, iterations=iterations,
-                                   jacobian_evaluations=jacobians)
+                                   initial_state=x_si, final_time=final_time * self.time_scale, nodes=nodes,
+                                   iterations=iterations, jacobian_evaluations=jacobians, alpha=self.alpha)
         if converged:
             self.fill_trajectory(solution)
         solution.solve_time_s = time.perf_counter() - started
         return solution
 
+    def model_time(self, solution: OptimalSolution) -> float:
+        """t_f of ``solution`` in model units."""
+        return solution.final_time / self.time_scale
+
     def dense_trajectory(self, solution: OptimalSolution) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every integration grid point of the extremal: times [s], (x, λ) rows, and ∫_0^t L dt."""
+        """Every integration grid point of the extremal: times [s], rows of (x [SI], λ [model units]),
+        and ∫_0^t L dt (t in s, the cost unit of ``OptimalSolution.cost``)."""
         cfg, n = self.config, self.n
-        h = solution.final_time / cfg.segments
+        h = self.model_time(solution) / cfg.segments
         rows, offset = [], 0.0
         for seg in range(cfg.segments):
-            grid = self.kernels.sample(solution.nodes[seg], h, cfg.steps_per_segment, self.problem.alpha, 1)
+            grid = self.kernels.sample(solution.nodes[seg], h, cfg.steps_per_segment, self.alpha, 1)
             grid[:, 2 * n] += offset
             offset = grid[-1, 2 * n]
             rows.append(grid if seg == cfg.segments - 1 else grid[:-1])
         grid = np.concatenate(rows)
-        times = np.arange(grid.shape[0]) * (h / cfg.steps_per_segment)
-        return times, grid[:, :2 * n], grid[:, 2 * n]
+        times = np.arange(grid.shape[0]) * (h / cfg.steps_per_segment) * self.time_scale
+        states = np.hstack((self.model.to_si(grid[:, :n]), grid[:, n:2 * n]))
+        return times, states, grid[:, 2 * n] * self.time_scale
+
+    def dense_controls(self, rows: np.ndarray) -> np.ndarray:
+        """u* along rows of (x [SI], λ) as ``dense_trajectory`` returns them."""
+        n = self.n
+        model_rows = np.hstack((self.model.to_model_units(rows[:, :n]), rows[:, n:2 * n]))
+        return np.array([self.kernels.control(y, self.alpha) for y in model_rows])
 
     # --- the stored trajectory and its figures of merit --------------------------------------------
     def fill_trajectory(self, solution: OptimalSolution) -> None:
-        """Sample the extremal uniformly in time, integrate its cost, and measure its errors."""
-        cfg, n, alpha, k = self.config, self.n, self.problem.alpha, self.kernels
+        """Sample the extremal uniformly in time, integrate its cost, and measure its errors.
+
+        Errors in model units (the acceptance criteria's); times, states and cost converted to SI."""
+        cfg, n, alpha, k = self.config, self.n, self.alpha, self.kernels
         per_segment = cfg.samples // cfg.segments
         every = cfg.steps_per_segment // per_segment
-        h = solution.final_time / cfg.segments
+        h = self.model_time(solution) / cfg.segments
         grid_rows, cost, ends = [], 0.0, []
         for seg in range(cfg.segments):
             grid = k.sample(solution.nodes[seg], h, cfg.steps_per_segment, alpha, every)
@@ -269,13 +298,15 @@ class MultipleShooting:
         samples = np.concatenate(grid_rows)
         ends = np.array(ends)
         solution.times = np.arange(cfg.samples) * (solution.final_time / cfg.samples)
-        solution.states = samples[:, :n]
+        solution.states = self.model.to_si(samples[:, :n])
         solution.costates = samples[:, n:]
         solution.controls = np.array([k.control(y, alpha) for y in samples])
-        solution.cost = cost
+        solution.cost = cost * self.time_scale
         defects = ends[:-1] - solution.nodes[1:]
         solution.max_state_defect = float(np.abs(defects[:, :n]).max(initial=0.0))
         solution.max_costate_defect = float(np.abs(defects[:, n:]).max(initial=0.0))
-        solution.final_state_error = float(np.abs(ends[-1, :n] - self.target).max())
+        solution.final_state_error = float(np.abs(ends[-1, self.fixed] - self.terminal_values[:len(self.fixed)])
+                                           .max(initial=0.0))
+        solution.transversality_error = float(np.abs(ends[-1, n + self.free]).max(initial=0.0))
         hamiltonians = [k.hamiltonian(y, alpha) for y in samples[::2]] + [k.hamiltonian(ends[-1], alpha)]
         solution.max_abs_hamiltonian = float(np.abs(hamiltonians).max())

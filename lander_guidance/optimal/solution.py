@@ -10,9 +10,11 @@ import numpy as np
 class OptimalSolution:
     """An extremal of one problem from one initial state.
 
-    ``nodes`` are the state-costate values at the multiple-shooting nodes t_k = k t_f / N (row 0 is
-    (x0, λ0)). ``times``/``states``/``costates``/``controls`` are samples uniform in time,
-    t_i = i t_f / P (i = 0..P-1). Errors are in the problem's units (m, m/s, rad for QUAD).
+    SI: ``initial_state``, ``final_time`` [s], ``times`` [s], ``states``, and ``cost`` = ∫L dt with t in
+    seconds. Model units (the solver's, ``LandingModel``): ``nodes`` (the state-costate values at the
+    multiple-shooting nodes t_k = k t_f / N, row 0 is (x0, λ0)), ``costates``, and every error figure.
+    ``times``/``states``/``costates``/``controls`` are samples uniform in time, t_i = i t_f / P
+    (i = 0..P-1). ``alpha`` is the homotopy parameter the extremal solves.
     """
 
     problem: str
@@ -23,6 +25,7 @@ class OptimalSolution:
     nodes: np.ndarray
     iterations: int
     jacobian_evaluations: int = 0
+    alpha: float = float('nan')
     cost: float = float('nan')
     times: np.ndarray | None = None
     states: np.ndarray | None = None
@@ -32,6 +35,7 @@ class OptimalSolution:
     max_state_defect: float = float('nan')
     max_costate_defect: float = float('nan')
     max_abs_hamiltonian: float = float('nan')
+    transversality_error: float = 0.0  # max |λ_i(t_f)| over the free final states
     solve_time_s: float = float('nan')
 
     @property
@@ -53,6 +57,8 @@ class OptimalSolution:
             'max_state_defect': float(self.max_state_defect),
             'max_costate_defect': float(self.max_costate_defect),
             'max_abs_hamiltonian': float(self.max_abs_hamiltonian),
+            'transversality_error': float(self.transversality_error),
+            'alpha': float(self.alpha),
             'iterations': int(self.iterations),
             'jacobian_evaluations': int(self.jacobian_evaluations),
             'solve_time_s': float(self.solve_time_s),

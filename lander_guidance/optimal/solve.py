@@ -1,10 +1,12 @@
-"""One-call indirect solves: cold start (direct transcription -> costate guess -> shooting) and warm start."""
+"""One-call indirect solves: warm start, cold start (direct transcription -> costate guess -> shooting),
+and, for α > 0, continuation from the quadratic extremal (``homotopy``)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from lander_guidance.optimal.homotopy import HomotopySettings, continue_to
 from lander_guidance.optimal.shooting import MultipleShooting, ShootingConfig, ShootingGuess
 from lander_guidance.optimal.solution import OptimalSolution
 from lander_guidance.problems import Problem
@@ -12,12 +14,13 @@ from lander_guidance.problems import Problem
 
 @dataclass(frozen=True, kw_only=True)
 class AcceptanceCriteria:
-    """What a solution must satisfy before it is used or stored (problem units: m, m/s, rad)."""
+    """What a solution must satisfy before it is used or stored (model units, ``LandingModel``)."""
 
     final_state_error: float = 1e-6
     state_defect: float = 1e-6
     relative_costate_defect: float = 1e-6
     hamiltonian: float = 1e-6
+    transversality: float = 1e-6
 
     def rejects(self, solution: OptimalSolution) -> str | None:
         """None when ``solution`` passes, else the first failed criterion."""
@@ -29,6 +32,7 @@ class AcceptanceCriteria:
             ('state defect', solution.max_state_defect, self.state_defect),
             ('costate defect', solution.max_costate_defect / scale, self.relative_costate_defect),
             ('|H|', solution.max_abs_hamiltonian, self.hamiltonian),
+            ('|lambda(t_f)| of a free state', solution.transversality_error, self.transversality),
         )
         for name, value, limit in checks:
             if not value <= limit:
@@ -37,59 +41,103 @@ class AcceptanceCriteria:
 
 
 class IndirectSolver:
-    """Solves ``problem`` from any initial state: multiple shooting, cold- or warm-started."""
+    """Solves ``problem`` from any initial state: multiple shooting, cold- or warm-started.
+
+    Order of attempts: warm (from ``previous``), then cold at the problem's α, then (α > 0) the
+    quadratic problem cold and the homotopy in α from its extremal. ``last_path`` names the one that
+    produced the latest solution.
+    """
 
     def __init__(self, *, problem: Problem, config: ShootingConfig | None = None,
-                 criteria: AcceptanceCriteria | None = None, direct_intervals: int = 60) -> None:
+                 criteria: AcceptanceCriteria | None = None, direct_intervals: int = 60,
+                 homotopy: HomotopySettings | None = None) -> None:
         self.problem = problem
-        self.shooting = MultipleShooting(problem=problem, config=config)
+        self.config = config or ShootingConfig(segments=problem.shooting_segments)
+        self.shooting = MultipleShooting(problem=problem, config=self.config)
         self.criteria = criteria or AcceptanceCriteria()
         self.direct_intervals = direct_intervals
+        self.homotopy = homotopy or HomotopySettings()
+        self.last_path = ''
+        self.last_homotopy = None
 
-    def cold_guess(self, initial_state: np.ndarray) -> ShootingGuess | None:
-        """Guess from a direct collocation solve: its states, and costates from its multipliers."""
+    def cold_guess(self, initial_state: np.ndarray, *, alpha: float | None = None) -> ShootingGuess | None:
+        """Guess (model units) from a direct collocation solve: its states, and costates from its
+        multipliers."""
         from lander_guidance.optimal.direct import solve_direct  # CasADi only where a cold start is needed
 
         direct = solve_direct(problem=self.problem, initial_state=np.asarray(initial_state, dtype=float),
-                              intervals=self.direct_intervals)
+                              intervals=self.direct_intervals, alpha=alpha)
         if not direct.success:
             return None
+        model = self.problem.model
         segments = self.shooting.config.segments
         node_times = np.arange(segments) * (direct.final_time / segments)
-        columns = np.hstack((direct.states, direct.costates))
+        columns = np.hstack((model.to_model_units(direct.states), direct.costates))
         nodes = np.column_stack([np.interp(node_times, direct.times, columns[:, j])
                                  for j in range(columns.shape[1])])
-        return ShootingGuess(final_time=float(direct.final_time), nodes=nodes)
+        return ShootingGuess(final_time=float(direct.final_time) / model.time_scale_s, nodes=nodes)
 
     def warm_guess(self, previous: OptimalSolution, initial_state: np.ndarray) -> ShootingGuess:
         """Guess from a neighbouring solution: its nodes, with the state shift fading to zero at t_f."""
-        n = previous.initial_state.shape[0]
-        shift = np.asarray(initial_state, dtype=float) - previous.initial_state
+        model = self.problem.model
+        n = model.n_state
+        shift = model.to_model_units(initial_state) - model.to_model_units(previous.initial_state)
         segments = previous.nodes.shape[0]
         fade = 1.0 - np.arange(segments) / segments
         nodes = previous.nodes.copy()
         nodes[:, :n] += fade[:, None] * shift
-        return ShootingGuess(final_time=previous.final_time, nodes=nodes)
+        return ShootingGuess(final_time=previous.final_time / model.time_scale_s, nodes=nodes)
 
-    def solve(self, *, initial_state: np.ndarray, previous: OptimalSolution | None = None) -> OptimalSolution:
-        """Warm start from ``previous`` when given, falling back to a cold start; the result is checked."""
-        x0 = np.asarray(initial_state, dtype=float)
-        solution = None
-        if previous is not None:
-            solution = self.shooting.solve(initial_state=x0, guess=self.warm_guess(previous, x0))
-            if self.criteria.rejects(solution) is None:
-                return solution
-        guess = self.cold_guess(x0)
-        if guess is None:
-            if solution is not None:
-                return solution
-            return OptimalSolution(problem=self.problem.name, converged=False,
-                                   message='direct transcription failed', initial_state=x0,
-                                   final_time=float('nan'), nodes=np.full((1, 2 * x0.shape[0]), np.nan),
-                                   iterations=0)
-        solution = self.shooting.solve(initial_state=x0, guess=guess)
+    def _checked(self, solution: OptimalSolution, path: str) -> OptimalSolution:
         reason = self.criteria.rejects(solution)
         if reason is not None and solution.converged:
             solution.converged = False
             solution.message = f'rejected: {reason}'
+        self.last_path = path
         return solution
+
+    def solve_by_homotopy(self, initial_state: np.ndarray) -> OptimalSolution | None:
+        """Quadratic problem (α = 0) cold, then continuation in α to the problem's α."""
+        x0 = np.asarray(initial_state, dtype=float)
+        guess = self.cold_guess(x0, alpha=0.0)
+        if guess is None:
+            return None
+        quadratic = MultipleShooting(problem=self.problem, config=self.config, alpha=0.0)
+        start = quadratic.solve(initial_state=x0, guess=guess)
+        if not start.converged:
+            return start
+        result = continue_to(problem=self.problem, start=start, config=self.config, settings=self.homotopy)
+        self.last_homotopy = result
+        if result.solution is None:
+            failed = start
+            failed.converged = False
+            failed.message = f'homotopy: {result.message}'
+            return failed
+        return result.solution
+
+    def solve(self, *, initial_state: np.ndarray, previous: OptimalSolution | None = None) -> OptimalSolution:
+        """Warm start from ``previous`` when given, falling back to a cold start; the result is checked."""
+        x0 = np.asarray(initial_state, dtype=float)
+        self.last_homotopy = None
+        solution = None
+        if previous is not None:
+            solution = self.shooting.solve(initial_state=x0, guess=self.warm_guess(previous, x0))
+            if self.criteria.rejects(solution) is None:
+                self.last_path = 'warm'
+                return solution
+        guess = self.cold_guess(x0)
+        if guess is not None:
+            solution = self.shooting.solve(initial_state=x0, guess=guess)
+            if self.criteria.rejects(solution) is None or self.problem.alpha == 0.0:
+                return self._checked(solution, 'cold')
+        if self.problem.alpha > 0.0:
+            continued = self.solve_by_homotopy(x0)
+            if continued is not None:
+                return self._checked(continued, 'homotopy')
+        if solution is not None:
+            return self._checked(solution, 'cold')
+        self.last_path = 'cold'
+        return OptimalSolution(problem=self.problem.name, converged=False,
+                               message='direct transcription failed', initial_state=x0,
+                               final_time=float('nan'), nodes=np.full((1, 2 * x0.shape[0]), np.nan),
+                               iterations=0, alpha=self.problem.alpha)

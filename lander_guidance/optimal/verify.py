@@ -12,22 +12,24 @@ from lander_guidance.problems import Problem
 
 @dataclass(frozen=True, kw_only=True)
 class ReferenceCheck:
-    """Errors of a solution under an independent integrator (problem units)."""
+    """Errors of a solution under an independent integrator (model units)."""
 
     final_state_error: float
     max_state_defect: float
     max_relative_costate_defect: float
     max_abs_hamiltonian: float
+    transversality_error: float  # max |λ_i(t_f)| over the free final states
 
 
 def reference_check(*, problem: Problem, solution: OptimalSolution, rtol: float = 1e-12,
                     atol: float = 1e-12, points_per_segment: int = 5) -> ReferenceCheck:
     """Integrate every shooting segment from its node with DOP853 (tight tolerances, plain-Python
     right-hand side, no event handling) and measure the defects, the terminal miss and |H|."""
-    model, alpha = problem.model, problem.alpha
+    model = problem.model
+    alpha = problem.alpha if solution.alpha != solution.alpha else solution.alpha
     n = model.n_state
     segments = solution.nodes.shape[0]
-    h = solution.final_time / segments
+    h = solution.final_time / model.time_scale_s / segments
 
     def rhs(_t, y):
         out = np.empty_like(y)
@@ -47,8 +49,11 @@ def reference_check(*, problem: Problem, solution: OptimalSolution, rtol: float 
     ends = np.array(ends)
     defects = ends[:-1] - solution.nodes[1:]
     scale = max(1.0, float(np.abs(solution.nodes[:, n:]).max()))
+    fixed, free = list(model.fixed_final_indices), list(model.free_final_indices)
+    target = np.asarray(model.target, dtype=float)[fixed] / model.scales[fixed]
     return ReferenceCheck(
-        final_state_error=float(np.abs(ends[-1, :n] - np.asarray(model.target)).max()),
+        final_state_error=float(np.abs(ends[-1, fixed] - target).max()),
+        transversality_error=float(np.abs(ends[-1, [n + i for i in free]]).max(initial=0.0)),
         max_state_defect=float(np.abs(defects[:, :n]).max(initial=0.0)),
         max_relative_costate_defect=float(np.abs(defects[:, n:]).max(initial=0.0)) / scale,
         max_abs_hamiltonian=float(np.abs(hamiltonians).max()),

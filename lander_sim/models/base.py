@@ -18,13 +18,24 @@ class LandingModel:
     """A 2-D landing model: state and control layout, bounds, target, and the Pontryagin pieces.
 
     Every function is written on scalars with ``math`` so that the same source runs in plain Python
-    (simulator, tests) and compiles with numba (shooting). Units are SI unless ``scales`` says otherwise.
+    (simulator, tests) and compiles with numba (shooting).
+
+    Units. The functions work in *model units*: one model unit of state i is ``state_scales[i]`` in SI,
+    one of time ``time_scale_s`` seconds (QUAD: all 1, SI itself; the spacecraft: 1000 m, 100 m/s,
+    10,000 kg, 10 s). Controls are dimensionless (fractions of a bound, or radians) in both. Everything a
+    user sees (initial area, target, simulator, topics, datasets) is SI; ``to_model_units`` and
+    ``to_si`` are the one place where the two meet. Costates exist only in model units.
+
+    Final conditions: ``target`` gives x_i(t_f) in SI; a NaN entry marks a free final state (mass),
+    for which transversality gives λ_i(t_f) = 0 instead.
 
     Functions (``y`` is the state followed by the costate, ``alpha`` the homotopy parameter):
 
     - ``dynamics(x, u, out)``: writes dx/dt into ``out``.
     - ``optimal_control(y, alpha, out)``: writes u*(x, λ, α), the minimiser of H over the control box.
     - ``augmented_rhs(y, alpha, out)``: writes d(x, λ)/dt with u = u*(x, λ, α) and λ' = -∂H/∂x.
+    - ``rhs_with_control(y, u, alpha, out)``: the same at a given control u (λ' = -∂H/∂x at fixed u);
+      the integrators use it to continue an arc exactly up to a switch of a bang-bang control.
     - ``switching_functions(y, alpha, out)``: writes ``n_switching`` functions whose sign changes mark the
       kinks or jumps of u*(t) (a control meeting a bound, a bang-bang switch); integrators stop on them.
     - ``hamiltonian(y, u, alpha)``: H = L(u) + λ·f(x, u).
@@ -49,10 +60,23 @@ class LandingModel:
     dynamics: Callable
     optimal_control: Callable
     augmented_rhs: Callable
+    rhs_with_control: Callable
     switching_functions: Callable
     n_switching: int
     hamiltonian: Callable
     running_cost: Callable
+    angular_rate_indices: tuple[int, ...] = ()
+    state_scales: tuple[float, ...] | None = None  # SI per model unit, per state (None: all 1)
+    time_scale_s: float = 1.0  # seconds per model unit of time
+    control_guess: tuple[float, ...] | None = None  # a feasible constant control for cold starts (hover)
+
+    def __post_init__(self) -> None:
+        n = len(self.state_names)
+        for field_name in ('state_units', 'target', 'initial_area_lower', 'initial_area_upper'):
+            if len(getattr(self, field_name)) != n:
+                raise ValueError(f'{self.name}: {field_name} needs {n} entries')
+        if self.state_scales is not None and len(self.state_scales) != n:
+            raise ValueError(f'{self.name}: state_scales needs {n} entries')
 
     @property
     def n_state(self) -> int:
@@ -62,11 +86,35 @@ class LandingModel:
     def n_control(self) -> int:
         return len(self.control_names)
 
+    @property
+    def scales(self) -> np.ndarray:
+        """SI value of one model unit of each state (n_state,)."""
+        if self.state_scales is None:
+            return np.ones(self.n_state)
+        return np.asarray(self.state_scales, dtype=float)
+
+    @property
+    def free_final_indices(self) -> tuple[int, ...]:
+        """States left free at t_f (NaN in ``target``): their costates vanish there."""
+        return tuple(i for i, value in enumerate(self.target) if value != value)
+
+    @property
+    def fixed_final_indices(self) -> tuple[int, ...]:
+        return tuple(i for i, value in enumerate(self.target) if value == value)
+
+    def to_model_units(self, x: np.ndarray) -> np.ndarray:
+        """SI states (…, n_state) -> model units."""
+        return np.asarray(x, dtype=float) / self.scales
+
+    def to_si(self, x: np.ndarray) -> np.ndarray:
+        """Model-unit states (…, n_state) -> SI."""
+        return np.asarray(x, dtype=float) * self.scales
+
     def state_derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """dx/dt for one state ``x`` (n_state,) under control ``u`` (n_control,)."""
+        """dx/dt [SI units per second] for one SI state ``x`` (n_state,) under control ``u`` (n_control,)."""
         out = np.empty(self.n_state)
-        self.dynamics(np.asarray(x, dtype=float), np.asarray(u, dtype=float), out)
-        return out
+        self.dynamics(self.to_model_units(x), np.asarray(u, dtype=float), out)
+        return out * (self.scales / self.time_scale_s)
 
     def clip_control(self, u: np.ndarray) -> np.ndarray:
         """Project a control (…, n_control) onto the admissible box."""

@@ -84,25 +84,30 @@ def switching_functions(y, alpha, out):
 
 
 @jitable
-def augmented_rhs(y, alpha, out):
-    """d(x, λ)/dt under u*: λ̇r = 0, λ̇v = -λr, λ̇θ = -∂H/∂θ = -(C1 u1/m) λv·i_τ."""
-    u1, u2 = unconstrained_control(y, alpha)
-    u1 = min(max(u1, U1_MIN), U1_MAX)
-    u2 = min(max(u2, -U2_MAX), U2_MAX)
+def rhs_with_control(y, u, alpha, out):
+    """d(x, λ)/dt at a given control u: ẋ = ∂H/∂λ, λ̇r = 0, λ̇v = -λr, λ̇θ = -∂H/∂θ = -(C1 u1/m) λv·i_τ."""
     theta = y[4]
     sin_theta = math.sin(theta)
     cos_theta = math.cos(theta)
-    thrust_acceleration = C1 * u1 / MASS
+    thrust_acceleration = C1 * u[0] / MASS
     out[0] = y[2]
     out[1] = y[3]
     out[2] = thrust_acceleration * sin_theta
     out[3] = thrust_acceleration * cos_theta - GRAVITY
-    out[4] = C2 * u2
+    out[4] = C2 * u[1]
     out[5] = 0.0
     out[6] = 0.0
     out[7] = -y[5]
     out[8] = -y[6]
     out[9] = -thrust_acceleration * (y[7] * cos_theta - y[8] * sin_theta)
+
+
+@jitable
+def augmented_rhs(y, alpha, out):
+    """d(x, λ)/dt under u = u*(x, λ, α)."""
+    u1, u2 = unconstrained_control(y, alpha)
+    u = (min(max(u1, U1_MIN), U1_MAX), min(max(u2, -U2_MAX), U2_MAX))
+    rhs_with_control(y, u, alpha, out)
 
 
 QUAD = LandingModel(
@@ -125,8 +130,10 @@ QUAD = LandingModel(
     dynamics=dynamics,
     optimal_control=optimal_control,
     augmented_rhs=augmented_rhs,
+    rhs_with_control=rhs_with_control,
     switching_functions=switching_functions,
     n_switching=4,
     hamiltonian=hamiltonian,
     running_cost=running_cost,
+    control_guess=(MASS * GRAVITY / C1, 0.0),
 )

@@ -1,0 +1,117 @@
+"""How good are the indirect solutions of a problem: solved share, Pontryagin residuals, and agreement
+with an independent direct transcription.
+
+Initial states are drawn uniformly in A, or, for a problem whose random walks start from a narrower
+area (TVR: a vertical descent), reached as the paper reaches them: by random walks from those starts,
+every solve of a walk (its cold start and each warm step) counting as one attempt.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from lander_guidance.data.walks import WalkSettings, random_walk
+from lander_guidance.optimal.solution import OptimalSolution
+from lander_guidance.optimal.solve import IndirectSolver
+from lander_guidance.optimal.verify import reference_check
+from lander_guidance.problems import Problem
+
+
+def _starts_are_area(problem: Problem) -> bool:
+    lower, upper = problem.walk_start_area
+    return bool(np.array_equal(lower, problem.model.initial_area_lower)
+                and np.array_equal(upper, problem.model.initial_area_upper))
+
+
+def attempt_solves(*, solver: IndirectSolver, n: int, rng: np.random.Generator,
+                   walk_length: int = 20) -> tuple[list[OptimalSolution], int]:
+    """``n`` solve attempts: (accepted solutions, rejected count)."""
+    problem = solver.problem
+    if _starts_are_area(problem):
+        model = problem.model
+        solutions = [solver.solve(initial_state=x0) for x0 in
+                     rng.uniform(model.initial_area_lower, model.initial_area_upper, size=(n, model.n_state))]
+        accepted = [s for s in solutions if solver.criteria.rejects(s) is None]
+        return accepted, n - len(accepted)
+    accepted, rejected = [], 0
+    while len(accepted) + rejected < n:
+        left = n - len(accepted) - rejected
+        settings = WalkSettings(max_length=min(walk_length, left), start_attempts=min(10, left))
+        walk = random_walk(solver=solver, rng=rng, settings=settings)
+        accepted += walk.trajectories
+        rejected += walk.rejected
+    return accepted, rejected
+
+
+@dataclass(kw_only=True)
+class DirectAgreement:
+    """Indirect against direct cost on the same initial states (relative gaps, (indirect - direct) / direct)."""
+
+    gaps: list[float]
+    direct_failures: int
+    unregularised_gaps: list[float] | None = None  # QUAD-TOC: t_f against a plain time-optimal solve
+
+    @property
+    def max_abs_gap(self) -> float:
+        return max((abs(g) for g in self.gaps), default=float('nan'))
+
+
+def direct_agreement(*, problem: Problem, solutions: list[OptimalSolution], intervals: int = 150) -> DirectAgreement:
+    """Solve each initial state again by Hermite-Simpson collocation (IPOPT) and compare costs.
+
+    A regularised time-optimal problem (α < 1 with a note, QUAD-TOC) is also compared with the plain
+    time-optimal direct solution (α = 1, cost t_f): its gap is t_f(regularised) / t_f(direct) - 1.
+    """
+    from lander_guidance.optimal.direct import solve_direct
+
+    gaps, failures, plain = [], 0, []
+    regularised = 0.0 < problem.alpha < 1.0
+    for solution in solutions:
+        direct = solve_direct(problem=problem, initial_state=solution.initial_state, intervals=intervals,
+                              final_time_guess=solution.final_time)
+        if not direct.success:
+            failures += 1
+            continue
+        gaps.append((solution.cost - direct.cost) / direct.cost)
+        if regularised:
+            toc = solve_direct(problem=problem, initial_state=solution.initial_state, intervals=intervals,
+                               alpha=1.0, final_time_guess=solution.final_time)
+            if toc.success:
+                plain.append(solution.final_time / toc.final_time - 1.0)
+    return DirectAgreement(gaps=gaps, direct_failures=failures, unregularised_gaps=plain if regularised else None)
+
+
+def solver_quality(*, problem: Problem, n: int = 200, direct: int = 10, seed: int = 2018,
+                   reference: int = 10) -> dict:
+    """Figures of merit of ``n`` solve attempts of ``problem`` (JSON-ready)."""
+    solver = IndirectSolver(problem=problem)
+    rng = np.random.default_rng(seed)
+    started = time.perf_counter()
+    accepted, rejected = attempt_solves(solver=solver, n=n, rng=rng)
+    elapsed = time.perf_counter() - started
+    checks = [reference_check(problem=problem, solution=s) for s in accepted[:reference]]
+    agreement = direct_agreement(problem=problem, solutions=accepted[:direct]) if direct else None
+    report = {
+        'problem': problem.name, 'alpha': problem.alpha, 'attempts': n, 'accepted': len(accepted),
+        'rejected': rejected, 'solved_share': len(accepted) / n, 'seconds_per_attempt': elapsed / n,
+        'max_final_state_error': max((s.final_state_error for s in accepted), default=None),
+        'max_state_defect': max((s.max_state_defect for s in accepted), default=None),
+        'max_abs_hamiltonian': max((s.max_abs_hamiltonian for s in accepted), default=None),
+        'max_transversality_error': max((s.transversality_error for s in accepted), default=None),
+        'reference_max_final_state_error': max((c.final_state_error for c in checks), default=None),
+        'reference_max_abs_hamiltonian': max((c.max_abs_hamiltonian for c in checks), default=None),
+        'final_time_range_s': ([min(s.final_time for s in accepted), max(s.final_time for s in accepted)]
+                               if accepted else None),
+        'units': 'errors in model units (LandingModel); times in s',
+    }
+    if agreement is not None:
+        report['direct_relative_cost_gaps'] = agreement.gaps
+        report['direct_max_abs_gap'] = agreement.max_abs_gap
+        report['direct_failures'] = agreement.direct_failures
+        if agreement.unregularised_gaps is not None:
+            report['unregularised_time_optimal_gaps'] = agreement.unregularised_gaps
+    if problem.note:
+        report['note'] = problem.note
+    return report
