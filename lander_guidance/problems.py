@@ -37,6 +37,7 @@ class Problem:
     tolerances: Tolerances
     episode_limits: EpisodeLimits
     shooting_segments: int = 10
+    shooting_steps_per_segment: int = 200
     walk_start_lower: tuple[float, ...] | None = None
     walk_start_upper: tuple[float, ...] | None = None
     note: str = ''
@@ -101,6 +102,9 @@ TVR_TOLERANCES = Tolerances(position_m=10.0, velocity_m_s=0.7, angle_rad=math.ra
                             angular_rate_rad_s=math.radians(0.004))
 # lunar landings from A take 20-100 s; a crash is 100 m (ten position tolerances) below the target
 SPACECRAFT_LIMITS = EpisodeLimits(floor_altitude_m=-100.0, time_limit_s=300.0, after_target_s=10.0)
+# the landers are well conditioned (ERRATA.md); 10 segments still beat single shooting on the bang-bang
+# extremals (measured: 20 of 20 SSC-MOC solves against 17 of 20)
+SPACECRAFT_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 100}
 # QUAD-TOC: u2 has singular arcs at α = 1 (ERRATA.md); the extremal solved is that of α = 1 - ε
 QUAD_TOC_EPSILON = 1e-3
 
@@ -124,15 +128,18 @@ def _tvr_walk_start() -> dict:
 PROBLEMS: dict[str, Problem] = {p.name: p for p in (
     _problem('quad-qc', 'quad', 0.0, QUAD_TOLERANCES, QUAD_LIMITS),
     _problem('quad-toc', 'quad', 1.0 - QUAD_TOC_EPSILON, QUAD_TOLERANCES, QUAD_LIMITS,
+             shooting_segments=20, shooting_steps_per_segment=100,
              note=f'time-optimal, regularised: alpha = 1 - {QUAD_TOC_EPSILON:g}, i.e. a running cost of '
                   f'1 + {QUAD_TOC_EPSILON / (1 - QUAD_TOC_EPSILON):.4g} x the quadratic one (up to a '
                   'constant factor), which removes the singular arcs of u2'),
-    _problem('ssc-qc', 'ssc', 0.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, shooting_segments=1),
-    _problem('ssc-moc', 'ssc', 1.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, shooting_segments=1),
-    _problem('rwsc-qc', 'rwsc', 0.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS),
-    _problem('rwsc-moc', 'rwsc', 1.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS),
-    _problem('tvr-qc', 'tvr', 0.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **_tvr_walk_start()),
-    _problem('tvr-moc', 'tvr', 1.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **_tvr_walk_start()),
+    _problem('ssc-qc', 'ssc', 0.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING),
+    _problem('ssc-moc', 'ssc', 1.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING),
+    _problem('rwsc-qc', 'rwsc', 0.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING),
+    _problem('rwsc-moc', 'rwsc', 1.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING),
+    _problem('tvr-qc', 'tvr', 0.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING,
+             **_tvr_walk_start()),
+    _problem('tvr-moc', 'tvr', 1.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING,
+             **_tvr_walk_start()),
 )}
 
 

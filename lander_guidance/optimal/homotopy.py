@@ -33,6 +33,8 @@ class HomotopySettings:
     final_gap: float = 1e-8  # 1 - α of the last regularised extremal before α = 1 exactly
     try_target_below: float = 1e-2  # once 1 - α is this small, try α = 1 after every converged step
     max_solves: int = 120
+    jump_lengths: tuple[float, ...] = (math.inf, 2.0, 1.0, 0.5)  # tried in s after a stall (inf: the target)
+    max_jumps: int = 3
 
     def __post_init__(self) -> None:
         if not 0.0 < self.min_step <= self.initial_step <= self.max_step:
@@ -65,6 +67,25 @@ class HomotopyResult:
         return len(self.path)
 
 
+def _jump(attempt, history, *, s_now: float, s_end: float, alpha_target: float,
+          lengths: tuple[float, ...]) -> tuple[float, OptimalSolution] | None:
+    """Solves at s_now + each of ``lengths`` (capped at the target) from the last extremal; the first
+    that converges, as (s, solution)."""
+    _, final_time, nodes = history[-1]
+    tried = set()
+    for length in lengths:
+        s_try = min(s_now + length, s_end)
+        at_target = s_try >= s_end
+        alpha = alpha_target if at_target else s_to_alpha(s_try)
+        if alpha in tried:
+            continue
+        tried.add(alpha)
+        solution = attempt(alpha, ShootingGuess(final_time=final_time, nodes=nodes))
+        if solution.converged:
+            return (alpha_to_s(alpha) if not at_target else s_end), solution
+    return None
+
+
 def continue_to(*, problem: Problem, start: OptimalSolution, alpha_target: float | None = None,
                 config: ShootingConfig | None = None,
                 settings: HomotopySettings | None = None) -> HomotopyResult:
@@ -85,6 +106,7 @@ def continue_to(*, problem: Problem, start: OptimalSolution, alpha_target: float
 
     history = [(s_now, *unknowns(start))]
     step = settings.initial_step
+    jumps = 0
     result = HomotopyResult(solution=None)
     current = start
 
@@ -121,8 +143,19 @@ def continue_to(*, problem: Problem, start: OptimalSolution, alpha_target: float
         else:
             step *= settings.shrink
             if step < settings.min_step:
-                result.message = f'gave up at alpha = {s_to_alpha(s_now):.10g}: step below {settings.min_step}'
-                break
+                # a stall: the branch may turn back (a fold in α); jump over it from the last extremal
+                jumped = _jump(attempt, history, s_now=s_now, s_end=s_end, alpha_target=alpha_target,
+                               lengths=settings.jump_lengths)
+                if jumped is None or jumps >= settings.max_jumps:
+                    result.message = (f'gave up at alpha = {s_to_alpha(s_now):.10g}: step below '
+                                      f'{settings.min_step}')
+                    break
+                jumps += 1
+                s_now, current = jumped
+                if current.alpha >= alpha_target:
+                    break
+                history.append((s_now, *unknowns(current)))
+                step = settings.initial_step
     else:
         if alpha_target >= 1.0:  # the bang-bang extremal itself
             final = attempt(1.0, ShootingGuess(final_time=history[-1][1], nodes=history[-1][2]))

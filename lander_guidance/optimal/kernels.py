@@ -4,10 +4,11 @@ The right-hand side comes from the model (``augmented_rhs``, written once on sca
 with numba. Integration is on a uniform grid (scaled with the segment length, so that shooting
 residuals are smooth in the unknowns); a step across which a switching function changes sign is
 split at its root (regula falsi), so that the kinks of the saturated control keep RK4 at 4th order
-instead of the 2nd order one gets by stepping over them. Where the control jumps there (bang-bang,
-α = 1), the steps that approach the root hold the jumping components at their value before the
-switch (``rhs_with_control``): the arc is continued exactly to the switching surface, so that no
-Runge-Kutta stage mixes the two arcs and the end state stays a smooth function of the initial one.
+instead of the 2nd order one gets by stepping over them. At α = 1 the model's bang-bang controls
+(``LandingModel.bang_bang_controls``) are held, within each step, at their value on the current arc
+(``rhs_with_control``), and a switch is detected and located on that arc: the arc is continued
+exactly to the switching surface, no Runge-Kutta stage mixes two arcs, and the end state stays a
+smooth function of the initial one (which Newton's method needs).
 The integrated vector is (x, λ, J) with J̇ = L(u*): the running cost comes out of the same integration.
 """
 from __future__ import annotations
@@ -41,7 +42,9 @@ def kernels_for(model: LandingModel) -> Kernels:
     n_control = model.n_control
     n_switch = model.n_switching
     dim = 2 * model.n_state
-    span = np.asarray(model.control_upper, dtype=np.float64) - np.asarray(model.control_lower, dtype=np.float64)
+    bang_bang = np.zeros(n_control, dtype=np.bool_)
+    for i in model.bang_bang_controls:
+        bang_bang[i] = True
 
     @numba.njit
     def full_rhs(y, alpha, out, u, frozen, held):
@@ -114,16 +117,17 @@ def kernels_for(model: LandingModel) -> Kernels:
         s0 = np.empty(n_switch)
         s1 = np.empty(n_switch)
         s_trial = np.empty(n_switch)
-        free = np.zeros(n_control, dtype=np.bool_)
         frozen = np.zeros(n_control, dtype=np.bool_)
+        if alpha >= 1.0:
+            frozen[:] = bang_bang
         u_before = np.empty(n_control)
-        u_after = np.empty(n_control)
         for _ in range(steps):
             remaining = dt
             done = False
             for _split in range(8):
                 switching(y[:dim], alpha, s0)
-                rk4_step(y, remaining, alpha, y_next, work, free, u_before)
+                control_law(y[:dim], alpha, u_before)  # the current arc's bang-bang values
+                rk4_step(y, remaining, alpha, y_next, work, frozen, u_before)
                 switching(y_next[:dim], alpha, s1)
                 crossed = False
                 for j in range(n_switch):
@@ -132,15 +136,9 @@ def kernels_for(model: LandingModel) -> Kernels:
                 if not crossed:
                     done = True
                     break
-                # components that jump across the step (only a bang-bang law, α = 1, has jumps; for
-                # α < 1 the control is continuous and its kinks are roots like any other): hold them
-                # while approaching the root
-                control_law(y[:dim], alpha, u_before)
-                control_law(y_next[:dim], alpha, u_after)
-                for i in range(n_control):
-                    frozen[i] = alpha >= 1.0 and abs(u_after[i] - u_before[i]) > 0.25 * span[i]
                 frac = first_crossing(y, remaining, alpha, s0, s1, work, trial, s_trial, frozen, u_before)
-                if frac >= 1.0 - 1e-12:
+                if frac >= 1.0 - 1e-12:  # the root ends the step: take it on the old arc
+                    rk4_step(y, remaining, alpha, y_next, work, frozen, u_before)
                     done = True
                     break
                 # sub-step to just past the root (regula falsi keeps that end), then the rest of the step
@@ -148,7 +146,8 @@ def kernels_for(model: LandingModel) -> Kernels:
                 y[:] = y_next
                 remaining = remaining * (1.0 - frac)
             if not done:
-                rk4_step(y, remaining, alpha, y_next, work, free, u_before)
+                control_law(y[:dim], alpha, u_before)
+                rk4_step(y, remaining, alpha, y_next, work, frozen, u_before)
             y[:] = y_next
 
     @numba.njit

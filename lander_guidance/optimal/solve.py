@@ -52,7 +52,8 @@ class IndirectSolver:
                  criteria: AcceptanceCriteria | None = None, direct_intervals: int = 60,
                  homotopy: HomotopySettings | None = None) -> None:
         self.problem = problem
-        self.config = config or ShootingConfig(segments=problem.shooting_segments)
+        self.config = config or ShootingConfig(segments=problem.shooting_segments,
+                                                 steps_per_segment=problem.shooting_steps_per_segment)
         self.shooting = MultipleShooting(problem=problem, config=self.config)
         self.criteria = criteria or AcceptanceCriteria()
         self.direct_intervals = direct_intervals
@@ -60,13 +61,14 @@ class IndirectSolver:
         self.last_path = ''
         self.last_homotopy = None
 
-    def cold_guess(self, initial_state: np.ndarray, *, alpha: float | None = None) -> ShootingGuess | None:
+    def cold_guess(self, initial_state: np.ndarray, *, alpha: float | None = None,
+                   intervals: int | None = None) -> ShootingGuess | None:
         """Guess (model units) from a direct collocation solve: its states, and costates from its
         multipliers."""
         from lander_guidance.optimal.direct import solve_direct  # CasADi only where a cold start is needed
 
         direct = solve_direct(problem=self.problem, initial_state=np.asarray(initial_state, dtype=float),
-                              intervals=self.direct_intervals, alpha=alpha)
+                              intervals=intervals or self.direct_intervals, alpha=alpha)
         if not direct.success:
             return None
         model = self.problem.model

@@ -69,6 +69,7 @@ class LandingModel:
     state_scales: tuple[float, ...] | None = None  # SI per model unit, per state (None: all 1)
     time_scale_s: float = 1.0  # seconds per model unit of time
     control_guess: tuple[float, ...] | None = None  # a feasible constant control for cold starts (hover)
+    bang_bang_controls: tuple[int, ...] = ()  # controls that are bang-bang at α = 1 (piecewise constant)
 
     def __post_init__(self) -> None:
         n = len(self.state_names)

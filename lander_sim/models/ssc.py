@@ -133,5 +133,6 @@ SSC = LandingModel(
     running_cost=running_cost,
     state_scales=(LENGTH_M, LENGTH_M, SPEED_M_S, SPEED_M_S, MASS_KG),
     time_scale_s=TIME_S,
+    bang_bang_controls=(0,),  # u1: thrust on or off in the mass-optimal problem
     control_guess=(GRAVITY / C1, 0.0),  # hover at m = 1 (10 t)
 )

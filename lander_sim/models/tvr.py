@@ -184,5 +184,6 @@ TVR = LandingModel(
     angular_rate_indices=(5,),
     state_scales=(LENGTH_M, LENGTH_M, SPEED_M_S, SPEED_M_S, 1.0, 1.0 / TIME_S, MASS_KG),
     time_scale_s=TIME_S,
+    bang_bang_controls=(0,),  # u1: thrust on or off in the mass-optimal problem
     control_guess=(GRAVITY / C1, 0.0),  # hover at m = 1 (10 t), upright, gimbal centred
 )
