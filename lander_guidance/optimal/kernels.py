@@ -99,9 +99,8 @@ def kernels_for(model: LandingModel) -> Kernels:
                     if side == 1:
                         f_lo *= 0.5
                     side = 1
-                if abs(f) < 1e-14 * (1.0 + abs(s0[j]) + abs(s1[j])):
-                    hi = frac  # at the root to rounding: either side will do
-                    break
+                if abs(f) < 1e-14 * (1.0 + abs(s0[j]) + abs(s1[j])) and hi == frac:
+                    break  # at the root to rounding, and past it: the sub-step must cross the surface
                 if hi - lo < 1e-15:
                     break
             if hi < best:

@@ -65,10 +65,19 @@ class IndirectSolver:
                    intervals: int | None = None) -> ShootingGuess | None:
         """Guess (model units) from a direct collocation solve: its states, and costates from its
         multipliers."""
-        from lander_guidance.optimal.direct import solve_direct  # CasADi only where a cold start is needed
+        # CasADi only where a cold start is needed
+        from lander_guidance.optimal.direct import default_final_time, solve_direct
 
-        direct = solve_direct(problem=self.problem, initial_state=np.asarray(initial_state, dtype=float),
-                              intervals=intervals or self.direct_intervals, alpha=alpha)
+        x0 = np.asarray(initial_state, dtype=float)
+        direct = solve_direct(problem=self.problem, initial_state=x0, intervals=intervals or self.direct_intervals,
+                              alpha=alpha)
+        for factor in (2.0, 3.0, 0.6):  # e.g. a lander climbing at the start: another first guess of t_f
+            if direct.success:
+                break
+            direct = solve_direct(problem=self.problem, initial_state=x0,
+                                  intervals=intervals or self.direct_intervals, alpha=alpha,
+                                  final_time_guess=factor * default_final_time(problem=self.problem,
+                                                                               initial_state=x0))
         if not direct.success:
             return None
         model = self.problem.model
