@@ -291,6 +291,18 @@ def solve_direct(*, problem: Problem, initial_state: np.ndarray, intervals: int 
     return _unpack(tr, result, stats, elapsed)
 
 
+def solve_direct_tries(*, final_time_guesses: tuple[float | None, ...], **arguments) -> DirectSolution:
+    """``solve_direct`` from each first guess of t_f [s] in turn (None: the default guess), until one
+    succeeds; the last result otherwise. IPOPT may call the problem infeasible from a straight-line
+    guess that is too short, e.g. for a lander that climbs at the start."""
+    result = None
+    for guess in final_time_guesses:
+        result = solve_direct(final_time_guess=guess, **arguments)
+        if result.success:
+            break
+    return result
+
+
 def _unpack(tr: _Transcription, result: dict, stats: dict, elapsed: float) -> DirectSolution:
     K = tr.intervals
     w = np.asarray(result['x']).ravel()

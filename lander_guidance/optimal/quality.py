@@ -64,20 +64,21 @@ def direct_agreement(*, problem: Problem, solutions: list[OptimalSolution], inte
     A regularised time-optimal problem (α < 1 with a note, QUAD-TOC) is also compared with the plain
     time-optimal direct solution (α = 1, cost t_f): its gap is t_f(regularised) / t_f(direct) - 1.
     """
-    from lander_guidance.optimal.direct import solve_direct
+    from lander_guidance.optimal.direct import solve_direct_tries
 
     gaps, failures, plain = [], 0, []
     regularised = 0.0 < problem.alpha < 1.0
     for solution in solutions:
-        direct = solve_direct(problem=problem, initial_state=solution.initial_state, intervals=intervals,
-                              final_time_guess=solution.final_time)
+        guesses = tuple(factor * solution.final_time for factor in (1.0, 2.0, 3.0))
+        direct = solve_direct_tries(final_time_guesses=guesses, problem=problem,
+                                    initial_state=solution.initial_state, intervals=intervals)
         if not direct.success:
             failures += 1
             continue
         gaps.append((solution.cost - direct.cost) / direct.cost)
         if regularised:
-            toc = solve_direct(problem=problem, initial_state=solution.initial_state, intervals=intervals,
-                               alpha=1.0, final_time_guess=solution.final_time)
+            toc = solve_direct_tries(final_time_guesses=guesses, problem=problem,
+                                     initial_state=solution.initial_state, intervals=intervals, alpha=1.0)
             if toc.success:
                 plain.append(solution.final_time / toc.final_time - 1.0)
     return DirectAgreement(gaps=gaps, direct_failures=failures, unregularised_gaps=plain if regularised else None)

@@ -66,18 +66,13 @@ class IndirectSolver:
         """Guess (model units) from a direct collocation solve: its states, and costates from its
         multipliers."""
         # CasADi only where a cold start is needed
-        from lander_guidance.optimal.direct import default_final_time, solve_direct
+        from lander_guidance.optimal.direct import default_final_time, solve_direct_tries
 
         x0 = np.asarray(initial_state, dtype=float)
-        direct = solve_direct(problem=self.problem, initial_state=x0, intervals=intervals or self.direct_intervals,
-                              alpha=alpha)
-        for factor in (2.0, 3.0, 0.6):  # e.g. a lander climbing at the start: another first guess of t_f
-            if direct.success:
-                break
-            direct = solve_direct(problem=self.problem, initial_state=x0,
-                                  intervals=intervals or self.direct_intervals, alpha=alpha,
-                                  final_time_guess=factor * default_final_time(problem=self.problem,
-                                                                               initial_state=x0))
+        typical = default_final_time(problem=self.problem, initial_state=x0)
+        direct = solve_direct_tries(final_time_guesses=(None, 2.0 * typical, 3.0 * typical, 0.6 * typical),
+                                    problem=self.problem, initial_state=x0,
+                                    intervals=intervals or self.direct_intervals, alpha=alpha)
         if not direct.success:
             return None
         model = self.problem.model
