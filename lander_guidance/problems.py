@@ -102,9 +102,15 @@ TVR_TOLERANCES = Tolerances(position_m=10.0, velocity_m_s=0.7, angle_rad=math.ra
                             angular_rate_rad_s=math.radians(0.004))
 # lunar landings from A take 20-100 s; a crash is 100 m (ten position tolerances) below the target
 SPACECRAFT_LIMITS = EpisodeLimits(floor_altitude_m=-100.0, time_limit_s=300.0, after_target_s=10.0)
-# the landers are well conditioned (ERRATA.md); 10 segments still beat single shooting on the bang-bang
-# extremals (measured: 20 of 20 SSC-MOC solves against 17 of 20)
-SPACECRAFT_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 100}
+# The grids: the fewest RK4 steps at which an independent DOP853 re-integration (optimal/verify.py) of
+# solved extremals stays 10x or more below the 1e-6 acceptance limits (measured on 4 states per problem,
+# worst final-state error or defect): QUAD-QC 6e-8 at 100 steps per segment (1e-6 at 50), but at 100 the
+# |H| of about 1 walk step in 500 exceeded 1e-6, hence 150; QUAD-TOC 9e-9 at 100 (1.2e-7 at 50); the spacecraft 4e-9 at 20 (1.5e-8 at 10), their thrust saturating or bang-bang
+# with every switch located. The landers are well conditioned (ERRATA.md); 10 segments still beat single
+# shooting on the bang-bang extremals (measured: 20 of 20 SSC-MOC solves against 17 of 20).
+QUAD_QC_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 150}
+QUAD_TOC_SHOOTING = {'shooting_segments': 20, 'shooting_steps_per_segment': 100}
+SPACECRAFT_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 20}
 # QUAD-TOC: u2 has singular arcs at α = 1 (ERRATA.md); the extremal solved is that of α = 1 - ε
 QUAD_TOC_EPSILON = 1e-3
 
@@ -126,9 +132,9 @@ def _tvr_walk_start() -> dict:
 
 
 PROBLEMS: dict[str, Problem] = {p.name: p for p in (
-    _problem('quad-qc', 'quad', 0.0, QUAD_TOLERANCES, QUAD_LIMITS),
+    _problem('quad-qc', 'quad', 0.0, QUAD_TOLERANCES, QUAD_LIMITS, **QUAD_QC_SHOOTING),
     _problem('quad-toc', 'quad', 1.0 - QUAD_TOC_EPSILON, QUAD_TOLERANCES, QUAD_LIMITS,
-             shooting_segments=20, shooting_steps_per_segment=100,
+             **QUAD_TOC_SHOOTING,
              note=f'time-optimal, regularised: alpha = 1 - {QUAD_TOC_EPSILON:g}, i.e. a running cost of '
                   f'1 + {QUAD_TOC_EPSILON / (1 - QUAD_TOC_EPSILON):.4g} x the quadratic one (up to a '
                   'constant factor), which removes the singular arcs of u2'),

@@ -15,7 +15,8 @@ from lander_guidance.data.store import DatasetError, read_attrs, read_split
 from lander_guidance.data.walks import WalkSettings
 from lander_guidance.problems import get_problem
 
-ARGS = dict(problem='quad-qc', trajectories=14, validation_trajectories=4, seed=3)
+# long enough (12 walks) that the killed run below cannot finish inside its random kill window
+ARGS = dict(problem='quad-qc', trajectories=40, validation_trajectories=8, seed=3)
 SETTINGS = WalkSettings(max_length=4)
 PROBLEM = get_problem('quad-qc')
 
@@ -35,10 +36,10 @@ def test_dataset_content_and_description(reference):
     assert attrs['control_columns'] == ['u1', 'u2'] and attrs['code_version'].startswith('0.1.0')
     assert attrs['generator']['eta'] == 0.02
     train, validation = read_split(reference, 'train'), read_split(reference, 'validation')
-    assert train.n_trajectories == 14 and validation.n_trajectories == 4
-    assert train.n_pairs == 1400 and np.array_equal(np.unique(train.trajectory), np.arange(14))
+    assert train.n_trajectories == 40 and validation.n_trajectories == 8
+    assert train.n_pairs == 4000 and np.array_equal(np.unique(train.trajectory), np.arange(40))
     # 100 pairs per trajectory, uniform in time from 0, t_f / 100 apart
-    for tid in (0, 13):
+    for tid in (0, 39):
         times = train.time[train.trajectory == tid]
         np.testing.assert_allclose(np.diff(times), train.trajectories['final_time'][tid] / 100, rtol=1e-12)
     # walks: consecutive initial states differ by at most η times the range of A per variable
@@ -55,7 +56,7 @@ def test_a_killed_run_resumes_to_exactly_the_uninterrupted_dataset(reference, tm
     out = tmp_path / 'resumed.h5'
     parts = tmp_path / 'resumed.h5.parts'
     command = [sys.executable, '-m', 'lander_guidance.cli', 'generate', '--problem', 'quad-qc',
-               '--trajectories', '14', '--validation-trajectories', '4', '--seed', '3', '--walk-length', '4',
+               '--trajectories', '40', '--validation-trajectories', '8', '--seed', '3', '--walk-length', '4',
                '--workers', '2', '--out', str(out), '--no-progress']
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                start_new_session=True)

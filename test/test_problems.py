@@ -134,9 +134,12 @@ def _propellant_model_units(shooting: MultipleShooting, solution: OptimalSolutio
 
 def _wheel_cost_model_units(shooting: MultipleShooting, solution: OptimalSolution) -> float:
     """∫ L(0, u2) dt (model time) along the dense trajectory, trapezoidal: RWSC's w c3² u2² term, the part
-    of the MOC running cost that is not propellant (0 for SSC and TVR)."""
-    times, rows, _ = shooting.dense_trajectory(solution)
-    controls = shooting.dense_controls(rows)
+    of the MOC running cost that is not propellant (0 for SSC and TVR). On a grid ten times finer than the
+    solver's, where the same nodes give the same extremal to the solver's RK4 error (about 1e-9)."""
+    config = replace(shooting.config, steps_per_segment=10 * shooting.config.steps_per_segment)
+    fine = MultipleShooting(problem=shooting.problem, config=config, alpha=shooting.alpha)
+    times, rows, _ = fine.dense_trajectory(solution)
+    controls = fine.dense_controls(rows)
     controls[:, 0] = 0.0
     wheel = np.array([shooting.model.running_cost(u, 1.0) for u in controls])
     return float(np.sum(0.5 * (wheel[1:] + wheel[:-1]) * np.diff(times))) / shooting.model.time_scale_s
@@ -248,6 +251,7 @@ def test_direct_transcription_agrees(case):
 def test_bang_bang_structure_and_switching_times(moc):
     model, shooting = moc.problem.model, moc.solver.shooting
     kernels, config = shooting.kernels, shooting.config
+    sigmas = []
     for solution in moc.accepted:
         assert solution.alpha == 1.0
         u1 = solution.controls[:, 0]
@@ -269,11 +273,14 @@ def test_bang_bang_structure_and_switching_times(moc):
         for t in times:
             segment = min(int(t // h), config.segments - 1)
             fraction = (t - segment * h) / h
-            steps = max(1, math.ceil(fraction * config.steps_per_segment))
+            # on a grid ten times finer than the solver's (RK4 error 1e-4 of the solver's), so that what
+            # is measured is the solver's own error in the switching time
+            steps = max(1, math.ceil(10 * fraction * config.steps_per_segment))
             y = kernels.propagate(solution.nodes[segment], (t - segment * h) / model.time_scale_s, steps, 1.0)
-            # σ is O(1) and moves at O(1) per model time unit; the switch is located to ~1e-13 and the
-            # two RK4 grids agree to ~1e-10: measured |σ| below 5e-12
-            assert abs(kernels.switching(y, 1.0)[0]) < 1e-9
+            # σ is O(1) and moves at O(1) per model time unit; the switch is located to ~1e-13 on the
+            # solver's grid, whose states are within 4e-9 of DOP853 (problems.py): measured |σ| up to 2.3e-9 (RWSC-MOC)
+            sigmas.append(abs(kernels.switching(y, 1.0)[0]))
+    assert max(sigmas) < 2e-8
 
 
 def test_mass_optimal_cost_is_the_propellant_used(moc):
@@ -285,7 +292,7 @@ def test_mass_optimal_cost_is_the_propellant_used(moc):
         wheel = _wheel_cost_model_units(shooting, solution)
         if moc.problem.name == 'rwsc-moc':  # 0 < w c3² ∫ u2² dt <= w c3² t_f, as |u2| <= 1
             assert 0.0 < wheel <= model.running_cost((0.0, 1.0), 1.0) * solution.final_time / model.time_scale_s
-            rel = 1e-5  # the trapezoidal ∫ u2² on the 1000-step grid: measured up to 1.3e-6 of the cost
+            rel = 1e-6  # the trapezoidal ∫ u2² on the fine grid: measured up to 8.5e-8 of the cost
         else:
             assert wheel == 0.0
             rel = 1e-9  # the same RK4 integrates J and m: rounding only

@@ -83,6 +83,41 @@ def test_warm_start_from_a_neighbour_converges_quickly(hundred_solutions, solver
         previous = solution
 
 
+def test_a_carried_jacobian_gives_the_same_extremal_without_new_jacobians(hundred_solutions, solver):
+    """Starting Newton from the neighbour's Jacobian changes the path, not the answer: the same unknowns
+    as a fresh start (both converge to the 1e-10 residual tolerance), and no finite-difference Jacobian."""
+    rng = np.random.default_rng(7)
+    previous = hundred_solutions[1]
+    assert previous.jacobian is not None
+    jacobians = {'carried': [], 'fresh': []}
+    for _ in range(5):
+        x0 = np.clip(previous.initial_state + rng.uniform(-0.02, 0.02, 5) * (UPPER - LOWER), LOWER, UPPER)
+        guess = solver.warm_guess(previous, x0)
+        carried = solver.shooting.solve(initial_state=x0, guess=guess)
+        guess.jacobian = None
+        fresh = solver.shooting.solve(initial_state=x0, guess=guess)
+        assert solver.criteria.rejects(carried) is None and solver.criteria.rejects(fresh) is None
+        jacobians['carried'].append(carried.jacobian_evaluations)
+        jacobians['fresh'].append(fresh.jacobian_evaluations)
+        assert abs(carried.final_time - fresh.final_time) < 1e-8
+        np.testing.assert_allclose(carried.nodes, fresh.nodes, atol=1e-7)
+        previous = carried
+    assert min(jacobians['fresh']) >= 1 and jacobians['carried'].count(0) >= 3
+    assert sum(jacobians['carried']) < sum(jacobians['fresh'])
+
+
+def test_a_useless_carried_jacobian_is_replaced(hundred_solutions, solver):
+    """A carried Jacobian that points nowhere (here its negative) fails the line search at once; Newton then
+    computes a fresh one and converges as from a plain warm start."""
+    previous = hundred_solutions[2]
+    x0 = previous.initial_state + 0.01 * (UPPER - LOWER)
+    guess = solver.warm_guess(previous, x0)
+    guess.jacobian = -previous.jacobian
+    solution = solver.shooting.solve(initial_state=x0, guess=guess)
+    assert solver.criteria.rejects(solution) is None
+    assert solution.jacobian_evaluations >= 1
+
+
 def test_a_non_converged_solve_is_reported_and_rejected(solver):
     from lander_guidance.optimal.shooting import ShootingGuess
 

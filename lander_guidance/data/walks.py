@@ -60,5 +60,6 @@ def random_walk(*, solver: IndirectSolver, rng: np.random.Generator, settings: W
             end_reason = 'solve rejected'
             break
         trajectories.append(candidate)
+        current.jacobian = None  # only the latest solve's Jacobian starts the next one
         current = candidate
     return WalkResult(trajectories=trajectories, rejected=rejected, end_reason=end_reason)

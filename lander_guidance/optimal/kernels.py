@@ -119,13 +119,19 @@ def kernels_for(model: LandingModel) -> Kernels:
         frozen = np.zeros(n_control, dtype=np.bool_)
         if alpha >= 1.0:
             frozen[:] = bang_bang
-        u_before = np.empty(n_control)
+        holds = False
+        for i in range(n_control):
+            holds = holds or frozen[i]
+        u_before = np.zeros(n_control)
+        switching(y[:dim], alpha, s0)  # then carried from each step's end, where it was just evaluated
         for _ in range(steps):
             remaining = dt
             done = False
             for _split in range(8):
-                switching(y[:dim], alpha, s0)
-                control_law(y[:dim], alpha, u_before)  # the current arc's bang-bang values
+                if _split > 0:
+                    switching(y[:dim], alpha, s0)
+                if holds:
+                    control_law(y[:dim], alpha, u_before)  # the current arc's bang-bang values
                 rk4_step(y, remaining, alpha, y_next, work, frozen, u_before)
                 switching(y_next[:dim], alpha, s1)
                 crossed = False
@@ -145,9 +151,12 @@ def kernels_for(model: LandingModel) -> Kernels:
                 y[:] = y_next
                 remaining = remaining * (1.0 - frac)
             if not done:
-                control_law(y[:dim], alpha, u_before)
+                if holds:
+                    control_law(y[:dim], alpha, u_before)
                 rk4_step(y, remaining, alpha, y_next, work, frozen, u_before)
+                switching(y_next[:dim], alpha, s1)
             y[:] = y_next
+            s0[:] = s1
 
     @numba.njit
     def extend(y0):

@@ -48,10 +48,16 @@ class ShootingConfig:
 
 @dataclass(kw_only=True)
 class ShootingGuess:
-    """A starting point: the final time [s] and the state-costate at the N nodes (N, 2 n_state)."""
+    """A starting point: the final time (model units) and the state-costate at the N nodes (N, 2 n_state).
+
+    ``jacobian``, when given, is the shooting Jacobian of a neighbouring solve (``OptimalSolution.jacobian``):
+    Newton starts with it instead of a fresh finite-difference one, and refreshes it as soon as a step
+    fails to reduce the residual, so a poor one costs one residual evaluation, not the answer.
+    """
 
     final_time: float
     nodes: np.ndarray
+    jacobian: np.ndarray | None = None
 
 
 class MultipleShooting:
@@ -218,8 +224,13 @@ class MultipleShooting:
         message = 'maximum iterations reached'
         converged = False
         iterations = 0
-        r, jac = self.residual_and_jacobian(z, x0)
-        factors, fresh, jacobians = self._factor(jac), True, 1
+        carried = guess.jacobian is not None and guess.jacobian.shape == (z.shape[0], z.shape[0])
+        if carried:
+            r, jac = self.residual(z, x0), guess.jacobian
+            factors, fresh, jacobians = self._factor(jac), False, 0
+        else:
+            r, jac = self.residual_and_jacobian(z, x0)
+            factors, fresh, jacobians = self._factor(jac), True, 1
         for iterations in range(1, self.config.max_iterations + 1):
             weights = self._scale(z, x0)
             norm = np.abs(r * weights).max()
@@ -248,7 +259,8 @@ class MultipleShooting:
         final_time, nodes = self.unpack(z, x0)
         solution = OptimalSolution(problem=self.problem.name, converged=converged, message=message,
                                    initial_state=x_si, final_time=final_time * self.time_scale, nodes=nodes,
-                                   iterations=iterations, jacobian_evaluations=jacobians, alpha=self.alpha)
+                                   iterations=iterations, jacobian_evaluations=jacobians, alpha=self.alpha,
+                                   jacobian=jac)
         if converged:
             self.fill_trajectory(solution)
         solution.solve_time_s = time.perf_counter() - started

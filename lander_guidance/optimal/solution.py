@@ -1,7 +1,7 @@
 """The result of an indirect solve: the trajectory, its costates, and how well it satisfies the conditions."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -37,6 +37,7 @@ class OptimalSolution:
     max_abs_hamiltonian: float = float('nan')
     transversality_error: float = 0.0  # max |λ_i(t_f)| over the free final states
     solve_time_s: float = float('nan')
+    jacobian: np.ndarray | None = field(default=None, repr=False, compare=False)  # the last Newton Jacobian
 
     @property
     def costate0(self) -> np.ndarray:

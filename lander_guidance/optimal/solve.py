@@ -84,7 +84,8 @@ class IndirectSolver:
         return ShootingGuess(final_time=float(direct.final_time) / model.time_scale_s, nodes=nodes)
 
     def warm_guess(self, previous: OptimalSolution, initial_state: np.ndarray) -> ShootingGuess:
-        """Guess from a neighbouring solution: its nodes, with the state shift fading to zero at t_f."""
+        """Guess from a neighbouring solution: its nodes, with the state shift fading to zero at t_f, and
+        its last Newton Jacobian."""
         model = self.problem.model
         n = model.n_state
         shift = model.to_model_units(initial_state) - model.to_model_units(previous.initial_state)
@@ -92,7 +93,8 @@ class IndirectSolver:
         fade = 1.0 - np.arange(segments) / segments
         nodes = previous.nodes.copy()
         nodes[:, :n] += fade[:, None] * shift
-        return ShootingGuess(final_time=previous.final_time / model.time_scale_s, nodes=nodes)
+        return ShootingGuess(final_time=previous.final_time / model.time_scale_s, nodes=nodes,
+                             jacobian=previous.jacobian)
 
     def _checked(self, solution: OptimalSolution, path: str) -> OptimalSolution:
         reason = self.criteria.rejects(solution)
