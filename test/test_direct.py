@@ -143,6 +143,18 @@ def test_trapezoidal_agrees():
     assert np.max(np.abs(_hamiltonians(trap))) < 2e-2 * scale
 
 
+def test_a_trajectory_guess_starts_ipopt_at_its_optimum(solutions):
+    """From samples of its own optimum (60 intervals, re-solved on 90 so that the guess must be
+    interpolated), IPOPT reaches the cold run's cost (Hermite-Simpson, 90 intervals) in fewer iterations."""
+    x0, source = STATES[0], solutions[0]
+    cold = solve_direct(problem=PROBLEM, initial_state=x0, intervals=90)
+    guided = solve_direct(problem=PROBLEM, initial_state=x0, intervals=90,
+                          trajectory_guess=(source.times, source.states, source.controls, source.final_time))
+    assert cold.success and guided.success
+    assert guided.cost == pytest.approx(cold.cost, rel=1e-6)
+    assert guided.iterations < cold.iterations
+
+
 def test_bad_method():
     with pytest.raises(ValueError):
         solve_direct(problem=PROBLEM, initial_state=STATES[0], method='euler')

@@ -256,16 +256,39 @@ def _cold_guess(tr: _Transcription, problem: Problem, x0: np.ndarray, tf: float)
     return w
 
 
+def _trajectory_guess(tr: _Transcription, problem: Problem, trajectory: tuple) -> np.ndarray:
+    """The collocation unknowns interpolated from samples (times [s], states SI, controls) and t_f [s]."""
+    times, states, controls, final_time = trajectory
+    model = problem.model
+    K = tr.intervals
+    w = np.zeros(tr.n_w)
+    states = model.to_model_units(np.asarray(states, dtype=float))
+    controls = np.clip(np.asarray(controls, dtype=float), model.control_lower, model.control_upper)
+
+    def at(grid, values):
+        return np.column_stack([np.interp(grid, times, values[:, j]) for j in range(values.shape[1])])
+
+    nodes = np.linspace(0.0, final_time, K + 1)
+    w[tr.ix], w[tr.iu] = at(nodes, states), at(nodes, controls)
+    if tr.ixm is not None:
+        mids = (nodes[:-1] + nodes[1:]) / 2
+        w[tr.ixm], w[tr.ium] = at(mids, states), at(mids, controls)
+    w[tr.it] = final_time / model.time_scale_s
+    return w
+
+
 def solve_direct(*, problem: Problem, initial_state: np.ndarray, intervals: int = 60,
                  method: str = 'hermite-simpson', final_time_guess: float | None = None,
                  warm_start: DirectSolution | None = None, max_iterations: int = 500,
-                 alpha: float | None = None) -> DirectSolution:
+                 alpha: float | None = None, trajectory_guess: tuple | None = None) -> DirectSolution:
     """Minimise ∫L dt from ``initial_state`` (SI) to the model's target, free final time, at ``alpha``
     (default: the problem's).
 
-    ``warm_start`` (a solution with the same intervals and method, e.g. of a nearby initial state)
-    replaces the cold guess: straight-line states, hover thrust, t_f from ``final_time_guess`` [s] or
-    ``default_final_time``. The NLP is built on the first call per (model, intervals, method).
+    ``warm_start`` (a solution with the same intervals and method, e.g. of a nearby initial state) or
+    ``trajectory_guess`` ((times [s], states SI, controls, t_f [s]) samples of a trajectory, e.g. an
+    indirect solution) replaces the cold guess: straight-line states, hover thrust, t_f from
+    ``final_time_guess`` [s] or ``default_final_time``. The NLP is built on the first call per (model,
+    intervals, method).
     """
     if method not in METHODS:
         raise ValueError(f'unknown method {method!r}; known: {", ".join(METHODS)}')
@@ -280,6 +303,8 @@ def solve_direct(*, problem: Problem, initial_state: np.ndarray, intervals: int 
     if warm_start is not None and warm_start._primal is not None \
             and warm_start._primal.shape[0] == tr.n_w and warm_start.method == method:
         args['x0'] = warm_start._primal
+    elif trajectory_guess is not None:
+        args['x0'] = _trajectory_guess(tr, problem, trajectory_guess)
     else:
         tf = final_time_guess if final_time_guess is not None else default_final_time(
             problem=problem, initial_state=x_si)
