@@ -51,9 +51,14 @@ def run_walk(*, problem_name: str, seed: int, split_id: int, walk: int, settings
     Returns ``{'walk', 'arrays', 'length', 'rejected', 'seconds'}``: ``arrays`` (name -> numpy array)
     is the content of the walk's part file.
     """
+    from threadpoolctl import threadpool_limits
+
     started = time.perf_counter()
     rng = np.random.default_rng(np.random.SeedSequence((seed, split_id, walk)))
-    result = random_walk(solver=_solver(problem_name), rng=rng, settings=settings)
+    # parallelism is across walks: a multi-threaded BLAS in every worker oversubscribes the cores (the
+    # small LU solves of the shooting then ran 3.7x slower on QUAD-TOC with two workers)
+    with threadpool_limits(limits=1):
+        result = random_walk(solver=_solver(problem_name), rng=rng, settings=settings)
     arrays = {}
     sols = result.trajectories
     if sols:
