@@ -1,4 +1,4 @@
-"""The thrust-fraction law shared by the spacecraft models (SSC, RWSC, TVR).
+"""The thrust-fraction law and the propellant cost shared by the spacecraft models (SSC, RWSC, TVR).
 
 All three have the non-dimensional running cost α (c1/c2) u1 + (1-α)(c1²/c2) u1² in the thrust fraction u1, and u1
 enters the rest of H linearly, so ∂H/∂u1 = (c1/c2)(σ + 2(1-α) c1 u1), where σ = α + (c2/m) λv·t̂ - λm is the
@@ -21,3 +21,9 @@ def thrust_fraction(sigma, alpha, c1):
             return 1.0
         return 0.0
     return min(max(-sigma / (2.0 * (1.0 - alpha) * c1), 0.0), 1.0)
+
+
+@jitable
+def propellant_cost(u1, alpha, c1, c2):
+    """The running cost's thrust part α (c1/c2) u1 + (1-α) (c1²/c2) u1² (non-dimensional)."""
+    return alpha * (c1 / c2) * u1 + (1.0 - alpha) * (c1 * c1 / c2) * u1 * u1

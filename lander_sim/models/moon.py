@@ -27,6 +27,7 @@ C1 = C1_N / FORCE_N  # 0.44
 C2 = C2_M_S / SPEED_M_S  # 30.5091
 U1_MAX = 1.0
 
-UNIT_PARAMETERS = {'gravity_m_s2': GRAVITY_M_S2, 'c1_N': C1_N, 'isp_s': ISP_S, 'g0_m_s2': G0_M_S2,
-                   'c2_m_s': C2_M_S, 'length_scale_m': LENGTH_M, 'speed_scale_m_s': SPEED_M_S,
-                   'mass_scale_kg': MASS_KG, 'time_scale_s': TIME_S}
+# the parameters every lander records (``LandingModel.parameters``); each model adds its own
+LANDER_PARAMETERS = {'gravity_m_s2': GRAVITY_M_S2, 'c1_N': C1_N, 'isp_s': ISP_S, 'g0_m_s2': G0_M_S2,
+                     'c2_m_s': C2_M_S, 'gamma1': 1.0, 'length_scale_m': LENGTH_M, 'speed_scale_m_s': SPEED_M_S,
+                     'mass_scale_kg': MASS_KG, 'gravity_nondim': GRAVITY, 'c1_nondim': C1, 'c2_nondim': C2}

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import math
 
-from lander_sim.models._thrust import thrust_fraction
+from lander_sim.models._thrust import propellant_cost, thrust_fraction
 from lander_sim.models.base import LandingModel, jitable
-from lander_sim.models.moon import (C1, C1_N, C2, C2_M_S, G0_M_S2, GRAVITY, GRAVITY_M_S2, ISP_S,  # noqa: F401
-                                     LENGTH_M, MASS_KG, SPEED_M_S, TIME_S)
+from lander_sim.models.moon import (C1, C2, GRAVITY, LANDER_PARAMETERS, LENGTH_M, MASS_KG, SPEED_M_S,
+                                     TIME_S)
 
 C3_RAD_S = 0.0698  # maximum pitch rate
 C3 = C3_RAD_S * TIME_S  # 0.698 rad per model unit of time
@@ -42,8 +42,7 @@ def dynamics(x, u, out):
 @jitable
 def running_cost(u, alpha):
     """L(u) = α (c1/c2) u1 + (1-α) (c1²/c2) u1² + w c3² u2² (non-dimensional)."""
-    return (alpha * (C1 / C2) * u[0] + (1.0 - alpha) * (C1 * C1 / C2) * u[0] * u[0]
-            + WHEEL_WEIGHT * C3 * C3 * u[1] * u[1])
+    return propellant_cost(u[0], alpha, C1, C2) + WHEEL_WEIGHT * C3 * C3 * u[1] * u[1]
 
 
 @jitable
@@ -139,10 +138,7 @@ RWSC = LandingModel(
     velocity_indices=(2, 3),
     angle_indices=(4,),
     altitude_index=1,
-    parameters={'gravity_m_s2': GRAVITY_M_S2, 'c1_N': C1_N, 'isp_s': ISP_S, 'g0_m_s2': G0_M_S2,
-                'c2_m_s': C2_M_S, 'c3_rad_s': C3_RAD_S, 'gamma1': 1.0, 'wheel_weight': WHEEL_WEIGHT,
-                'length_scale_m': LENGTH_M, 'speed_scale_m_s': SPEED_M_S, 'mass_scale_kg': MASS_KG,
-                'gravity_nondim': GRAVITY, 'c1_nondim': C1, 'c2_nondim': C2, 'c3_nondim': C3},
+    parameters={**LANDER_PARAMETERS, 'c3_rad_s': C3_RAD_S, 'wheel_weight': WHEEL_WEIGHT, 'c3_nondim': C3},
     dynamics=dynamics,
     optimal_control=optimal_control,
     augmented_rhs=augmented_rhs,
