@@ -27,7 +27,8 @@ class Problem:
 
     ``walk_start_lower``/``upper`` (SI, default the initial area A) bound the first state of each random
     walk; TVR starts its walks from a vertical descent, as the paper does. ``shooting_segments`` is the
-    number of multiple-shooting segments (1: single shooting). ``note`` documents choices that depart
+    number of multiple-shooting segments (1: single shooting). ``walk_rescue`` is how a failed warm walk
+    step is retried (``lander_guidance.data.walks.RESCUES``). ``note`` documents choices that depart
     from the paper (the QUAD-TOC regularisation).
     """
 
@@ -40,6 +41,7 @@ class Problem:
     shooting_steps_per_segment: int = 200
     walk_start_lower: tuple[float, ...] | None = None
     walk_start_upper: tuple[float, ...] | None = None
+    walk_rescue: str = 'cold-and-homotopy'
     note: str = ''
 
     @property
@@ -144,8 +146,10 @@ PROBLEMS: dict[str, Problem] = {p.name: p for p in (
     _problem('rwsc-moc', 'rwsc', 1.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING),
     _problem('tvr-qc', 'tvr', 0.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING,
              **_tvr_walk_start()),
+    # bench/walk_rescue.py, 40 walks: of 46 failed warm steps the cold retry solved 15 and the continuation
+    # in α one more, at 118 s for all its tries; without it the walks run 4.3x faster
     _problem('tvr-moc', 'tvr', 1.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING,
-             **_tvr_walk_start()),
+             **_tvr_walk_start(), walk_rescue='cold'),
 )}
 
 

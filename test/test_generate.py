@@ -138,3 +138,39 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, capsys):
     assert main(['generate', '--problem', 'quad-qc', '--trajectories', '2', '--out', str(out), '--workers', '2',
                  '--scheduler', 'tcp://127.0.0.1:9']) == 2
     assert '--scheduler' in capsys.readouterr().err
+
+
+class _RecordingSolver:
+    """The real solver, with a record of how each solve was allowed to fall back."""
+
+    def __init__(self, solver):
+        self._solver = solver
+        self.calls = []
+
+    def __getattr__(self, name):
+        return getattr(self._solver, name)
+
+    def solve(self, **kwargs):
+        self.calls.append({key: kwargs.get(key) for key in ('previous', 'fallback', 'homotopy')})
+        return self._solver.solve(**kwargs)
+
+
+@pytest.mark.parametrize('rescue, fallback, homotopy', [('none', False, False), ('cold', True, False),
+                                                         ('cold-and-homotopy', True, True)])
+def test_the_walk_retries_a_failed_warm_step_as_its_rescue_setting_says(rescue, fallback, homotopy):
+    from lander_guidance.data.walks import random_walk
+    from lander_guidance.optimal.solve import IndirectSolver
+
+    solver = _RecordingSolver(IndirectSolver(problem=get_problem('ssc-qc')))
+    result = random_walk(solver=solver, rng=np.random.default_rng(4),
+                         settings=WalkSettings(max_length=3, rescue=rescue))
+    warm = [call for call in solver.calls if call['previous'] is not None]
+    assert len(result.trajectories) >= 2 and warm
+    assert all(call['fallback'] is fallback and call['homotopy'] is homotopy for call in warm)
+    if rescue == 'none':
+        assert result.rescued == 0 and result.rescue_seconds == 0.0
+
+
+def test_an_unknown_rescue_setting_is_refused():
+    with pytest.raises(ValueError, match='rescue must be one of'):
+        WalkSettings(rescue='always')

@@ -106,6 +106,33 @@ def test_a_carried_jacobian_gives_the_same_extremal_without_new_jacobians(hundre
     assert sum(jacobians['carried']) < sum(jacobians['fresh'])
 
 
+def test_the_tangent_prediction_is_second_order_in_the_walk_step(hundred_solutions, solver):
+    """r(z_prev - J⁻¹ ∂r/∂x0 Δx0, x0 + Δx0) = O(|Δx0|²) with the exact Jacobian at the extremal (a first-order
+    Taylor step of the implicit function z(x0)): halving the step divides the residual by about 4 (at least
+    3 here), and it is far below the first-order residual of the shifted nodes."""
+    from dataclasses import replace
+
+    shooting = solver.shooting
+    base = hundred_solutions[3]
+    x_model = PROBLEM.model.to_model_units(base.initial_state)
+    z = shooting.pack(solver.shifted_guess(base, base.initial_state))
+    _, exact_jacobian = shooting.residual_and_jacobian(z, x_model)
+    previous = replace(base, jacobian=exact_jacobian)
+    direction = np.random.default_rng(11).uniform(-1.0, 1.0, 5) * (UPPER - LOWER)
+
+    def residual_norm(guess, x0):
+        return np.abs(shooting.residual(shooting.pack(guess), PROBLEM.model.to_model_units(x0))).max()
+
+    predicted, shifted = {}, {}
+    for scale in (0.01, 0.005):
+        x0 = base.initial_state + scale * direction
+        predicted[scale] = residual_norm(shooting.tangent_guess(previous=previous, initial_state=x0), x0)
+        shifted[scale] = residual_norm(solver.shifted_guess(previous, x0), x0)
+    assert predicted[0.005] < predicted[0.01] / 3.0
+    assert 1.5 < shifted[0.01] / shifted[0.005] < 2.5  # first order
+    assert predicted[0.01] < 0.1 * shifted[0.01]
+
+
 def test_a_useless_carried_jacobian_is_replaced(hundred_solutions, solver):
     """A carried Jacobian that points nowhere (here its negative) fails the line search at once; Newton then
     computes a fresh one and converges as from a plain warm start."""
@@ -116,6 +143,22 @@ def test_a_useless_carried_jacobian_is_replaced(hundred_solutions, solver):
     solution = solver.shooting.solve(initial_state=x0, guess=guess)
     assert solver.criteria.rejects(solution) is None
     assert solution.jacobian_evaluations >= 1
+
+
+def test_a_failed_warm_start_falls_back_to_a_cold_one_unless_told_not_to(hundred_solutions, solver):
+    """A neighbour whose nodes are all zero cannot start Newton (as in the test below): with ``fallback`` the
+    cold start solves the state anyway; without it the warm failure is returned, checked and rejected."""
+    from dataclasses import replace
+
+    good = hundred_solutions[4]
+    useless = replace(good, nodes=np.zeros_like(good.nodes), final_time=0.2 * PROBLEM.model.time_scale_s,
+                      jacobian=None)
+    x0 = good.initial_state
+    alone = solver.solve(initial_state=x0, previous=useless, fallback=False)
+    assert solver.last_path == 'warm' and solver.criteria.rejects(alone) is not None
+    rescued = solver.solve(initial_state=x0, previous=useless)
+    assert solver.last_path == 'cold' and solver.criteria.rejects(rescued) is None
+    assert abs(rescued.final_time - good.final_time) < 1e-6
 
 
 def test_a_non_converged_solve_is_reported_and_rejected(solver):

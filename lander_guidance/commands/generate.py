@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from lander_guidance.data.walks import WalkSettings
-from lander_guidance.problems import PROBLEMS
+from lander_guidance.data.walks import RESCUES, WalkSettings
+from lander_guidance.problems import PROBLEMS, get_problem
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -23,6 +23,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--walk-length', type=int, default=300, help='maximum trajectories per walk')
     parser.add_argument('--eta', type=float, default=0.02, help='walk step, fraction of each range of A')
+    parser.add_argument('--rescue', choices=RESCUES, default=None,
+                        help="how a failed warm walk step is retried before the walk ends (default: the "
+                             "problem's own; bench/walk_rescue.py measures what the retries rescue)")
     parser.add_argument('--no-progress', action='store_true')
     parser.set_defaults(handler=run)
 
@@ -43,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         path = generate_dataset(problem=args.problem, trajectories=args.trajectories,
                                 validation_trajectories=validation, out=args.out, workers=args.workers,
-                                seed=args.seed, settings=WalkSettings(eta=args.eta, max_length=args.walk_length),
+                                seed=args.seed, settings=WalkSettings(eta=args.eta, max_length=args.walk_length,
+                                                      rescue=args.rescue or get_problem(args.problem).walk_rescue),
                                 progress=not args.no_progress, scheduler=args.scheduler)
     except ValueError as error:
         print(f'lander generate: {error}', file=sys.stderr)

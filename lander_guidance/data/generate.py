@@ -72,6 +72,7 @@ def run_walk(*, problem_name: str, seed: int, split_id: int, walk: int, settings
         arrays['cost'] = np.array([s.cost for s in sols])
         arrays['table_step'] = np.arange(len(sols))
     arrays['rejected'] = np.array(result.rejected)
+    arrays['rescued'] = np.array(result.rescued)
     arrays['end_reason'] = np.array(result.end_reason)
     return {'walk': walk, 'arrays': arrays, 'length': len(sols), 'rejected': int(result.rejected),
             'seconds': time.perf_counter() - started}
@@ -234,10 +235,11 @@ def _assemble(*, parts: Path, split: str, trajectories: int) -> tuple[Split, dic
     """Whole walks in index order until ``trajectories``, the last one cut; trajectory ids renumbered."""
     pairs = {name: [] for name in ('state', 'control', 'time', 'trajectory')}
     table = {name: [] for name in ('initial_state', 'costate0', 'final_time', 'cost', 'walk', 'step')}
-    rejected, taken, walk = 0, 0, 0
+    rejected, rescued, taken, walk = 0, 0, 0, 0
     while taken < trajectories:
         with np.load(_part_path(parts, split, walk), allow_pickle=False) as part:
             rejected += int(part['rejected'])
+            rescued += int(part['rescued']) if 'rescued' in part else 0
             length = int(part['final_time'].shape[0]) if 'final_time' in part else 0
             keep = min(length, trajectories - taken)
             if keep:
@@ -256,7 +258,7 @@ def _assemble(*, parts: Path, split: str, trajectories: int) -> tuple[Split, dic
         trajectories={name: np.concatenate(values) for name, values in table.items()},
     )
     split_data.trajectory = split_data.trajectory.astype(np.int64)
-    return split_data, {'walks': walk, 'rejected_solves': rejected}
+    return split_data, {'walks': walk, 'rejected_solves': rejected, 'rescued_warm_failures': rescued}
 
 
 def generate_dataset(*, problem: str, trajectories: int, validation_trajectories: int, out: str | Path,
@@ -279,7 +281,7 @@ def generate_dataset(*, problem: str, trajectories: int, validation_trajectories
         raise ValueError('workers must be positive')
     if workers is not None and scheduler is not None:
         raise ValueError('workers sets the local process pool; with a scheduler the cluster has its own workers')
-    settings = settings or WalkSettings()
+    settings = settings or WalkSettings(rescue=problem_def.walk_rescue)
     out = Path(out)
     parts = out.with_name(out.name + '.parts')
     manifest = parts / 'manifest.json'
@@ -321,7 +323,7 @@ def generate_dataset(*, problem: str, trajectories: int, validation_trajectories
         'initial_area': {'lower': list(model.initial_area_lower), 'upper': list(model.initial_area_upper)},
         'seed': seed,
         'code_version': code_version(),
-        'generator': {'eta': settings.eta, 'max_walk_length': settings.max_length,
+        'generator': {'eta': settings.eta, 'max_walk_length': settings.max_length, 'rescue': settings.rescue,
                       'pairs_per_trajectory': 100, 'pair_times': 't_i = i t_f / 100, i = 0..99',
                       'method': 'indirect multiple shooting, warm-started along random walks',
                       'walk_stats': stats, 'backend_this_run': backend_description,

@@ -5,9 +5,13 @@ vertical descent), solved cold; each next initial state is the
 previous one plus δ_i ~ U(-η r_i, η r_i) per variable (r_i the range of A), solved warm from the
 previous solution. A walk ends when it leaves A or after ``max_length`` trajectories. Every stored
 trajectory passed the solver's acceptance criteria; a rejected solve ends the walk and is counted.
+A failed warm step is retried as ``WalkSettings.rescue`` says: cold then by continuation in α
+(``'cold-and-homotopy'``), cold only (``'cold'``), or not at all (``'none'``); where the failures are
+states that no start solves, each retry costs seconds and rescues nothing (``bench/walk_rescue.py``).
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,11 +20,19 @@ from lander_guidance.optimal.solution import OptimalSolution
 from lander_guidance.optimal.solve import IndirectSolver
 
 
+RESCUES = ('cold-and-homotopy', 'cold', 'none')
+
+
 @dataclass(frozen=True, kw_only=True)
 class WalkSettings:
     eta: float = 0.02
     max_length: int = 300
     start_attempts: int = 10
+    rescue: str = 'cold-and-homotopy'  # how a failed warm step is retried before the walk ends: RESCUES
+
+    def __post_init__(self) -> None:
+        if self.rescue not in RESCUES:
+            raise ValueError(f'rescue must be one of {", ".join(RESCUES)}, not {self.rescue!r}')
 
 
 @dataclass(kw_only=True)
@@ -30,6 +42,8 @@ class WalkResult:
     trajectories: list[OptimalSolution]
     rejected: int
     end_reason: str
+    rescued: int = 0  # warm steps that failed and were then solved cold
+    rescue_seconds: float = 0.0  # time spent in the cold retries of failed warm steps, solved or not
 
 
 def random_walk(*, solver: IndirectSolver, rng: np.random.Generator, settings: WalkSettings) -> WalkResult:
@@ -49,17 +63,25 @@ def random_walk(*, solver: IndirectSolver, rng: np.random.Generator, settings: W
         return WalkResult(trajectories=[], rejected=rejected, end_reason='no start solved')
     trajectories = [current]
     end_reason = 'length'
+    rescued, rescue_seconds = 0, 0.0
     while len(trajectories) < settings.max_length:
         x_next = current.initial_state + rng.uniform(-step, step)
         if not model.in_initial_area(x_next):
             end_reason = 'left the area'
             break
-        candidate = solver.solve(initial_state=x_next, previous=current)
+        started = time.perf_counter()
+        candidate = solver.solve(initial_state=x_next, previous=current, fallback=settings.rescue != 'none',
+                                 homotopy=settings.rescue == 'cold-and-homotopy')
+        if solver.last_path != 'warm':
+            rescue_seconds += time.perf_counter() - started  # includes the failed warm attempt
         if solver.criteria.rejects(candidate) is not None:
             rejected += 1
             end_reason = 'solve rejected'
             break
+        if solver.last_path != 'warm':
+            rescued += 1
         trajectories.append(candidate)
         current.jacobian = None  # only the latest solve's Jacobian starts the next one
         current = candidate
-    return WalkResult(trajectories=trajectories, rejected=rejected, end_reason=end_reason)
+    return WalkResult(trajectories=trajectories, rejected=rejected, end_reason=end_reason, rescued=rescued,
+                      rescue_seconds=rescue_seconds)

@@ -162,6 +162,40 @@ class MultipleShooting:
             row_cursor += len(columns) + 2
         return self._residual_from_ends(nodes, ends), jac
 
+    def tangent_guess(self, *, previous: OptimalSolution, initial_state: np.ndarray) -> ShootingGuess | None:
+        """First-order prediction of the extremal from SI ``initial_state``, from the neighbouring solution
+        ``previous`` of this same problem and its last Jacobian J: z = z_prev - J⁻¹ (∂r/∂x0) Δx0.
+
+        Only the first segment's continuity rows depend on x0; their sensitivity takes n forward-difference
+        propagations of that one segment. None when the prediction is not available (single shooting, no
+        or a mismatched Jacobian, a singular one).
+        """
+        n, dim, cfg = self.n, 2 * self.n, self.config
+        jac = previous.jacobian
+        if cfg.segments < 2 or previous.alpha != self.alpha or previous.nodes.shape != (cfg.segments, dim):
+            return None
+        final_time = previous.final_time / self.time_scale
+        z_previous = self.pack(ShootingGuess(final_time=final_time, nodes=previous.nodes))
+        if jac is None or jac.shape != (z_previous.shape[0],) * 2:
+            return None
+        factors = self._factor(jac)
+        if factors is None:
+            return None
+        start = previous.nodes[0]
+        steps = cfg.difference_step * np.maximum(1.0, np.abs(start[:n]))
+        starts = np.repeat(start[None, :], n + 1, axis=0)
+        starts[1:, :n] += np.diag(steps)
+        ends = self.kernels.propagate_batch(starts, np.full(n + 1, final_time / cfg.segments),
+                                            cfg.steps_per_segment, self.alpha)[:, :dim]
+        shift = self.model.to_model_units(np.asarray(initial_state, dtype=float)) - start[:n]
+        forcing = np.zeros(z_previous.shape[0])
+        forcing[:dim] = ((ends[1:] - ends[0]).T / steps) @ shift
+        z = z_previous - scipy.linalg.lu_solve(factors, forcing)
+        if not (np.all(np.isfinite(z)) and z[0] > 0.0):
+            return None
+        predicted_time, nodes = self.unpack(z, start[:n] + shift)
+        return ShootingGuess(final_time=predicted_time, nodes=nodes, jacobian=jac)
+
     def _hamiltonian_gradient(self, y: np.ndarray) -> np.ndarray:
         alpha = self.alpha
         grad = np.empty_like(y)
@@ -246,13 +280,17 @@ class MultipleShooting:
                     continue
                 message = 'line search failed'
                 break
+            step_taken = trial - z
             z = trial
             if trial_norm < self.config.tolerance:
                 converged = True
                 message = 'converged'
                 break
             if trial_norm < self.config.keep_jacobian_below * norm:
-                r, fresh = r_trial, False  # strong contraction: the next step reuses the factorised Jacobian
+                # strong contraction: keep the Jacobian, with Broyden's rank-one correction along the step
+                # (the secant condition J dz = dr), so that a kept one converges superlinearly
+                jac = jac + np.outer(r_trial - r - jac @ step_taken, step_taken / (step_taken @ step_taken))
+                factors, r, fresh = self._factor(jac), r_trial, False
             else:
                 r, jac = self.residual_and_jacobian(z, x0)
                 factors, fresh, jacobians = self._factor(jac), True, jacobians + 1

@@ -84,8 +84,14 @@ class IndirectSolver:
         return ShootingGuess(final_time=float(direct.final_time) / model.time_scale_s, nodes=nodes)
 
     def warm_guess(self, previous: OptimalSolution, initial_state: np.ndarray) -> ShootingGuess:
-        """Guess from a neighbouring solution: its nodes, with the state shift fading to zero at t_f, and
-        its last Newton Jacobian."""
+        """Guess from a neighbouring solution and its last Newton Jacobian: the tangent prediction
+        (``MultipleShooting.tangent_guess``), else its nodes with the state shift fading to zero at t_f."""
+        predicted = self.shooting.tangent_guess(previous=previous, initial_state=initial_state)
+        return predicted if predicted is not None else self.shifted_guess(previous, initial_state)
+
+    def shifted_guess(self, previous: OptimalSolution, initial_state: np.ndarray) -> ShootingGuess:
+        """Guess from a neighbouring solution: its nodes with the state shift fading to zero at t_f, and its
+        last Newton Jacobian."""
         model = self.problem.model
         n = model.n_state
         shift = model.to_model_units(initial_state) - model.to_model_units(previous.initial_state)
@@ -123,22 +129,23 @@ class IndirectSolver:
             return failed
         return result.solution
 
-    def solve(self, *, initial_state: np.ndarray, previous: OptimalSolution | None = None) -> OptimalSolution:
-        """Warm start from ``previous`` when given, falling back to a cold start; the result is checked."""
+    def solve(self, *, initial_state: np.ndarray, previous: OptimalSolution | None = None,
+              fallback: bool = True, homotopy: bool = True) -> OptimalSolution:
+        """Warm start from ``previous`` when given, falling back (unless ``fallback`` is False) to a cold
+        start and then (unless ``homotopy`` is False) the continuation in α; the result is checked."""
         x0 = np.asarray(initial_state, dtype=float)
         self.last_homotopy = None
         solution = None
         if previous is not None:
             solution = self.shooting.solve(initial_state=x0, guess=self.warm_guess(previous, x0))
-            if self.criteria.rejects(solution) is None:
-                self.last_path = 'warm'
-                return solution
+            if self.criteria.rejects(solution) is None or not fallback:
+                return self._checked(solution, 'warm')
         guess = self.cold_guess(x0)
         if guess is not None:
             solution = self.shooting.solve(initial_state=x0, guess=guess)
             if self.criteria.rejects(solution) is None or self.problem.alpha == 0.0:
                 return self._checked(solution, 'cold')
-        if self.problem.alpha > 0.0:
+        if self.problem.alpha > 0.0 and homotopy:
             continued = self.solve_by_homotopy(x0)
             if continued is not None:
                 return self._checked(continued, 'homotopy')
