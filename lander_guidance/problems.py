@@ -146,10 +146,11 @@ PROBLEMS: dict[str, Problem] = {p.name: p for p in (
     _problem('rwsc-moc', 'rwsc', 1.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING),
     _problem('tvr-qc', 'tvr', 0.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING,
              **_tvr_walk_start()),
-    # bench/walk_rescue.py, 40 walks: of 46 failed warm steps the cold retry solved 15 and the continuation
-    # in α one more, at 118 s for all its tries; without it the walks run 4.3x faster
+    # bench/walk_rescue.py, 40 walks: of 46 failed warm steps the cold retry solved 15 (the continuation in α
+    # one more, at 118 s for all its tries); the walks are 12 % longer with the cold retry, but without any
+    # retry they run 13x faster than with both and 3x faster than with the cold one
     _problem('tvr-moc', 'tvr', 1.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING,
-             **_tvr_walk_start(), walk_rescue='cold'),
+             **_tvr_walk_start(), walk_rescue='none'),
 )}
 
 
