@@ -9,6 +9,8 @@ import numpy as np
 from lander_sim.episode import EpisodeLimits
 from lander_sim.models import LandingModel, get_model
 
+DEFAULT_STATE_FRACTION = 0.7  # where in each range of A the default initial state lies, if not given
+
 
 @dataclass(frozen=True, kw_only=True)
 class Tolerances:
@@ -42,7 +44,18 @@ class Problem:
     walk_start_lower: tuple[float, ...] | None = None
     walk_start_upper: tuple[float, ...] | None = None
     walk_rescue: str = 'cold-and-homotopy'
+    demo_initial_state: tuple[float, ...] | None = None
     note: str = ''
+
+    @property
+    def default_initial_state(self) -> np.ndarray:
+        """The fixed state in A (SI) a run starts from when none is given: ``demo_initial_state``, else the
+        point at 70 % of each range of A (off the symmetric centre)."""
+        if self.demo_initial_state is not None:
+            return np.asarray(self.demo_initial_state, dtype=float)
+        lower = np.asarray(self.model.initial_area_lower, dtype=float)
+        upper = np.asarray(self.model.initial_area_upper, dtype=float)
+        return lower + DEFAULT_STATE_FRACTION * (upper - lower)
 
     @property
     def walk_start_area(self) -> tuple[np.ndarray, np.ndarray]:
@@ -115,6 +128,7 @@ QUAD_TOC_SHOOTING = {'shooting_segments': 20, 'shooting_steps_per_segment': 100}
 SPACECRAFT_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 20}
 # QUAD-TOC: u2 has singular arcs at α = 1 (ERRATA.md); the extremal solved is that of α = 1 - ε
 QUAD_TOC_EPSILON = 1e-3
+QUAD_DEMO_STATE = (3.0, 12.0, 0.5, -0.5, 0.1)  # x [m], z [m], vx [m/s], vz [m/s], θ [rad]
 
 
 def _problem(name: str, model: str, alpha: float, tolerances: Tolerances, limits: EpisodeLimits,
@@ -134,9 +148,10 @@ def _tvr_walk_start() -> dict:
 
 
 PROBLEMS: dict[str, Problem] = {p.name: p for p in (
-    _problem('quad-qc', 'quad', 0.0, QUAD_TOLERANCES, QUAD_LIMITS, **QUAD_QC_SHOOTING),
+    _problem('quad-qc', 'quad', 0.0, QUAD_TOLERANCES, QUAD_LIMITS, **QUAD_QC_SHOOTING,
+             demo_initial_state=QUAD_DEMO_STATE),
     _problem('quad-toc', 'quad', 1.0 - QUAD_TOC_EPSILON, QUAD_TOLERANCES, QUAD_LIMITS,
-             **QUAD_TOC_SHOOTING,
+             **QUAD_TOC_SHOOTING, demo_initial_state=QUAD_DEMO_STATE,
              note=f'time-optimal, regularised: alpha = 1 - {QUAD_TOC_EPSILON:g}, i.e. a running cost of '
                   f'1 + {QUAD_TOC_EPSILON / (1 - QUAD_TOC_EPSILON):.4g} x the quadratic one (up to a '
                   'constant factor), which removes the singular arcs of u2'),

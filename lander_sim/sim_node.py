@@ -56,7 +56,7 @@ EPISODE_TOPIC = '/lander/episode'
 CLOCK_TOPIC = '/clock'
 FRAME_ID = 'landing_site'
 CLOCK_MODES = ('lockstep', 'realtime')
-DEFAULT_INITIAL_STATE = [2.0, 10.0, 0.0, 0.0, 0.0]  # quad: x [m], z [m], vx [m/s], vz [m/s], theta [rad] (in A)
+DEFAULT_INITIAL_STATE = [float('nan')]  # NaN: the problem's default_initial_state (a fixed state in A)
 STARTUP_SETTLE_S = 0.3  # wall time [s] between the graph being ready and tick 0, so both ends finish matching
 ACK_TIMEOUT_S = 2.0  # wall time [s] to wait for the final episode and clock messages to be acknowledged
 STATE_ACK_TIMEOUT_S = 0.3  # the same for the final state [s]
@@ -80,7 +80,8 @@ class SimNode(Node):
         p = ParameterType
         self.declare_parameter('problem', 'quad-qc', _descriptor('problem name (lander_guidance.problems)', p.PARAMETER_STRING))
         self.declare_parameter('initial_state', DEFAULT_INITIAL_STATE, _descriptor(
-            'initial state x_0 in SI units, in the order of the model state names (quad: m, m, m/s, m/s, rad)',
+            'initial state x_0 in SI units, in the order of the model state names (quad: m, m, m/s, m/s, rad); '
+            "[NaN]: the problem's fixed default state in A",
             p.PARAMETER_DOUBLE_ARRAY))
         self.declare_parameter('control_rate_hz', 100.0, _descriptor('control rate [Hz]; tick k is at t = k / rate', p.PARAMETER_DOUBLE))
         self.declare_parameter('physics_dt_s', 0.001, _descriptor('largest integration step [s] (RK4)', p.PARAMETER_DOUBLE))
@@ -108,6 +109,8 @@ class SimNode(Node):
         limits = dataclasses.replace(self.problem.episode_limits,
                                      **{k: v for k, v in overrides.items() if not math.isnan(v)})
         x0 = np.asarray(gp('initial_state').value, dtype=float)
+        if x0.shape == (1,) and math.isnan(x0[0]):
+            x0 = self.problem.default_initial_state
         if x0.shape != (self.model.n_state,) or not np.all(np.isfinite(x0)):
             raise ValueError(f'initial_state must be {self.model.n_state} finite values '
                              f'({", ".join(self.model.state_names)}), got {list(x0)}')

@@ -7,7 +7,6 @@ import sys
 import numpy as np
 import pytest
 
-from lander_guidance.commands.run import DEFAULT_INITIAL_STATES
 from lander_guidance.evaluation.closed_loop import fly
 from lander_guidance.evaluation.metrics import evaluate_landing
 from lander_guidance.learning.policy import default_model_dir, load_policy
@@ -20,7 +19,7 @@ PROBLEM = get_problem('quad-qc')
 
 
 def test_lander_run_lands_and_matches_the_offline_evaluation(tmp_path):
-    x0 = np.array([float(v) for v in DEFAULT_INITIAL_STATES['quad-qc'].split(',')])
+    x0 = PROBLEM.default_initial_state
     with reserve_domain_id(None) as domain:
         result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'run', '--problem', 'quad-qc',
                                  '--out', str(tmp_path)], env=ros_env(domain), capture_output=True, text=True,

@@ -335,3 +335,11 @@ def test_mass_optimal_landing_burns_no_more_than_the_quadratic_one(moc, qc_twin)
     qc_objective = qc_propellant + _wheel_cost_model_units(qc_shooting, qc)
     assert moc_objective <= qc_objective * (1.0 + 1e-9)
     assert moc_propellant <= qc_propellant * (1.0 + 1e-9)
+
+
+@pytest.mark.parametrize('name', sorted(PROBLEMS))
+def test_every_problem_has_a_default_initial_state_inside_its_area(name):
+    """`lander run` and the simulator node start from it when no state is given."""
+    problem = get_problem(name)
+    x0 = problem.default_initial_state
+    assert x0.shape == (problem.model.n_state,) and problem.model.in_initial_area(x0)

@@ -12,16 +12,14 @@ import numpy as np
 from lander_guidance.commands.common import parse_state
 from lander_guidance.problems import PROBLEMS, get_problem
 
-# a state inside A of each problem, used when --x0 is not given
-DEFAULT_INITIAL_STATES = {'quad-qc': '3.0,12.0,0.5,-0.5,0.1'}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser('run', help='run one DNN-guided landing through the ROS 2 nodes')
     parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
     parser.add_argument('--x0', default=None, help='initial state, comma-separated, SI units '
-                        '(default: a fixed state in A, for quad-qc ' + DEFAULT_INITIAL_STATES['quad-qc']
-                        + '); write --x0=-1,... when the first value is negative')
+                        '(default: the problem\'s fixed state in A, Problem.default_initial_state; quad: '
+                        '3,12,0.5,-0.5,0.1); write --x0=-1,... when the first value is negative')
     parser.add_argument('--out', default='runs/latest', help='folder for the MCAP, the JSON and the PNG')
     parser.add_argument('--model', default=None, help='model directory (default: the shipped model)')
     parser.add_argument('--clock', choices=('lockstep', 'realtime'), default='lockstep')
@@ -34,8 +32,8 @@ def run(args: argparse.Namespace) -> int:
 
     problem = get_problem(args.problem)
     try:
-        x0 = parse_state(args.x0 or DEFAULT_INITIAL_STATES[problem.name], problem=problem,
-                         require_in_area=False)
+        x0 = (parse_state(args.x0, problem=problem, require_in_area=False) if args.x0
+              else problem.default_initial_state)
         model_dir = Path(args.model) if args.model else default_model_dir(problem.name)
         load_policy(model_dir)
     except (ValueError, PolicyLoadError) as error:

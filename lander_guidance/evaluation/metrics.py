@@ -31,6 +31,7 @@ class LandingEvaluation:
     distance_r: float
     distance_v: float
     distance_theta: float
+    distance_omega: float | None  # rad/s, None where the model has no angular rate state
     cost: float
     optimal_cost: float | None
     optimal_cost_full: float | None
@@ -42,6 +43,7 @@ class LandingEvaluation:
     def as_dict(self) -> dict:
         out = asdict(self)
         out['distance_theta_deg'] = float(np.degrees(self.distance_theta))
+        out['distance_omega_deg_s'] = None if self.distance_omega is None else float(np.degrees(self.distance_omega))
         return out
 
 
@@ -107,5 +109,6 @@ def evaluate_landing(*, problem: Problem, times: np.ndarray, states: np.ndarray,
         final_state=[float(v) for v in states[final_index]],
         distance_tolerance_units=float(distances[final_index]),
         distance_r=float(groups[0]), distance_v=float(groups[1]), distance_theta=float(groups[2]),
+        distance_omega=float(groups[3]) if groups.shape[0] > 3 else None,
         cost=cost, optimal_cost=optimal_cost, optimal_cost_full=full, optimality_error=optimality,
     )

@@ -52,7 +52,8 @@ def summarise(records: list[dict]) -> dict:
     optimality = [r['optimality_error'] for r in successes if r['optimality_error'] is not None]
 
     def mean(key, rows):
-        return float(np.mean([r[key] for r in rows])) if rows else None
+        values = [r[key] for r in rows if r.get(key) is not None]
+        return float(np.mean(values)) if values else None
 
     return {
         'n': n,
@@ -65,9 +66,11 @@ def summarise(records: list[dict]) -> dict:
         'distance_r': mean('distance_r', records),
         'distance_v': mean('distance_v', records),
         'distance_theta_deg': mean('distance_theta_deg', records),
+        'distance_omega_deg_s': mean('distance_omega_deg_s', records),
         'distance_r_successful': mean('distance_r', successes),
         'distance_v_successful': mean('distance_v', successes),
         'distance_theta_deg_successful': mean('distance_theta_deg', successes),
+        'distance_omega_deg_s_successful': mean('distance_omega_deg_s', successes),
         'failures': [{'initial_state': r['initial_state'], 'end_reason': r['end_reason'],
                       'distance_tolerance_units': r['distance_tolerance_units']}
                      for r in records if not r['success']],

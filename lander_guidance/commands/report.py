@@ -1,0 +1,73 @@
+"""``lander report``: the trajectory table of the paper for every problem with a model, regenerated.
+
+Each problem's landings are evaluated once (``lander evaluate``'s evaluation) and their summary kept in
+``OUT/trajectories/<problem>.json`` (written, then renamed): an interrupted report resumes with the problems
+not yet done, and ``--force`` evaluates again. ``OUT/trajectory_table.md`` is rewritten from the summaries.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from lander_guidance.commands.common import positive_int
+from lander_guidance.problems import PROBLEMS
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser('report', help="regenerate the paper's trajectory table (Markdown)")
+    parser.add_argument('--problems', default=','.join(PROBLEMS), help='comma-separated (default: all eight)')
+    parser.add_argument('--models', default=None,
+                        help='folder with one model directory per problem (<problem>_<objective>, e.g. '
+                             'quad_qc); default: the shipped models')
+    parser.add_argument('--n', type=positive_int, default=1000, help='landings per problem')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the initial states')
+    parser.add_argument('--workers', type=positive_int, default=None)
+    parser.add_argument('--out', default='runs/report', help='folder for the summaries and the tables')
+    parser.add_argument('--force', action='store_true', help='evaluate again problems already summarised')
+    parser.set_defaults(handler=run)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + '.tmp')
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def run(args: argparse.Namespace) -> int:
+    from lander_guidance.evaluation.offline import evaluate_policy
+    from lander_guidance.evaluation.report import trajectory_table
+    from lander_guidance.learning.policy import PolicyLoadError, default_model_dir
+    from lander_guidance.problems import get_problem
+
+    names = [name.strip() for name in args.problems.split(',') if name.strip()]
+    unknown = [name for name in names if name not in PROBLEMS]
+    if unknown:
+        print(f'lander report: unknown problems {unknown}; known: {", ".join(PROBLEMS)}', file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    (out / 'trajectories').mkdir(parents=True, exist_ok=True)
+    summaries = {}
+    for name in names:
+        path = out / 'trajectories' / f'{name}.json'
+        model_dir = (Path(args.models) / get_problem(name).slug) if args.models else default_model_dir(name)
+        if path.exists() and not args.force:
+            summary = json.loads(path.read_text())
+            if summary.get('n') == args.n and summary.get('seed') == args.seed:
+                summaries[name] = summary
+                print(f'{name}: kept {path}', file=sys.stderr)
+                continue
+        try:
+            summary, _ = evaluate_policy(problem=name, model_dir=model_dir, n=args.n, seed=args.seed,
+                                         workers=args.workers)
+        except PolicyLoadError as error:
+            print(f'lander report: {name}: {error}', file=sys.stderr)
+            return 2
+        _write_json(path, summary)
+        summaries[name] = summary
+    table = trajectory_table(summaries)
+    (out / 'trajectory_table.md').write_text(table)
+    print(table)
+    return 0

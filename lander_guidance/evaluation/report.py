@@ -1,0 +1,71 @@
+"""The paper's tables from evaluation summaries, in Markdown, beside the paper's own values.
+
+Pure formatting: the summaries come from ``evaluation.offline.evaluate_policy`` (one per problem); the
+paper's values are transcribed from its tables (Sánchez-Sánchez & Izzo 2018, table "Performance of the
+DNN-driven trajectories").
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, kw_only=True)
+class PaperTrajectoryRow:
+    """One row of the paper's trajectory table: success [%], distances (m, m/s, deg, deg/s), optimality [%]."""
+
+    success_percent: float
+    distance_r: float
+    distance_v: float
+    distance_theta_deg: float | None
+    distance_omega_deg_s: float | None
+    optimality_percent: float
+
+
+PAPER_TRAJECTORY_TABLE = {
+    'quad-qc': PaperTrajectoryRow(success_percent=100.0, distance_r=0.014, distance_v=0.027, distance_theta_deg=0.36,
+                                  distance_omega_deg_s=None, optimality_percent=1.82),
+    'quad-toc': PaperTrajectoryRow(success_percent=100.0, distance_r=0.016, distance_v=0.028, distance_theta_deg=0.48,
+                                   distance_omega_deg_s=None, optimality_percent=1.12),
+    'ssc-qc': PaperTrajectoryRow(success_percent=100.0, distance_r=0.40, distance_v=0.052, distance_theta_deg=None,
+                                 distance_omega_deg_s=None, optimality_percent=0.24),
+    'ssc-moc': PaperTrajectoryRow(success_percent=100.0, distance_r=2.47, distance_v=0.12, distance_theta_deg=None,
+                                  distance_omega_deg_s=None, optimality_percent=0.45),
+    'rwsc-qc': PaperTrajectoryRow(success_percent=100.0, distance_r=0.29, distance_v=0.044, distance_theta_deg=0.20,
+                                  distance_omega_deg_s=None, optimality_percent=0.40),
+    'rwsc-moc': PaperTrajectoryRow(success_percent=98.3, distance_r=2.90, distance_v=0.073, distance_theta_deg=0.31,
+                                   distance_omega_deg_s=None, optimality_percent=0.72),
+    'tvr-qc': PaperTrajectoryRow(success_percent=99.0, distance_r=1.10, distance_v=0.066, distance_theta_deg=0.06,
+                                 distance_omega_deg_s=0.0075, optimality_percent=0.38),
+    'tvr-moc': PaperTrajectoryRow(success_percent=95.0, distance_r=1.95, distance_v=0.094, distance_theta_deg=0.012,
+                                  distance_omega_deg_s=0.0054, optimality_percent=0.33),
+}
+
+_HEADER = ('| problem | | success | r [m] | v [m/s] | θ [deg] | ω [deg/s] | optimality error | landings |\n'
+           '|---|---|---|---|---|---|---|---|---|\n')
+
+
+def _number(value: float | None, digits: int = 3) -> str:
+    return '-' if value is None else f'{value:.{digits}g}'
+
+
+def trajectory_table(summaries: dict[str, dict]) -> str:
+    """Markdown: per problem, this project's row (mean distances over all landings, mean optimality error over
+    the successful ones, with its median) above the paper's."""
+    lines = [_HEADER]
+    for name, paper in PAPER_TRAJECTORY_TABLE.items():
+        summary = summaries.get(name)
+        if summary is not None:
+            optimality = summary['optimality_error']
+            shown = ('-' if optimality is None else
+                     f"**{100 * optimality:.2f} %** (median {100 * summary['optimality_error_median']:.2f} %)")
+            has_attitude = paper.distance_theta_deg is not None
+            lines.append(
+                f"| **{name}** | this project | **{100 * summary['success_rate']:.1f} %** | "
+                f"{_number(summary['distance_r'])} | {_number(summary['distance_v'])} | "
+                f"{_number(summary['distance_theta_deg']) if has_attitude else '-'} | "
+                f"{_number(summary.get('distance_omega_deg_s'))} | {shown} | {summary['n']} |\n")
+        lines.append(
+            f"| {name} | paper | {paper.success_percent:.1f} % | {_number(paper.distance_r)} | "
+            f"{_number(paper.distance_v)} | {_number(paper.distance_theta_deg)} | "
+            f"{_number(paper.distance_omega_deg_s)} | {paper.optimality_percent:.2f} % | 1000 |\n")
+    return ''.join(lines)
