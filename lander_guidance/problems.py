@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -45,7 +45,27 @@ class Problem:
     walk_start_upper: tuple[float, ...] | None = None
     walk_rescue: str = 'cold-and-homotopy'
     demo_initial_state: tuple[float, ...] | None = None
+    area_extension: dict[str, tuple[float, float]] | None = None  # state -> (below, above) per level, SI
     note: str = ''
+
+    def extended_area(self, level: int) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds (SI) of A_level: A widened ``level`` times by ``area_extension`` (paper, generalisation;
+        A_0 = A). ValueError for a negative level or a problem without extensions."""
+        if level < 0 or (level > 0 and not self.area_extension):
+            raise ValueError(f'{self.name}: no area A{level}')
+        lower = np.asarray(self.model.initial_area_lower, dtype=float).copy()
+        upper = np.asarray(self.model.initial_area_upper, dtype=float).copy()
+        for name, (below, above) in (self.area_extension or {}).items():
+            i = self.model.state_names.index(name)
+            lower[i] -= level * below
+            upper[i] += level * above
+        return lower, upper
+
+    def extended_limits(self, level: int) -> EpisodeLimits:
+        """The episode limits for starts in A_level: the crash floor lowered with the area's altitude bound."""
+        below = (self.area_extension or {}).get(self.model.state_names[self.model.altitude_index], (0.0, 0.0))[0]
+        return replace(self.episode_limits,
+                       floor_altitude_m=self.episode_limits.floor_altitude_m - level * below)
 
     @property
     def default_initial_state(self) -> np.ndarray:
@@ -131,10 +151,21 @@ QUAD_TOC_EPSILON = 1e-3
 QUAD_DEMO_STATE = (3.0, 12.0, 0.5, -0.5, 0.1)  # x [m], z [m], vx [m/s], vz [m/s], θ [rad]
 
 
+# The paper's extensions of A for its generalisation table, per level (A1, A2): quad 5 m in x and z; the landers
+# 100 m in x and 1,000 m in z. Our reading: both ways for the quad (the paper shows starts below the landing
+# point), upwards only in z for the landers (A starts 500 m above the ground).
+AREA_EXTENSIONS = {
+    'quad': {'x': (5.0, 5.0), 'z': (5.0, 5.0)},
+    'ssc': {'x': (100.0, 100.0), 'z': (0.0, 1000.0)},
+    'rwsc': {'x': (100.0, 100.0), 'z': (0.0, 1000.0)},
+    'tvr': {'x': (100.0, 100.0), 'z': (0.0, 1000.0)},
+}
+
+
 def _problem(name: str, model: str, alpha: float, tolerances: Tolerances, limits: EpisodeLimits,
              **extra) -> Problem:
     return Problem(name=name, model=get_model(model), alpha=alpha, tolerances=tolerances,
-                   episode_limits=limits, **extra)
+                   episode_limits=limits, area_extension=AREA_EXTENSIONS.get(model), **extra)
 
 
 def _tvr_walk_start() -> dict:

@@ -343,3 +343,24 @@ def test_every_problem_has_a_default_initial_state_inside_its_area(name):
     problem = get_problem(name)
     x0 = problem.default_initial_state
     assert x0.shape == (problem.model.n_state,) and problem.model.in_initial_area(x0)
+
+
+@pytest.mark.parametrize('name', ['quad-qc', 'ssc-moc', 'rwsc-moc'])
+def test_generalisation_states_lie_in_each_extension_less_the_previous_area(name):
+    """Paper, generalisation table: A1 widens A (quad: 5 m in x and z; the landers: 100 m in x, 1,000 m upwards
+    in z) and A2 widens it twice; the states of A_k exclude A_(k-1), and the crash floor moves down with z."""
+    from lander_guidance.evaluation.offline import draw_initial_states
+
+    problem = get_problem(name)
+    for level in (1, 2):
+        lower, upper = problem.extended_area(level)
+        inner_lower, inner_upper = problem.extended_area(level - 1)
+        states = draw_initial_states(problem_name=name, n=500, seed=level, area_level=level)
+        assert states.shape == (500, problem.model.n_state)
+        assert np.all((states >= lower) & (states <= upper))
+        assert not np.any(np.all((states >= inner_lower) & (states <= inner_upper), axis=1))
+        z = states[:, problem.model.altitude_index]
+        assert z.min() > problem.extended_limits(level).floor_altitude_m
+    x_range = problem.extended_area(2)[1][0] - problem.extended_area(2)[0][0]
+    step = problem.area_extension['x'][0]
+    assert x_range == pytest.approx(problem.model.initial_area_upper[0] - problem.model.initial_area_lower[0] + 4 * step)

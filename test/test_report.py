@@ -1,5 +1,5 @@
-"""`lander report`: the trajectory table from real landings with the shipped model, beside the paper's row;
-summaries are kept per problem, so a second run evaluates nothing again."""
+"""`lander report`: the trajectory and generalisation tables from real landings with the shipped model, beside the
+paper's rows; summaries are kept per problem and area, so a second run evaluates nothing again."""
 import json
 import subprocess
 import sys
@@ -20,12 +20,17 @@ def test_the_table_puts_each_evaluated_problem_above_the_paper_row():
 
 def test_lander_report_evaluates_once_and_resumes(tmp_path):
     command = [sys.executable, '-m', 'lander_guidance.cli', 'report', '--problems', 'quad-qc', '--n', '3',
-               '--workers', '1', '--out', str(tmp_path)]
+               '--workers', '1', '--out', str(tmp_path), '--generalisation']
     first = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stderr
     summary = json.loads((tmp_path / 'trajectories' / 'quad-qc.json').read_text())
     assert summary['n'] == 3 and summary['problem'] == 'quad-qc' and 0.0 <= summary['success_rate'] <= 1.0
     row = next(line for line in (tmp_path / 'trajectory_table.md').read_text().splitlines() if 'this project' in line)
     assert f"**{100 * summary['success_rate']:.1f} %**" in row
+    far = json.loads((tmp_path / 'trajectories' / 'quad-qc_A2.json').read_text())
+    assert far['area'] == 'A2' and far['n'] == 3
+    rows = [line for line in (tmp_path / 'generalisation_table.md').read_text().splitlines() if 'this project' in line]
+    assert [row.split('|')[2].strip() for row in rows] == ['A1', 'A2']
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0 and 'quad-qc: kept' in again.stderr
+    assert again.returncode == 0
+    assert all(f'quad-qc {area}: kept' in again.stderr for area in ('A', 'A1', 'A2'))

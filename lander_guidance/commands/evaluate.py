@@ -16,10 +16,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--model', default=None, help='model directory (default: the shipped model)')
     parser.add_argument('--n', type=positive_int, default=1000, help='number of landings')
     parser.add_argument('--seed', type=int, default=0, help='seed of the initial states')
+    parser.add_argument('--area', choices=('A', 'A1', 'A2'), default='A',
+                        help="initial states from A, or from the paper's extensions A1 (less A) and A2 (less A1)")
     parser.add_argument('--workers', type=positive_int, default=None)
     parser.add_argument('--records', default=None, help='write every landing as JSON lines here')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.set_defaults(handler=run)
+
+
+AREA_LEVELS = {'A': 0, 'A1': 1, 'A2': 2}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -29,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
     model_dir = Path(args.model) if args.model else default_model_dir(args.problem)
     try:
         summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
-                                           workers=args.workers, progress=not args.json)
+                                           workers=args.workers, progress=not args.json,
+                                           area_level=AREA_LEVELS[args.area])
     except PolicyLoadError as error:
         print(f'lander evaluate: {error}', file=sys.stderr)
         return 2

@@ -1,8 +1,10 @@
-"""``lander report``: the trajectory table of the paper for every problem with a model, regenerated.
+"""``lander report``: the paper's trajectory table (every problem asked for) and, with ``--generalisation``,
+its generalisation table (QUAD-QC, SSC-MOC, RWSC-MOC from the extensions A1 and A2 of A), regenerated.
 
-Each problem's landings are evaluated once (``lander evaluate``'s evaluation) and their summary kept in
-``OUT/trajectories/<problem>.json`` (written, then renamed): an interrupted report resumes with the problems
-not yet done, and ``--force`` evaluates again. ``OUT/trajectory_table.md`` is rewritten from the summaries.
+Each set of landings is evaluated once (``lander evaluate``'s evaluation) and its summary kept in
+``OUT/trajectories/<problem>[_<area>].json`` (written, then renamed): an interrupted report resumes with what
+is not yet done, and ``--force`` evaluates again. The tables are rewritten from the summaries:
+``OUT/trajectory_table.md`` and ``OUT/generalisation_table.md``.
 """
 from __future__ import annotations
 
@@ -26,6 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--seed', type=int, default=0, help='seed of the initial states')
     parser.add_argument('--workers', type=positive_int, default=None)
     parser.add_argument('--out', default='runs/report', help='folder for the summaries and the tables')
+    parser.add_argument('--generalisation', action='store_true',
+                        help="also the generalisation table: landings from A1 and A2 (problems of the paper's table "
+                             'among --problems)')
     parser.add_argument('--force', action='store_true', help='evaluate again problems already summarised')
     parser.set_defaults(handler=run)
 
@@ -38,7 +43,8 @@ def _write_json(path: Path, data: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from lander_guidance.evaluation.offline import evaluate_policy
-    from lander_guidance.evaluation.report import trajectory_table
+    from lander_guidance.commands.evaluate import AREA_LEVELS
+    from lander_guidance.evaluation.report import GENERALISATION_PROBLEMS, generalisation_table, trajectory_table
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir
     from lander_guidance.problems import get_problem
 
@@ -49,25 +55,33 @@ def run(args: argparse.Namespace) -> int:
         return 2
     out = Path(args.out)
     (out / 'trajectories').mkdir(parents=True, exist_ok=True)
+    jobs = [(name, 'A') for name in names]
+    if args.generalisation:
+        jobs += [(name, area) for name in GENERALISATION_PROBLEMS if name in names for area in ('A1', 'A2')]
     summaries = {}
-    for name in names:
-        path = out / 'trajectories' / f'{name}.json'
+    for name, area in jobs:
+        suffix = '' if area == 'A' else f'_{area}'
+        path = out / 'trajectories' / f'{name}{suffix}.json'
         model_dir = (Path(args.models) / get_problem(name).slug) if args.models else default_model_dir(name)
         if path.exists() and not args.force:
             summary = json.loads(path.read_text())
             if summary.get('n') == args.n and summary.get('seed') == args.seed:
-                summaries[name] = summary
-                print(f'{name}: kept {path}', file=sys.stderr)
+                summaries[name, area] = summary
+                print(f'{name} {area}: kept {path}', file=sys.stderr)
                 continue
         try:
             summary, _ = evaluate_policy(problem=name, model_dir=model_dir, n=args.n, seed=args.seed,
-                                         workers=args.workers)
+                                         workers=args.workers, area_level=AREA_LEVELS[area])
         except PolicyLoadError as error:
             print(f'lander report: {name}: {error}', file=sys.stderr)
             return 2
         _write_json(path, summary)
-        summaries[name] = summary
-    table = trajectory_table(summaries)
+        summaries[name, area] = summary
+    table = trajectory_table({name: summary for (name, area), summary in summaries.items() if area == 'A'})
     (out / 'trajectory_table.md').write_text(table)
     print(table)
+    if args.generalisation:
+        table = generalisation_table({key: summary for key, summary in summaries.items() if key[1] != 'A'})
+        (out / 'generalisation_table.md').write_text(table)
+        print(table)
     return 0

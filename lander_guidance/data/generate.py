@@ -291,6 +291,7 @@ def generate_dataset(*, problem: str, trajectories: int, validation_trajectories
                          'remove it or use the same problem, seed and settings')
     backend = _open_backend(workers=workers, scheduler=scheduler)  # before any file is written
     started = time.perf_counter()
+    version = code_version()  # of the code the walks run (the checkout may change before the end)
     counts = {'train': trajectories, 'validation': validation_trajectories}
     failed = True
     try:
@@ -322,7 +323,7 @@ def generate_dataset(*, problem: str, trajectories: int, validation_trajectories
         'control_units': list(model.control_units),
         'initial_area': {'lower': list(model.initial_area_lower), 'upper': list(model.initial_area_upper)},
         'seed': seed,
-        'code_version': code_version(),
+        'code_version': version,
         'generator': {'eta': settings.eta, 'max_walk_length': settings.max_length, 'rescue': settings.rescue,
                       'pairs_per_trajectory': 100, 'pair_times': 't_i = i t_f / 100, i = 0..99',
                       'method': 'indirect multiple shooting, warm-started along random walks',

@@ -16,24 +16,36 @@ from lander_guidance.problems import get_problem
 _worker: dict = {}
 
 
-def draw_initial_states(*, problem_name: str, n: int, seed: int) -> np.ndarray:
-    """``n`` states uniform in the initialization area A of the problem, from ``seed``."""
-    model = get_problem(problem_name).model
+def draw_initial_states(*, problem_name: str, n: int, seed: int, area_level: int = 0) -> np.ndarray:
+    """``n`` states from ``seed``: uniform in the initialization area A (``area_level`` 0), or uniform in the
+    extension A_level less A_(level-1) (``Problem.extended_area``, the paper's generalisation areas)."""
+    problem = get_problem(problem_name)
     rng = np.random.default_rng(seed)
-    return rng.uniform(model.initial_area_lower, model.initial_area_upper, size=(n, model.n_state))
+    lower, upper = problem.extended_area(area_level)
+    if area_level == 0:
+        return rng.uniform(lower, upper, size=(n, problem.model.n_state))
+    inner_lower, inner_upper = problem.extended_area(area_level - 1)
+    states = np.empty((0, problem.model.n_state))
+    while states.shape[0] < n:
+        batch = rng.uniform(lower, upper, size=(4 * n, problem.model.n_state))
+        inside = np.all((batch >= inner_lower) & (batch <= inner_upper), axis=1)
+        states = np.vstack((states, batch[~inside]))
+    return states[:n]
 
 
-def _init(problem_name: str, model_dir: str) -> None:
+def _init(problem_name: str, model_dir: str, area_level: int = 0) -> None:
     from lander_guidance.optimal.solve import IndirectSolver
 
     problem = get_problem(problem_name)
-    _worker.update(problem=problem, policy=load_policy(model_dir), solver=IndirectSolver(problem=problem))
+    _worker.update(problem=problem, policy=load_policy(model_dir), solver=IndirectSolver(problem=problem),
+                   settings=LoopSettings(limits=problem.extended_limits(area_level)))
 
 
 def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = None) -> dict:
     """Fly the worker's policy from ``initial_state`` and evaluate it against the optimal solution."""
     problem, policy, solver = _worker['problem'], _worker['policy'], _worker['solver']
-    run = fly(problem=problem, policy=policy, initial_state=initial_state, settings=settings)
+    run = fly(problem=problem, policy=policy, initial_state=initial_state,
+              settings=settings or _worker.get('settings'))
     optimal = solver.solve(initial_state=initial_state)
     accepted = solver.criteria.rejects(optimal) is None
     dense = solver.shooting.dense_trajectory(optimal) if accepted else None
@@ -78,19 +90,21 @@ def summarise(records: list[dict]) -> dict:
 
 
 def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, workers: int | None = None,
-                    progress: bool = True) -> tuple[dict, list[dict]]:
-    """Evaluate the model on ``n`` landings from A; returns (summary, per-landing records)."""
+                    progress: bool = True, area_level: int = 0) -> tuple[dict, list[dict]]:
+    """Evaluate the model on ``n`` landings from A (or from A_level less A_(level-1)); returns (summary,
+    per-landing records)."""
     from tqdm import tqdm
 
     load_policy(model_dir)  # fail early, in this process, on a bad model
-    states = draw_initial_states(problem_name=problem, n=n, seed=seed)
+    states = draw_initial_states(problem_name=problem, n=n, seed=seed, area_level=area_level)
     workers = max(1, min(workers or os.cpu_count() or 1, n))
     records = []
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init, initargs=(problem, str(model_dir))) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init,
+                             initargs=(problem, str(model_dir), area_level)) as pool:
         iterator = pool.map(evaluate_state, states, chunksize=max(1, min(16, n // (4 * workers) or 1)))
         for record in tqdm(iterator, total=n, desc=f'{problem} landings', unit='landing', file=sys.stderr,
                            disable=not progress):
             records.append(record)
     summary = summarise(records)
-    summary.update(problem=problem, model=str(model_dir), seed=seed)
+    summary.update(problem=problem, model=str(model_dir), seed=seed, area=f'A{area_level}' if area_level else 'A')
     return summary, records

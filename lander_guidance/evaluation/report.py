@@ -1,8 +1,8 @@
 """The paper's tables from evaluation summaries, in Markdown, beside the paper's own values.
 
 Pure formatting: the summaries come from ``evaluation.offline.evaluate_policy`` (one per problem); the
-paper's values are transcribed from its tables (Sánchez-Sánchez & Izzo 2018, table "Performance of the
-DNN-driven trajectories").
+paper's values are transcribed from its tables (Sánchez-Sánchez & Izzo 2018, tables "Performance of the
+DNN-driven trajectories" and "... outside of A").
 """
 from __future__ import annotations
 
@@ -68,4 +68,46 @@ def trajectory_table(summaries: dict[str, dict]) -> str:
             f"| {name} | paper | {paper.success_percent:.1f} % | {_number(paper.distance_r)} | "
             f"{_number(paper.distance_v)} | {_number(paper.distance_theta_deg)} | "
             f"{_number(paper.distance_omega_deg_s)} | {paper.optimality_percent:.2f} % | 1000 |\n")
+    return ''.join(lines)
+
+
+GENERALISATION_PROBLEMS = ('quad-qc', 'ssc-moc', 'rwsc-moc')
+# paper, table "Performance of the DNN-driven trajectories outside of A" (its SSC-MOC row for A repeats SSC-QC's
+# figures of the trajectory table; kept as printed)
+PAPER_GENERALISATION_TABLE = {
+    ('quad-qc', 'A1'): PaperTrajectoryRow(success_percent=84.4, distance_r=0.036, distance_v=0.077,
+                                          distance_theta_deg=0.34, distance_omega_deg_s=None, optimality_percent=3.53),
+    ('quad-qc', 'A2'): PaperTrajectoryRow(success_percent=75.0, distance_r=0.29, distance_v=0.21,
+                                          distance_theta_deg=1.63, distance_omega_deg_s=None, optimality_percent=5.59),
+    ('ssc-moc', 'A1'): PaperTrajectoryRow(success_percent=88.8, distance_r=27.71, distance_v=0.29,
+                                          distance_theta_deg=None, distance_omega_deg_s=None, optimality_percent=0.64),
+    ('ssc-moc', 'A2'): PaperTrajectoryRow(success_percent=57.8, distance_r=521.44, distance_v=1.741,
+                                          distance_theta_deg=None, distance_omega_deg_s=None, optimality_percent=1.31),
+    ('rwsc-moc', 'A1'): PaperTrajectoryRow(success_percent=57.9, distance_r=9.34, distance_v=0.28,
+                                           distance_theta_deg=0.35, distance_omega_deg_s=None, optimality_percent=1.13),
+    ('rwsc-moc', 'A2'): PaperTrajectoryRow(success_percent=34.9, distance_r=9.48, distance_v=1.72,
+                                           distance_theta_deg=0.58, distance_omega_deg_s=None, optimality_percent=0.86),
+}
+
+_GENERALISATION_HEADER = ('| problem | area | | success | r [m] | v [m/s] | θ [deg] | optimality error | landings |\n'
+                          '|---|---|---|---|---|---|---|---|---|\n')
+
+
+def generalisation_table(summaries: dict[tuple[str, str], dict]) -> str:
+    """Markdown: per problem and extension (A1, A2), this project's row above the paper's."""
+    lines = [_GENERALISATION_HEADER]
+    for (name, area), paper in PAPER_GENERALISATION_TABLE.items():
+        summary = summaries.get((name, area))
+        theta = paper.distance_theta_deg is not None
+        if summary is not None:
+            optimality = summary['optimality_error']
+            shown = '-' if optimality is None else f'**{100 * optimality:.2f} %**'
+            lines.append(
+                f"| **{name}** | {area} | this project | **{100 * summary['success_rate']:.1f} %** | "
+                f"{_number(summary['distance_r'])} | {_number(summary['distance_v'])} | "
+                f"{_number(summary['distance_theta_deg']) if theta else '-'} | {shown} | {summary['n']} |\n")
+        lines.append(
+            f"| {name} | {area} | paper | {paper.success_percent:.1f} % | {_number(paper.distance_r)} | "
+            f"{_number(paper.distance_v)} | {_number(paper.distance_theta_deg)} | {paper.optimality_percent:.2f} % | "
+            f"1000 |\n")
     return ''.join(lines)
