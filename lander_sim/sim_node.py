@@ -126,6 +126,8 @@ class SimNode(Node):
         self.x = x0
         self.k = 0
         self.u = self.model.clip_control(np.zeros(self.model.n_control))
+        # compile the integrator now, not in the first tick's callback (about a second, once per process)
+        hold_and_propagate(model=self.model, x=x0, u=self.u, duration=1.0 / self.rate_hz, physics_dt=self.physics_dt)
         self.done = False
         self.exit_code = 0
         self.control_timeouts = 0

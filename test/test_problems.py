@@ -364,3 +364,21 @@ def test_generalisation_states_lie_in_each_extension_less_the_previous_area(name
     x_range = problem.extended_area(2)[1][0] - problem.extended_area(2)[0][0]
     step = problem.area_extension['x'][0]
     assert x_range == pytest.approx(problem.model.initial_area_upper[0] - problem.model.initial_area_lower[0] + 4 * step)
+
+
+@pytest.mark.parametrize('name', ['quad-qc', 'ssc-moc', 'rwsc-moc', 'tvr-moc'])
+def test_the_compiled_held_control_integration_is_the_plain_rk4(name):
+    """hold_and_propagate (compiled, model units) against ten plain-Python SI steps of rk4_step: RK4 commutes
+    with the linear change of units, so they agree to rounding."""
+    from lander_sim.integrator import rk4_step
+
+    problem = get_problem(name)
+    model = problem.model
+    x = problem.default_initial_state
+    u = model.clip_control(np.array([0.6, 0.05])[:model.n_control])
+    fast = hold_and_propagate(model=model, x=x, u=u, duration=0.5, physics_dt=0.05)
+    slow = x.copy()
+    for _ in range(10):
+        slow = rk4_step(model, slow, u, 0.05)
+    assert np.all(np.abs(fast - slow) <= 1e-12 * np.maximum(1.0, np.abs(slow)))
+    assert np.max(np.abs(fast - x)) > 1e-3  # it moved

@@ -34,3 +34,40 @@ def test_lander_report_evaluates_once_and_resumes(tmp_path):
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0
     assert all(f'quad-qc {area}: kept' in again.stderr for area in ('A', 'A1', 'A2'))
+
+
+def test_after_the_target_the_shipped_quad_model_hovers_at_its_weight():
+    """Physics reference: a vehicle that stays near the target with v -> 0 must thrust its weight on average,
+    c1 u1 / (m g) = 1 (quad: m = 1 kg, c1 = 20 N); the run is observed for the whole hold."""
+    from lander_guidance.evaluation.after_target import fly_and_hold, measure_after_target, thrust_to_weight
+    from lander_guidance.learning.policy import default_model_dir, load_policy
+    from lander_guidance.problems import get_problem
+
+    problem = get_problem('quad-qc')
+    run = fly_and_hold(problem=problem, policy=load_policy(default_model_dir('quad-qc')),
+                       initial_state=problem.default_initial_state, hold_s=5.0)
+    figures = measure_after_target(problem=problem, run=run)
+    assert figures.entered_at_s is not None and abs(figures.observed_s - 5.0) < 0.02
+    tail = run.times[:-1] > run.times[-1] - 2.0  # the last 2 s, once the approach transient is over
+    ratio = thrust_to_weight(problem=problem, states=run.states[:-1][tail], controls=run.controls[tail])
+    assert abs(ratio.mean() - 1.0) < 0.01
+    assert figures.position_error_max_m < 1.0 and figures.mass_spent_kg is None
+    assert 0.0 <= figures.held_s <= figures.observed_s
+
+
+def test_held_time_ends_when_the_state_first_leaves_the_tolerances():
+    import numpy as np
+
+    from lander_guidance.evaluation.after_target import measure_after_target
+    from lander_guidance.evaluation.closed_loop import LoopRun
+    from lander_guidance.problems import get_problem
+
+    problem = get_problem('quad-qc')
+    x = np.array([0.0, 0.05, 0.0, 0.0, 0.0])  # 5 cm above the target: inside
+    far = np.array([0.0, 0.5, 0.0, 0.0, 0.0])  # 50 cm: outside
+    states = np.array([far, x, x, x, far, x])
+    run = LoopRun(times=np.arange(6) * 0.5, states=states, controls=np.full((5, 2), [0.4905, 0.0]),
+                  end_reason='target')
+    figures = measure_after_target(problem=problem, run=run)
+    assert figures.entered_at_s == 0.5 and figures.held_s == 1.5 and figures.observed_s == 2.0
+    assert abs(figures.thrust_to_weight_mean - 1.0) < 1e-3 and figures.position_error_max_m == 0.5

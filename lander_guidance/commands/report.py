@@ -31,6 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--generalisation', action='store_true',
                         help="also the generalisation table: landings from A1 and A2 (problems of the paper's table "
                              'among --problems)')
+    parser.add_argument('--after-target', type=float, default=None, metavar='S',
+                        help="also the behaviour after the target: from each problem's default state, S seconds "
+                             'after entering the success region (table and PNGs)')
     parser.add_argument('--force', action='store_true', help='evaluate again problems already summarised')
     parser.set_defaults(handler=run)
 
@@ -84,4 +87,30 @@ def run(args: argparse.Namespace) -> int:
         table = generalisation_table({key: summary for key, summary in summaries.items() if key[1] != 'A'})
         (out / 'generalisation_table.md').write_text(table)
         print(table)
+    if args.after_target is not None:
+        table = _after_target(names=names, models=args.models, hold_s=args.after_target, out=out)
+        (out / 'after_target_table.md').write_text(table)
+        print(table)
     return 0
+
+
+def _after_target(*, names: list[str], models: str | None, hold_s: float, out: Path) -> str:
+    from dataclasses import asdict
+
+    from lander_guidance.evaluation.after_target import fly_and_hold, measure_after_target, plot_after_target
+    from lander_guidance.evaluation.report import after_target_table
+    from lander_guidance.learning.policy import default_model_dir, load_policy
+    from lander_guidance.problems import get_problem
+
+    (out / 'after_target').mkdir(parents=True, exist_ok=True)
+    figures = {}
+    for name in names:
+        problem = get_problem(name)
+        policy = load_policy((Path(models) / problem.slug) if models else default_model_dir(name))
+        run = fly_and_hold(problem=problem, policy=policy, initial_state=problem.default_initial_state, hold_s=hold_s)
+        measured = measure_after_target(problem=problem, run=run)
+        plot_after_target(path=out / 'after_target' / f'{problem.slug}.png', problem=problem, run=run,
+                          figures=measured)
+        figures[name] = asdict(measured)
+        _write_json(out / 'after_target' / f'{problem.slug}.json', figures[name])
+    return after_target_table(figures)

@@ -111,3 +111,24 @@ def generalisation_table(summaries: dict[tuple[str, str], dict]) -> str:
             f"{_number(paper.distance_v)} | {_number(paper.distance_theta_deg)} | {paper.optimality_percent:.2f} % | "
             f"1000 |\n")
     return ''.join(lines)
+
+
+_AFTER_TARGET_HEADER = ('| problem | entered at [s] | observed after [s] | held in the tolerances [s] | '
+                        'max \\|r\\| [m] | final \\|r\\| [m] | max \\|v\\| [m/s] | thrust / weight: mean (min-max) | '
+                        'mass spent [kg] |\n|---|---|---|---|---|---|---|---|---|\n')
+
+
+def after_target_table(figures: dict[str, dict]) -> str:
+    """Markdown: per problem, the figures of ``after_target.AfterTarget`` (as a dict)."""
+    lines = [_AFTER_TARGET_HEADER]
+    for name, f in figures.items():
+        if f['entered_at_s'] is None:
+            lines.append(f'| {name} | never | {f["observed_s"]:.1f} | 0 | - | - | - | - | - |\n')
+            continue
+        lines.append(
+            f"| {name} | {f['entered_at_s']:.2f} | {f['observed_s']:.1f} | {f['held_s']:.1f} | "
+            f"{_number(f['position_error_max_m'])} | {_number(f['position_error_final_m'])} | "
+            f"{_number(f['speed_max_m_s'])} | {f['thrust_to_weight_mean']:.3f} "
+            f"({f['thrust_to_weight_min']:.3f}-{f['thrust_to_weight_max']:.3f}) | "
+            f"{_number(f['mass_spent_kg'], 4)} |\n")
+    return ''.join(lines)
