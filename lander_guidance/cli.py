@@ -6,7 +6,7 @@ import importlib
 import sys
 
 # subcommand name -> module under lander_guidance.commands with register(subparsers) and run(args) -> int
-SUBCOMMANDS = ('solve', 'verify', 'generate', 'coverage', 'train', 'evaluate', 'report', 'run')
+SUBCOMMANDS = ('solve', 'verify', 'generate', 'coverage', 'train', 'evaluate', 'report', 'run', 'campaign')
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,8 +8,14 @@ Topics (all reliable):
 - ``/lander/control`` (in, ``sensor_msgs/JointState``): ``name`` = ['u1', 'u2'], ``effort`` = the controls
   (quad: thrust fraction, pitch-rate fraction), ``header.stamp`` = stamp of the state it answers.
 - ``/clock`` (out, ``rosgraph_msgs/Clock``): the simulated time of each published state.
-- ``/lander/episode`` (out, ``std_msgs/String``): once, at the end, JSON with ``reason`` ('crash', 'target',
-  'time limit', 'non-finite state', 'startup timeout'), ``t`` [s], ``state`` (SI), ``state_names``, ``ticks`` and counters.
+- ``/lander/episode`` (out, ``std_msgs/String``): at the end of each landing, JSON with ``reason`` ('crash',
+  'target', 'time limit', 'non-finite state', 'startup timeout'), ``t`` [s], ``state`` (SI), ``state_names``,
+  ``ticks``, ``episode`` (its index), ``start_t`` [s] (the stamp of its tick 0), ``last`` and counters.
+
+Campaigns: ``initial_states`` (N × n_state values, flattened) runs N landings one after another in the same
+process, without a new start-up: the stamps keep increasing (landing i's tick k is stamped
+start_t_i + k / rate, start_t_(i+1) = start_t_i + (ticks_i + 1) / rate), so a recording holds them all and
+``start_t`` and ``ticks`` cut it back into landings; each landing's monitor runs on its own time k / rate.
 
 Stepping (identical to the offline closed-loop evaluation): at tick k the state x_k is published with stamp t_k,
 the control u_k is taken, x_{k+1} = hold_and_propagate(x_k, u_k, 1/rate, physics_dt) (zero-order hold), then
@@ -83,6 +89,9 @@ class SimNode(Node):
             'initial state x_0 in SI units, in the order of the model state names (quad: m, m, m/s, m/s, rad); '
             "[NaN]: the problem's fixed default state in A",
             p.PARAMETER_DOUBLE_ARRAY))
+        self.declare_parameter('initial_states', [float('nan')], _descriptor(
+            'a campaign: N initial states (SI), flattened, landed one after another; [NaN]: initial_state only',
+            p.PARAMETER_DOUBLE_ARRAY))
         self.declare_parameter('control_rate_hz', 100.0, _descriptor('control rate [Hz]; tick k is at t = k / rate', p.PARAMETER_DOUBLE))
         self.declare_parameter('physics_dt_s', 0.001, _descriptor('largest integration step [s] (RK4)', p.PARAMETER_DOUBLE))
         self.declare_parameter('clock_mode', 'lockstep', _descriptor("'lockstep' (wait for each control) or 'realtime' (wall timer)", p.PARAMETER_STRING))
@@ -114,6 +123,13 @@ class SimNode(Node):
         if x0.shape != (self.model.n_state,) or not np.all(np.isfinite(x0)):
             raise ValueError(f'initial_state must be {self.model.n_state} finite values '
                              f'({", ".join(self.model.state_names)}), got {list(x0)}')
+        campaign = np.asarray(gp('initial_states').value, dtype=float)
+        if not (campaign.shape == (1,) and math.isnan(campaign[0])):
+            if campaign.size == 0 or campaign.size % self.model.n_state or not np.all(np.isfinite(campaign)):
+                raise ValueError(f'initial_states must be N x {self.model.n_state} finite values, flattened; '
+                                 f'got {campaign.size} values')
+            x0 = campaign.reshape(-1, self.model.n_state)[0]
+        self.initial_states = campaign.reshape(-1, self.model.n_state) if campaign.size > 1 else x0[None, :]
         if self.clock_mode not in CLOCK_MODES:
             raise ValueError(f'clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}')
         if not (self.rate_hz > 0 and self.physics_dt > 0 and self.control_timeout_s > 0 and limits.time_limit_s > 0):
@@ -121,11 +137,10 @@ class SimNode(Node):
         if not self.model.in_initial_area(x0):
             self.get_logger().warning(f'initial_state {x0.tolist()} lies outside the initialization area A')
 
-        self.monitor = EpisodeMonitor(altitude_index=self.model.altitude_index,
-                                      in_target=self.problem.in_success_region, limits=limits)
-        self.x = x0
-        self.k = 0
-        self.u = self.model.clip_control(np.zeros(self.model.n_control))
+        self.limits = limits
+        self.episode = 0
+        self.tick_offset = 0  # ticks of the earlier landings of a campaign, each plus one
+        self._reset(x0)
         # compile the integrator now, not in the first tick's callback (about a second, once per process)
         hold_and_propagate(model=self.model, x=x0, u=self.u, duration=1.0 / self.rate_hz, physics_dt=self.physics_dt)
         self.done = False
@@ -148,10 +163,19 @@ class SimNode(Node):
             f'{self.problem.name}: x0 = {x0.tolist()}, {self.rate_hz:g} Hz, physics dt {self.physics_dt:g} s, '
             f'{self.clock_mode}')
 
+    def _reset(self, x0: np.ndarray) -> None:
+        """The start of a landing: state x0, tick 0, a fresh monitor, the default held control."""
+        self._episode_wall_start = time.monotonic()
+        self.monitor = EpisodeMonitor(altitude_index=self.model.altitude_index,
+                                      in_target=self.problem.in_success_region, limits=self.limits)
+        self.x = np.array(x0, dtype=float)
+        self.k = 0
+        self.u = self.model.clip_control(np.zeros(self.model.n_control))
+
     # ------------------------------------------------------------------ time and publishing
 
     def _t_ns(self, k: int) -> int:
-        return int(round(k * 1e9 / self.rate_hz))
+        return int(round((self.tick_offset + k) * 1e9 / self.rate_hz))
 
     def _publish_state(self) -> None:
         stamp = stamp_of(self._t_ns(self.k))
@@ -166,24 +190,40 @@ class SimNode(Node):
         self._waiting_since = time.monotonic()
 
     def _finish(self, reason: str) -> None:
-        """Publish the episode summary, wait (bounded) for its delivery, and let main() return."""
-        for timer in (self.tick_timer, self.startup_timer):
-            if timer is not None:
-                timer.cancel()
-        self._running = False
+        """Publish the episode summary; start the campaign's next landing, or wait (bounded) for the delivery
+        of the last messages and let main() return."""
+        last = reason == 'startup timeout' or self.episode + 1 >= self.initial_states.shape[0]
         summary = {
             'reason': reason,
             't': self.k / self.rate_hz,
             'state': [float(v) for v in self.x],
             'state_names': list(self.model.state_names),
             'ticks': self.k,
+            'episode': self.episode,
+            'start_t': self.tick_offset / self.rate_hz,
+            'last': last,
             'problem': self.problem.name,
             'clock_mode': self.clock_mode,
             'target_reached_at': self.monitor.target_reached_at,
             'control_timeouts': self.control_timeouts,
             'ignored_controls': self.ignored_controls,
+            'wall_s': time.monotonic() - self._episode_wall_start,  # from its tick 0 to its end
         }
         self.episode_pub.publish(String(data=json.dumps(summary)))
+        if not last:
+            self.get_logger().info(f'landing {self.episode} over: {reason} at t = {summary["t"]:.3f} s')
+            self.episode += 1
+            self.tick_offset += self.k + 1
+            self._reset(self.initial_states[self.episode])
+            over = self.monitor.update(0.0, self.x)
+            self._publish_state()
+            if over:
+                self._finish(self.monitor.reason)
+            return
+        for timer in (self.tick_timer, self.startup_timer):
+            if timer is not None:
+                timer.cancel()
+        self._running = False
         # Acknowledgements of the state topic can lag (the controller's reader); the episode and clock readers are
         # the recorder's, whose acknowledgement shows that the last messages were delivered.
         for pub, timeout_s in ((self.episode_pub, ACK_TIMEOUT_S), (self.clock_pub, ACK_TIMEOUT_S),
@@ -226,14 +266,15 @@ class SimNode(Node):
 
     def _start_run(self) -> None:
         self._running = True
+        self._episode_wall_start = time.monotonic()
+        if self.clock_mode == 'realtime':
+            self.tick_timer = self.create_timer(1.0 / self.rate_hz, self._on_tick)
+        else:
+            self.tick_timer = self.create_timer(min(0.05, self.control_timeout_s / 4.0), self._on_watchdog)
         over = self.monitor.update(0.0, self.x)
         self._publish_state()
         if over:
             self._finish(self.monitor.reason)
-        elif self.clock_mode == 'realtime':
-            self.tick_timer = self.create_timer(1.0 / self.rate_hz, self._on_tick)
-        else:
-            self.tick_timer = self.create_timer(min(0.05, self.control_timeout_s / 4.0), self._on_watchdog)
 
     def _step(self) -> None:
         """Advance one control period under the held control, publish x_{k+1}, end the run if it is over."""

@@ -41,8 +41,11 @@ def _init(problem_name: str, model_dir: str, area_level: int = 0) -> None:
                    settings=LoopSettings(limits=problem.extended_limits(area_level)))
 
 
-def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = None) -> dict:
-    """Fly the worker's policy from ``initial_state`` and evaluate it against the optimal solution."""
+def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = None,
+                   recorded: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> dict:
+    """Fly the worker's policy from ``initial_state`` and evaluate it against the optimal solution; with
+    ``recorded`` = (times, states, controls) of the same landing run elsewhere (through the nodes), evaluate
+    that one too, against the same optimal solution (``record['recorded']``)."""
     problem, policy, solver = _worker['problem'], _worker['policy'], _worker['solver']
     run = fly(problem=problem, policy=policy, initial_state=initial_state,
               settings=settings or _worker.get('settings'))
@@ -54,6 +57,13 @@ def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = No
     record = evaluation.as_dict()
     record.update(initial_state=[float(v) for v in initial_state], end_reason=run.end_reason,
                   optimal_solved=bool(accepted), flight_time=float(run.times[-1]))
+    if recorded is not None:
+        times, states, controls = recorded
+        record['recorded'] = evaluate_landing(problem=problem, times=times, states=states, controls=controls,
+                                              optimal=optimal if accepted else None,
+                                              optimal_dense=dense).as_dict()
+        record['recorded'].update(initial_state=record['initial_state'], optimal_solved=bool(accepted),
+                                  flight_time=float(times[-1]), end_reason='')
     return record
 
 
@@ -93,18 +103,29 @@ def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, w
                     progress: bool = True, area_level: int = 0) -> tuple[dict, list[dict]]:
     """Evaluate the model on ``n`` landings from A (or from A_level less A_(level-1)); returns (summary,
     per-landing records)."""
+    states = draw_initial_states(problem_name=problem, n=n, seed=seed, area_level=area_level)
+    records = evaluate_states(problem=problem, model_dir=model_dir, states=states, workers=workers,
+                              progress=progress, area_level=area_level)
+    summary = summarise(records)
+    summary.update(problem=problem, model=str(model_dir), seed=seed, area=f'A{area_level}' if area_level else 'A')
+    return summary, records
+
+
+def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, workers: int | None = None,
+                    progress: bool = True, area_level: int = 0,
+                    recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None) -> list[dict]:
+    """``evaluate_state`` of every initial state in worker processes, in order (``recorded``: one per state)."""
     from tqdm import tqdm
 
     load_policy(model_dir)  # fail early, in this process, on a bad model
-    states = draw_initial_states(problem_name=problem, n=n, seed=seed, area_level=area_level)
+    n = len(states)
     workers = max(1, min(workers or os.cpu_count() or 1, n))
     records = []
     with ProcessPoolExecutor(max_workers=workers, initializer=_init,
                              initargs=(problem, str(model_dir), area_level)) as pool:
-        iterator = pool.map(evaluate_state, states, chunksize=max(1, min(16, n // (4 * workers) or 1)))
+        iterator = pool.map(evaluate_state, states, [None] * n, recorded or [None] * n,
+                            chunksize=max(1, min(16, n // (4 * workers) or 1)))
         for record in tqdm(iterator, total=n, desc=f'{problem} landings', unit='landing', file=sys.stderr,
                            disable=not progress):
             records.append(record)
-    summary = summarise(records)
-    summary.update(problem=problem, model=str(model_dir), seed=seed, area=f'A{area_level}' if area_level else 'A')
-    return summary, records
+    return records

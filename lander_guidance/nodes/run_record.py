@@ -21,7 +21,8 @@ class RunRecord:
 
     ``state_times`` [s] (simulated time, header stamps), ``states`` (K, n_state) SI, ``state_names``;
     ``control_times`` [s] (stamp of the state each control answers), ``controls`` (M, n_control);
-    ``episode``: the parsed /lander/episode JSON ({} if none was recorded); ``recovered``: the file was truncated.
+    ``episode``: the parsed /lander/episode JSON of the last landing ({} if none was recorded); ``episodes``: all
+    of them, in order (a campaign's, one per landing); ``recovered``: the file was truncated.
     """
 
     state_times: np.ndarray
@@ -31,6 +32,7 @@ class RunRecord:
     controls: np.ndarray
     control_names: tuple[str, ...]
     episode: dict = field(default_factory=dict)
+    episodes: tuple[dict, ...] = ()
     recovered: bool = False
 
 
@@ -44,7 +46,7 @@ def _decode_run(path: Path, *, recovered: bool) -> RunRecord:
     state_t, states, control_t, controls = [], [], [], []
     state_names: tuple[str, ...] = ()
     control_names: tuple[str, ...] = ()
-    episode: dict = {}
+    episodes: list[dict] = []
     topics = [STATE_TOPIC, CONTROL_TOPIC, EPISODE_TOPIC]
     for item in read_ros2_messages(str(path), topics=topics):
         msg = item.ros_msg
@@ -59,9 +61,9 @@ def _decode_run(path: Path, *, recovered: bool) -> RunRecord:
             control_names = control_names or tuple(msg.name)
         else:
             try:
-                episode = json.loads(msg.data)
+                episodes.append(json.loads(msg.data))
             except json.JSONDecodeError:
-                episode = {'raw': msg.data}
+                episodes.append({'raw': msg.data})
     n_state = len(states[0]) if states else len(state_names)
     n_control = len(controls[0]) if controls else 2
     return RunRecord(
@@ -71,7 +73,8 @@ def _decode_run(path: Path, *, recovered: bool) -> RunRecord:
         control_times=np.asarray(control_t, dtype=float),
         controls=np.asarray(controls, dtype=float).reshape(-1, n_control),
         control_names=control_names,
-        episode=episode,
+        episode=episodes[-1] if episodes else {},
+        episodes=tuple(episodes),
         recovered=recovered,
     )
 
@@ -87,3 +90,26 @@ def read_run(path: str | os.PathLike) -> RunRecord:
         repaired = Path(tmp) / 'recovered.mcap'
         recover_mcap(path, repaired)
         return _decode_run(repaired, recovered=True)
+
+
+def split_landings(record: RunRecord, *, rate_hz: float) -> list[RunRecord]:
+    """The landings of a campaign recording, each with its own times from 0 [s]: landing i holds the states and
+    controls stamped start_t_i ... start_t_i + ticks_i / ``rate_hz`` (its /lander/episode message). ValueError
+    when an episode message lacks them or a landing's states are not all there."""
+    landings = []
+    tolerance = 0.25 / rate_hz
+    for episode in record.episodes:
+        if 'start_t' not in episode or 'ticks' not in episode:
+            raise ValueError(f'episode message without start_t and ticks: {episode}')
+        start, end = float(episode['start_t']), float(episode['start_t']) + int(episode['ticks']) / rate_hz
+        states = (record.state_times > start - tolerance) & (record.state_times < end + tolerance)
+        controls = (record.control_times > start - tolerance) & (record.control_times < end + tolerance)
+        if int(states.sum()) != int(episode['ticks']) + 1:
+            raise ValueError(f'landing {episode.get("episode")}: {int(states.sum())} states recorded, '
+                             f'{int(episode["ticks"]) + 1} published')
+        landings.append(RunRecord(
+            state_times=record.state_times[states] - start, states=record.states[states],
+            state_names=record.state_names, control_times=record.control_times[controls] - start,
+            controls=record.controls[controls], control_names=record.control_names, episode=episode,
+            episodes=(episode,), recovered=record.recovered))
+    return landings

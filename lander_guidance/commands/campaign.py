@@ -1,0 +1,121 @@
+"""``lander campaign``: N landings through the real nodes, evaluated from the recording, beside the offline ones.
+
+The simulator (lockstep), the guidance node and the recorder start once, as separate processes over DDS, and
+fly the N initial states of ``lander evaluate`` (the same draw for the same ``--seed``) one after another
+(``sim_node``'s ``initial_states``): no process starts per landing. The MCAP is cut back into landings
+(``split_landings``), each is evaluated against the optimal solution of its initial state, and the same
+states are flown offline (``evaluation.closed_loop``) against the same optimal solutions. Printed: the
+trajectory table's row for both, how many landings differ in success, the difference of the mean optimality
+error, and the throughput (ticks per second inside the landings, landings per minute of the whole node run).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lander_guidance.commands.common import positive_int
+from lander_guidance.problems import PROBLEMS
+
+CONTROL_RATE_HZ = 100.0  # the simulator node's default, used to cut the recording into landings
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser('campaign', help='N landings through the nodes over DDS, evaluated from the MCAP')
+    parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
+    parser.add_argument('--n', type=positive_int, default=100, help='landings')
+    parser.add_argument('--seed', type=int, default=0, help="seed of the initial states (lander evaluate's)")
+    parser.add_argument('--model', default=None, help='model directory (default: the shipped model)')
+    parser.add_argument('--out', default='runs/campaign', help='folder for the MCAP, the logs and the JSON')
+    parser.add_argument('--workers', type=positive_int, default=None, help='processes of the evaluation')
+    parser.add_argument('--timeout', type=float, default=None, metavar='S',
+                        help='wall-time limit of the node run [s] (default: 60 s + 10 s per landing)')
+    parser.set_defaults(handler=run)
+
+
+def compare(*, ros: list[dict], offline: list[dict]) -> dict:
+    """Landing by landing: success disagreements and the mean optimality errors of the successful landings."""
+    from lander_guidance.evaluation.offline import summarise
+
+    disagreements = [i for i, (a, b) in enumerate(zip(ros, offline)) if a['success'] != b['success']]
+    ros_summary, offline_summary = summarise(ros), summarise(offline)
+    difference = None
+    if ros_summary['optimality_error'] is not None and offline_summary['optimality_error'] is not None:
+        difference = ros_summary['optimality_error'] - offline_summary['optimality_error']
+    return {'ros': ros_summary, 'offline': offline_summary, 'success_disagreements': disagreements,
+            'optimality_error_difference': difference}
+
+
+def run(args: argparse.Namespace) -> int:
+    from lander_guidance.evaluation.offline import draw_initial_states, evaluate_states
+    from lander_guidance.evaluation.recorded import controls_on_state_grid
+    from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
+    from lander_guidance.nodes.run_record import read_run, split_landings
+    from lander_guidance.nodes.supervisor import run_landing
+
+    model_dir = Path(args.model) if args.model else default_model_dir(args.problem)
+    try:
+        load_policy(model_dir)
+    except PolicyLoadError as error:
+        print(f'lander campaign: {error}', file=sys.stderr)
+        return 2
+    states = draw_initial_states(problem_name=args.problem, n=args.n, seed=args.seed)
+    out = Path(args.out)
+    started = time.monotonic()
+    try:
+        recording = run_landing(problem=args.problem, initial_state=states[0], out_dir=out, model_dir=model_dir,
+                                clock_mode='lockstep', timeout_s=args.timeout or 60.0 + 10.0 * args.n,
+                                sim_parameters={'initial_states': [float(v) for v in states.ravel()]})
+    except RuntimeError as error:
+        print(f'lander campaign: {error}', file=sys.stderr)
+        return 1
+    node_wall_s = time.monotonic() - started
+    landings = split_landings(read_run(recording), rate_hz=CONTROL_RATE_HZ)
+    if len(landings) != args.n:
+        print(f'lander campaign: {len(landings)} landings recorded, {args.n} flown', file=sys.stderr)
+        return 1
+    recorded = [(landing.state_times, landing.states,
+                 controls_on_state_grid(state_times=landing.state_times, control_times=landing.control_times,
+                                        controls=landing.controls)) for landing in landings]
+    records = evaluate_states(problem=args.problem, model_dir=model_dir, states=states, workers=args.workers,
+                              recorded=recorded)
+    for record, landing in zip(records, landings):
+        record['recorded']['end_reason'] = landing.episode.get('reason', '')
+    comparison = compare(ros=[r['recorded'] for r in records], offline=records)
+    ticks = sum(int(landing.episode['ticks']) for landing in landings)
+    landing_wall_s = sum(float(landing.episode['wall_s']) for landing in landings)
+    throughput = {'ticks': ticks, 'ticks_per_s': ticks / landing_wall_s, 'tick_ms': 1e3 * landing_wall_s / ticks,
+                  'landings_per_minute': 60.0 * args.n / node_wall_s, 'node_run_wall_s': node_wall_s}
+    result = {'problem': args.problem, 'n': args.n, 'seed': args.seed, 'model': str(model_dir),
+              'recording': str(recording), **comparison, 'throughput': throughput}
+    path = out / 'campaign.json'
+    tmp = path.with_name(path.name + '.tmp')
+    tmp.write_text(json.dumps(result, indent=1, default=float))
+    os.replace(tmp, path)
+    _print(result)
+    return 0
+
+
+def _print(result: dict) -> None:
+    def row(label: str, s: dict) -> str:
+        optimality = '-' if s['optimality_error'] is None else f"{100 * s['optimality_error']:.3f} %"
+        return (f"{label:>8}: success {100 * s['success_rate']:.1f} %, r {s['distance_r']:.4g} m, "
+                f"v {s['distance_v']:.4g} m/s, θ {s['distance_theta_deg']:.4g} deg, optimality {optimality}")
+
+    print(f"{result['problem']}: {result['n']} landings through the nodes (seed {result['seed']})")
+    print(row('ROS 2', result['ros']))
+    print(row('offline', result['offline']))
+    difference = result['optimality_error_difference']
+    shown = '-' if difference is None else f'{100 * difference:+.4f} percentage points'
+    t = result['throughput']
+    print(f"  success disagreements: {len(result['success_disagreements'])}; optimality ROS 2 - offline: {shown}")
+    print(f"  {t['ticks']} ticks, {t['ticks_per_s']:.0f} ticks/s ({t['tick_ms']:.3f} ms per tick); "
+          f"{t['landings_per_minute']:.1f} landings/min over the whole node run ({t['node_run_wall_s']:.1f} s)")
+    print(f"  written: {result['recording']} and campaign.json beside it")
+    if not np.isfinite(t['ticks_per_s']):
+        print('  (no ticks recorded)')
