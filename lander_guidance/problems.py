@@ -1,6 +1,7 @@
 """Optimal control problems: a landing model, an objective (α) and the success tolerances."""
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -110,8 +111,19 @@ class Problem:
         return np.linalg.norm(scaled, axis=-1)
 
     def in_success_region(self, state: np.ndarray) -> bool:
-        """True when |r| <= τr, |v| <= τv and |θ| <= τθ."""
-        return bool(np.all(self.target_distances(state) <= self.tolerance_vector))
+        """True when |r| <= τr, |v| <= τv and |θ| <= τθ (and |ω| <= τω): ``target_distances`` against the
+        tolerances, on Python floats (it runs at every control tick)."""
+        values = [float(v) for v in state]
+        for group, tolerance in self._success_checks:
+            if math.sqrt(sum((values[i] - target) ** 2 for i, target in group)) > tolerance:
+                return False
+        return True
+
+    @functools.cached_property
+    def _success_checks(self) -> tuple[tuple[tuple[tuple[int, float], ...], float], ...]:
+        target = np.nan_to_num(np.asarray(self.model.target, dtype=float))
+        return tuple((tuple((i, float(target[i])) for i in group), float(tolerance))
+                     for group, tolerance in zip(self.distance_groups, self.tolerance_vector))
 
     @property
     def tolerance_vector(self) -> np.ndarray:

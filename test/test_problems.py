@@ -382,3 +382,20 @@ def test_the_compiled_held_control_integration_is_the_plain_rk4(name):
         slow = rk4_step(model, slow, u, 0.05)
     assert np.all(np.abs(fast - slow) <= 1e-12 * np.maximum(1.0, np.abs(slow)))
     assert np.max(np.abs(fast - x)) > 1e-3  # it moved
+
+
+@pytest.mark.parametrize('name', sorted(PROBLEMS))
+def test_the_success_region_is_the_tolerances_on_the_target_distances(name):
+    """in_success_region (scalar, per tick) against the vectorised target_distances <= tolerances, on states
+    scattered around the target at the scale of the tolerances (about half inside)."""
+    problem = get_problem(name)
+    model = problem.model
+    tolerance = problem.tolerance_vector
+    scale = np.ones(model.n_state)
+    for group, tol in zip(problem.distance_groups, tolerance):
+        scale[list(group)] = 0.7 * tol
+    target = np.nan_to_num(np.asarray(model.target, dtype=float))
+    states = target + np.random.default_rng(3).normal(size=(4000, model.n_state)) * scale
+    expected = np.all(problem.target_distances(states) <= tolerance, axis=1)
+    assert 0.1 < expected.mean() < 0.9
+    assert [problem.in_success_region(x) for x in states] == expected.tolist()
