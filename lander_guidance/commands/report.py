@@ -3,7 +3,8 @@ its generalisation table (QUAD-QC, SSC-MOC, RWSC-MOC from the extensions A1 and 
 
 Each set of landings is evaluated once (``lander evaluate``'s evaluation) and its summary kept in
 ``OUT/trajectories/<problem>[_<area>].json`` (written, then renamed): an interrupted report resumes with what
-is not yet done, and ``--force`` evaluates again. The tables are rewritten from the summaries:
+is not yet done, and ``--force`` evaluates again. The tables are rewritten from every summary in the folder
+(so runs for different problems, or with different ``--n``, add up; each row gives its landing count):
 ``OUT/trajectory_table.md`` and ``OUT/generalisation_table.md``.
 """
 from __future__ import annotations
@@ -80,10 +81,15 @@ def run(args: argparse.Namespace) -> int:
             return 2
         _write_json(path, summary)
         summaries[name, area] = summary
+    for path in sorted((out / 'trajectories').glob('*.json')):  # earlier runs' summaries into the same folder
+        summary = json.loads(path.read_text())
+        key = (summary.get('problem'), summary.get('area', 'A'))
+        if key[0] in PROBLEMS and key not in summaries:
+            summaries[key] = summary
     table = trajectory_table({name: summary for (name, area), summary in summaries.items() if area == 'A'})
     (out / 'trajectory_table.md').write_text(table)
     print(table)
-    if args.generalisation:
+    if args.generalisation or any(area != 'A' for _, area in summaries):
         table = generalisation_table({key: summary for key, summary in summaries.items() if key[1] != 'A'})
         (out / 'generalisation_table.md').write_text(table)
         print(table)
@@ -111,6 +117,9 @@ def _after_target(*, names: list[str], models: str | None, hold_s: float, out: P
         measured = measure_after_target(problem=problem, run=run)
         plot_after_target(path=out / 'after_target' / f'{problem.slug}.png', problem=problem, run=run,
                           figures=measured)
-        figures[name] = asdict(measured)
-        _write_json(out / 'after_target' / f'{problem.slug}.json', figures[name])
+        _write_json(out / 'after_target' / f'{problem.slug}.json', {'problem': name, **asdict(measured)})
+    for name in PROBLEMS:  # this run's and earlier runs' problems, in the usual order
+        path = out / 'after_target' / f'{get_problem(name).slug}.json'
+        if path.exists():
+            figures[name] = json.loads(path.read_text())
     return after_target_table(figures)
