@@ -2,8 +2,11 @@
 
 - success: some state of the run lies in the tolerance region (|r| ≤ τr, |v| ≤ τv, |θ| ≤ τθ);
 - x_f: the state closest to the target, distance measured in tolerance units;
-- optimality: relative error of the DNN cost up to x_f against the optimal cost up to the time where the
-  optimal trajectory is at the same tolerance-units distance from the target.
+- optimality: relative error of the DNN cost up to its first entry into the tolerance region (a run that
+  never enters: up to x_f) against the optimal cost up to the time where the optimal trajectory is at the
+  same tolerance-units distance from the target. Taken at the entry, not at x_f: after the entry the run
+  goes on (``after_target_s``), and a vehicle that hovers and drifts closer meanwhile would otherwise be
+  charged for its hover.
 
 Beyond the paper (whose state space has no ground), the first crossing of the landing plane z = 0 is
 evaluated as a touchdown: a soft touchdown has |x|, |v| and |θ| within the tolerances at that instant
@@ -80,23 +83,32 @@ def evaluate_landing(*, problem: Problem, times: np.ndarray, states: np.ndarray,
                      optimal_dense: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> LandingEvaluation:
     """Evaluate one run: ``controls[k]`` held on [times[k], times[k+1]) (zero-order hold).
 
+    Distances are those of x_f, the state closest to the target over the whole run. The optimality error is
+    the relative excess of the run's cost up to its first entry into the success region over the optimal
+    trajectory's cost up to the same distance from the target (tolerance units; the paper's "optimality
+    bounds"); a run that never enters is costed to x_f.
+
     ``optimal_dense`` = (times, state-costate rows, ∫L dt) of the optimal trajectory from the same initial
     state (see ``MultipleShooting.dense_trajectory``); without it no optimality is computed.
     """
     states = np.asarray(states, dtype=float)
     distances = problem.tolerance_units_distance(states)
     final_index = int(np.argmin(distances))
-    success = any(problem.in_success_region(x) for x in states)
+    inside = [i for i, x in enumerate(states) if problem.in_success_region(x)]
+    success = bool(inside)
     groups = problem.target_distances(states[final_index])
-    held = np.diff(times[:final_index + 1])
-    cost = float(np.sum(problem.running_cost(controls[:final_index]) * held)) if final_index else 0.0
+    # the cost is taken to the first entry into the success region (without it, to the closest approach): what
+    # the vehicle does afterwards (hovering, drifting closer while it holds) is not part of the landing
+    cost_index = inside[0] if inside else final_index
+    held = np.diff(times[:cost_index + 1])
+    cost = float(np.sum(problem.running_cost(controls[:cost_index]) * held)) if cost_index else 0.0
     optimal_cost = optimality = full = None
     if optimal is not None and optimal.converged and optimal_dense is not None:
         dense_times, dense_rows, dense_cost = optimal_dense
         n = problem.model.n_state
         optimal_cost = optimal_cost_to_distance(problem=problem, times=dense_times, states=dense_rows[:, :n],
                                                 cumulative_cost=dense_cost,
-                                                distance=float(distances[final_index]))
+                                                distance=float(distances[cost_index]))
         full = float(optimal.cost)
         optimality = (cost - optimal_cost) / optimal_cost if optimal_cost > 0 else None
     touchdown = first_touchdown(problem=problem, times=times, states=states)
