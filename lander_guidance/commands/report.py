@@ -29,6 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--seed', type=int, default=0, help='seed of the initial states')
     parser.add_argument('--workers', type=positive_int, default=None)
     parser.add_argument('--out', default='runs/report', help='folder for the summaries and the tables')
+    parser.add_argument('--areas', default='A',
+                        help="comma-separated initial areas to evaluate (A, A1, A2; default A): e.g. 'A1,A2' adds "
+                             'landings from the extensions to an earlier run from A')
     parser.add_argument('--generalisation', action='store_true',
                         help="also the generalisation table: landings from A1 and A2 (problems of the paper's table "
                              'among --problems)')
@@ -59,9 +62,14 @@ def run(args: argparse.Namespace) -> int:
         return 2
     out = Path(args.out)
     (out / 'trajectories').mkdir(parents=True, exist_ok=True)
-    jobs = [(name, 'A') for name in names]
+    areas = [area.strip() for area in args.areas.split(',') if area.strip()]
+    if any(area not in AREA_LEVELS for area in areas):
+        print(f'lander report: --areas takes {", ".join(AREA_LEVELS)}, not {args.areas!r}', file=sys.stderr)
+        return 2
+    jobs = [(name, area) for name in names for area in areas]
     if args.generalisation:
-        jobs += [(name, area) for name in GENERALISATION_PROBLEMS if name in names for area in ('A1', 'A2')]
+        jobs += [(name, area) for name in GENERALISATION_PROBLEMS if name in names for area in ('A1', 'A2')
+                 if (name, area) not in jobs]
     summaries = {}
     for name, area in jobs:
         suffix = '' if area == 'A' else f'_{area}'
