@@ -204,9 +204,9 @@ PROBLEMS: dict[str, Problem] = {p.name: p for p in (
     _problem('rwsc-moc', 'rwsc', 1.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING),
     _problem('tvr-qc', 'tvr', 0.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING,
              **_tvr_walk_start()),
-    # bench/walk_rescue.py, 40 walks: of 46 failed warm steps the cold retry solved 15 (the continuation in α
-    # one more, at 118 s for all its tries); the walks are 12 % longer with the cold retry, but without any
-    # retry they run 13x faster than with both and 3x faster than with the cold one
+    # bench/walk_rescue.py --problems tvr-moc --walks 40 (RESULTS.md): of 39 failed warm steps the cold retry
+    # solved 6, with the continuation in α 10 (180 s of retries); the walks are 6-10 % longer with retries,
+    # but without them they run 7.9x faster than with both and 3.1x faster than with the cold retry alone
     _problem('tvr-moc', 'tvr', 1.0, TVR_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING,
              **_tvr_walk_start(), walk_rescue='none'),
 )}

@@ -165,6 +165,24 @@ def test_default_model_dir_points_into_the_source_tree():
     assert path.name == 'quad_qc' and path.parent.name == 'models'
 
 
+@pytest.mark.parametrize('name', ['quad-qc', 'quad-toc', 'ssc-qc', 'ssc-moc', 'rwsc-qc', 'rwsc-moc', 'tvr-qc',
+                                  'tvr-moc'])
+def test_every_problem_ships_a_model_with_its_metadata_and_evaluation(name):
+    """models/<problem>/: the networks of every control, trained on that problem's data, with the data's checksum,
+    the validation MAE and the landing evaluation; its controls stay inside the control box."""
+    problem = get_problem(name)
+    policy = load_policy(default_model_dir(name))
+    meta = json.loads((default_model_dir(name) / 'model.json').read_text())
+    assert policy.problem == name and tuple(meta['state_columns']) == problem.model.state_names
+    assert meta['metadata']['data']['problem'] == name and meta['metadata']['data']['sha256']['train']
+    assert set(meta['metadata']['validation_mae']) == set(problem.model.control_names)
+    evaluation = json.loads((default_model_dir(name) / 'evaluation.json').read_text())
+    assert evaluation['A']['problem'] == name and 0.0 <= evaluation['A']['success_rate'] <= 1.0
+    u = policy(problem.default_initial_state)
+    assert np.all(u >= np.asarray(problem.model.control_lower) - 1e-12)
+    assert np.all(u <= np.asarray(problem.model.control_upper) + 1e-12)
+
+
 def test_policy_module_does_not_import_torch():
     code = ('import sys, numpy as np; from lander_guidance.learning import policy; '
             'assert "torch" not in sys.modules, "torch imported"; print("ok")')
