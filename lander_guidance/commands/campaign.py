@@ -17,8 +17,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from lander_guidance.commands.common import positive_int
 from lander_guidance.problems import PROBLEMS
 
@@ -75,7 +73,11 @@ def run(args: argparse.Namespace) -> int:
         print(f'lander campaign: {error}', file=sys.stderr)
         return 1
     node_wall_s = time.monotonic() - started
-    landings = split_landings(read_run(recording), rate_hz=CONTROL_RATE_HZ)
+    try:
+        landings = split_landings(read_run(recording), rate_hz=CONTROL_RATE_HZ)
+    except ValueError as error:
+        print(f'lander campaign: the recording does not cut into landings: {error}', file=sys.stderr)
+        return 1
     if len(landings) != args.n:
         print(f'lander campaign: {len(landings)} landings recorded, {args.n} flown', file=sys.stderr)
         return 1
@@ -117,5 +119,3 @@ def _print(result: dict) -> None:
     print(f"  {t['ticks']} ticks, {t['ticks_per_s']:.0f} ticks/s ({t['tick_ms']:.3f} ms per tick); "
           f"{t['landings_per_minute']:.1f} landings/min over the whole node run ({t['node_run_wall_s']:.1f} s)")
     print(f"  written: {result['recording']} and campaign.json beside it")
-    if not np.isfinite(t['ticks_per_s']):
-        print('  (no ticks recorded)')
