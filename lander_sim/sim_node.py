@@ -10,12 +10,13 @@ Topics (all reliable):
 - ``/clock`` (out, ``rosgraph_msgs/Clock``): the simulated time of each published state.
 - ``/lander/episode`` (out, ``std_msgs/String``): at the end of each landing, JSON with ``reason`` ('crash',
   'target', 'time limit', 'non-finite state', 'startup timeout'), ``t`` [s], ``state`` (SI), ``state_names``,
-  ``ticks``, ``episode`` (its index), ``start_t`` [s] (the stamp of its tick 0), ``last`` and counters.
+  ``ticks``, ``episode`` (its index), ``start_t`` [s] (the stamp of its tick 0), ``control_rate_hz``, ``last``
+  and counters.
 
 Campaigns: ``initial_states`` (N × n_state values, flattened) runs N landings one after another in the same
 process, without a new start-up: the stamps keep increasing (landing i's tick k is stamped
 start_t_i + k / rate, start_t_(i+1) = start_t_i + (ticks_i + 1) / rate), so a recording holds them all and
-``start_t`` and ``ticks`` cut it back into landings; each landing's monitor runs on its own time k / rate.
+``start_t``, ``ticks`` and ``control_rate_hz`` cut it back into landings; each landing's monitor runs on its own time k / rate.
 
 Stepping (identical to the offline closed-loop evaluation): at tick k the state x_k is published with stamp t_k,
 the control u_k is taken, x_{k+1} = hold_and_propagate(x_k, u_k, 1/rate, physics_dt) (zero-order hold), then
@@ -201,6 +202,7 @@ class SimNode(Node):
             'ticks': self.k,
             'episode': self.episode,
             'start_t': self.tick_offset / self.rate_hz,
+            'control_rate_hz': self.rate_hz,
             'last': last,
             'problem': self.problem.name,
             'clock_mode': self.clock_mode,

@@ -93,7 +93,7 @@ def test_a_campaign_flies_every_landing_through_the_same_nodes_and_matches_offli
     assert abs(summary['optimality_error_difference']) < 1e-6
     assert summary['throughput']['ticks'] > 300 and summary['throughput']['ticks_per_s'] > 0
     assert (tmp_path / 'sim_node.log').read_text().count('landing ') == 2  # two hand-overs, one process
-    landings = split_landings(read_run(tmp_path / 'landing.mcap'), rate_hz=100.0)
+    landings = split_landings(read_run(tmp_path / 'landing.mcap'))
     starts = draw_initial_states(problem_name='quad-qc', n=3, seed=4)
     assert [landing.episode['episode'] for landing in landings] == [0, 1, 2]
     for landing, x0 in zip(landings, starts):

@@ -155,17 +155,19 @@ def test_killed_writer_leaves_a_recoverable_file(tmp_path):
 
 
 def test_a_campaign_recording_is_cut_at_its_episode_stamps_and_a_gap_is_refused():
-    """split_landings: landing i is the states stamped start_t_i ... start_t_i + ticks_i / rate, times from 0;
+    """split_landings: landing i is the states stamped start_t_i ... start_t_i + ticks_i / rate (all three from
+    its episode message), times from 0;
     a landing whose states are not all in the recording is refused, not silently shortened."""
     from lander_guidance.nodes.run_record import RunRecord, split_landings
 
     rate = 100.0
     times = np.concatenate((np.arange(4) / rate, (5 + np.arange(3)) / rate))  # ticks 0-3, then 5-7
     states = np.arange(7, dtype=float)[:, None] * np.ones((1, 2))
-    episodes = ({'episode': 0, 'start_t': 0.0, 'ticks': 3}, {'episode': 1, 'start_t': 0.05, 'ticks': 2})
+    episodes = ({'episode': 0, 'start_t': 0.0, 'ticks': 3, 'control_rate_hz': rate},
+                {'episode': 1, 'start_t': 0.05, 'ticks': 2, 'control_rate_hz': rate})
     record = RunRecord(state_times=times, states=states, state_names=('a', 'b'), control_times=times[[0, 1, 2, 4, 5]],
                        controls=np.zeros((5, 1)), control_names=('u',), episode=episodes[-1], episodes=episodes)
-    first, second = split_landings(record, rate_hz=rate)
+    first, second = split_landings(record)
     np.testing.assert_allclose(first.state_times, [0.0, 0.01, 0.02, 0.03])
     np.testing.assert_allclose(second.states[:, 0], [4.0, 5.0, 6.0])
     np.testing.assert_allclose(second.state_times, [0.0, 0.01, 0.02], atol=1e-12)
@@ -173,4 +175,4 @@ def test_a_campaign_recording_is_cut_at_its_episode_stamps_and_a_gap_is_refused(
     gap = RunRecord(state_times=np.delete(times, 5), states=np.delete(states, 5, axis=0), state_names=('a', 'b'),
                     control_times=times, controls=np.zeros((7, 1)), control_names=('u',), episodes=episodes)
     with pytest.raises(ValueError, match='landing 1: 2 states recorded, 3 published'):
-        split_landings(gap, rate_hz=rate)
+        split_landings(gap)

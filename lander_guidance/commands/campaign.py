@@ -20,8 +20,6 @@ from pathlib import Path
 from lander_guidance.commands.common import positive_int
 from lander_guidance.problems import PROBLEMS
 
-CONTROL_RATE_HZ = 100.0  # the simulator node's default, used to cut the recording into landings
-
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser('campaign', help='N landings through the nodes over DDS, evaluated from the MCAP')
@@ -74,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
     node_wall_s = time.monotonic() - started
     try:
-        landings = split_landings(read_run(recording), rate_hz=CONTROL_RATE_HZ)
+        landings = split_landings(read_run(recording))
     except ValueError as error:
         print(f'lander campaign: the recording does not cut into landings: {error}', file=sys.stderr)
         return 1

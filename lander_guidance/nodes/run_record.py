@@ -92,21 +92,23 @@ def read_run(path: str | os.PathLike) -> RunRecord:
         return _decode_run(repaired, recovered=True)
 
 
-def split_landings(record: RunRecord, *, rate_hz: float) -> list[RunRecord]:
+def split_landings(record: RunRecord) -> list[RunRecord]:
     """The landings of a campaign recording, each with its own times from 0 [s]: landing i holds the states and
-    controls stamped start_t_i ... start_t_i + ticks_i / ``rate_hz`` (its /lander/episode message). ValueError
-    when an episode message lacks them or a landing's states are not all there."""
+    controls stamped start_t_i ... start_t_i + ticks_i / control_rate_hz (its /lander/episode message).
+    ValueError when an episode message lacks them or a landing's states are not all there."""
     landings = []
-    tolerance = 0.25 / rate_hz
     for episode in record.episodes:
-        if 'start_t' not in episode or 'ticks' not in episode:
-            raise ValueError(f'episode message without start_t and ticks: {episode}')
-        start, end = float(episode['start_t']), float(episode['start_t']) + int(episode['ticks']) / rate_hz
+        if not all(key in episode for key in ('start_t', 'ticks', 'control_rate_hz')):
+            raise ValueError(f'episode message without start_t, ticks and control_rate_hz: {episode}')
+        rate_hz, ticks = float(episode['control_rate_hz']), int(episode['ticks'])
+        tolerance = 0.25 / rate_hz
+        start = float(episode['start_t'])
+        end = start + ticks / rate_hz
         states = (record.state_times > start - tolerance) & (record.state_times < end + tolerance)
         controls = (record.control_times > start - tolerance) & (record.control_times < end + tolerance)
-        if int(states.sum()) != int(episode['ticks']) + 1:
+        if int(states.sum()) != ticks + 1:
             raise ValueError(f'landing {episode.get("episode")}: {int(states.sum())} states recorded, '
-                             f'{int(episode["ticks"]) + 1} published')
+                             f'{ticks + 1} published')
         landings.append(RunRecord(
             state_times=record.state_times[states] - start, states=record.states[states],
             state_names=record.state_names, control_times=record.control_times[controls] - start,
