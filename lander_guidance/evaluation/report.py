@@ -48,26 +48,37 @@ def _number(value: float | None, digits: int = 3) -> str:
     return '-' if value is None else f'{value:.{digits}g}'
 
 
+def _our_cells(summary: dict, paper: PaperTrajectoryRow, *, omega: bool, median: bool) -> str:
+    """This project's cells of a row: success, distances (θ only where the paper has it), optimality, landings."""
+    optimality = summary['optimality_error']
+    shown = '-' if optimality is None else f'**{100 * optimality:.2f} %**'
+    if median and optimality is not None:
+        shown += f" (median {100 * summary['optimality_error_median']:.2f} %)"
+    theta = _number(summary['distance_theta_deg']) if paper.distance_theta_deg is not None else '-'
+    cells = [f"**{100 * summary['success_rate']:.1f} %**", _number(summary['distance_r']),
+             _number(summary['distance_v']), theta]
+    if omega:
+        cells.append(_number(summary.get('distance_omega_deg_s')))
+    return ' | '.join(cells + [shown, str(summary['n'])])
+
+
+def _paper_cells(paper: PaperTrajectoryRow, *, omega: bool) -> str:
+    cells = [f'{paper.success_percent:.1f} %', _number(paper.distance_r), _number(paper.distance_v),
+             _number(paper.distance_theta_deg)]
+    if omega:
+        cells.append(_number(paper.distance_omega_deg_s))
+    return ' | '.join(cells + [f'{paper.optimality_percent:.2f} %', '1000'])
+
+
 def trajectory_table(summaries: dict[str, dict]) -> str:
     """Markdown: per problem, this project's row (mean distances over all landings, mean optimality error over
     the successful ones, with its median) above the paper's."""
     lines = [_HEADER]
     for name, paper in PAPER_TRAJECTORY_TABLE.items():
-        summary = summaries.get(name)
-        if summary is not None:
-            optimality = summary['optimality_error']
-            shown = ('-' if optimality is None else
-                     f"**{100 * optimality:.2f} %** (median {100 * summary['optimality_error_median']:.2f} %)")
-            has_attitude = paper.distance_theta_deg is not None
-            lines.append(
-                f"| **{name}** | this project | **{100 * summary['success_rate']:.1f} %** | "
-                f"{_number(summary['distance_r'])} | {_number(summary['distance_v'])} | "
-                f"{_number(summary['distance_theta_deg']) if has_attitude else '-'} | "
-                f"{_number(summary.get('distance_omega_deg_s'))} | {shown} | {summary['n']} |\n")
-        lines.append(
-            f"| {name} | paper | {paper.success_percent:.1f} % | {_number(paper.distance_r)} | "
-            f"{_number(paper.distance_v)} | {_number(paper.distance_theta_deg)} | "
-            f"{_number(paper.distance_omega_deg_s)} | {paper.optimality_percent:.2f} % | 1000 |\n")
+        if name in summaries:
+            lines.append(f'| **{name}** | this project | '
+                         f'{_our_cells(summaries[name], paper, omega=True, median=True)} |\n')
+        lines.append(f'| {name} | paper | {_paper_cells(paper, omega=True)} |\n')
     return ''.join(lines)
 
 
@@ -97,19 +108,10 @@ def generalisation_table(summaries: dict[tuple[str, str], dict]) -> str:
     """Markdown: per problem and extension (A1, A2), this project's row above the paper's."""
     lines = [_GENERALISATION_HEADER]
     for (name, area), paper in PAPER_GENERALISATION_TABLE.items():
-        summary = summaries.get((name, area))
-        theta = paper.distance_theta_deg is not None
-        if summary is not None:
-            optimality = summary['optimality_error']
-            shown = '-' if optimality is None else f'**{100 * optimality:.2f} %**'
-            lines.append(
-                f"| **{name}** | {area} | this project | **{100 * summary['success_rate']:.1f} %** | "
-                f"{_number(summary['distance_r'])} | {_number(summary['distance_v'])} | "
-                f"{_number(summary['distance_theta_deg']) if theta else '-'} | {shown} | {summary['n']} |\n")
-        lines.append(
-            f"| {name} | {area} | paper | {paper.success_percent:.1f} % | {_number(paper.distance_r)} | "
-            f"{_number(paper.distance_v)} | {_number(paper.distance_theta_deg)} | {paper.optimality_percent:.2f} % | "
-            f"1000 |\n")
+        if (name, area) in summaries:
+            lines.append(f'| **{name}** | {area} | this project | '
+                         f'{_our_cells(summaries[name, area], paper, omega=False, median=False)} |\n')
+        lines.append(f'| {name} | {area} | paper | {_paper_cells(paper, omega=False)} |\n')
     return ''.join(lines)
 
 
