@@ -1,7 +1,7 @@
-"""What the cold retry of a failed warm walk step buys: walks with and without it, side by side.
+"""What the retries of a failed warm walk step buy: the same walks under each retry rule, side by side.
 
-For each problem, the same walks (same seeds, ``lander generate``'s random streams) run twice in worker
-processes under each ``WalkSettings.rescue``: a failed warm step retried cold then by continuation in α,
+For each problem, the same walks (same seeds, ``lander generate``'s random streams) run in worker
+processes once under each ``WalkSettings.rescue``: a failed warm step retried cold then by continuation in α,
 cold only, or not at all (the walk ends at its first failed warm step and the next walk starts). Printed
 per problem and setting: the failed warm steps the retry solved, the rejected ones, the seconds the
 retries took, and the trajectories per second with its ratio to the first setting's. The kernels are compiled in this
@@ -55,9 +55,8 @@ def measure(*, problem_name: str, walks: int, workers: int) -> dict:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             results = list(pool.map(_walk, [problem_name] * walks, range(walks), [rescue] * walks))
         seconds = time.perf_counter() - started
-        key = rescue
         trajectories = sum(r['trajectories'] for r in results)
-        row[key] = {'seconds': seconds, 'trajectories': trajectories, 'trajectories_per_s': trajectories / seconds,
+        row[rescue] = {'seconds': seconds, 'trajectories': trajectories, 'trajectories_per_s': trajectories / seconds,
                     'rejected': sum(r['rejected'] for r in results),
                     'rescued': sum(r['rescued'] for r in results),
                     'rescue_seconds': sum(r['rescue_seconds'] for r in results),

@@ -2,7 +2,7 @@
 
 ``hold_and_propagate`` runs classical RK4 on the model's dynamics in its own units, compiled by numba where it
 is installed (one compilation per model and process, about a second), else in plain Python (``rk4_step``):
-the same steps, 15-30x slower per control period. RK4 commutes with the linear change of units, so both give the SI result
+the same steps, slower. RK4 commutes with the linear change of units, so both give the SI result
 of ``rk4_step`` to rounding.
 """
 from __future__ import annotations
