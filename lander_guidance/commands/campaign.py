@@ -81,11 +81,10 @@ def run(args: argparse.Namespace) -> int:
         return 1
     recorded = [(landing.state_times, landing.states,
                  controls_on_state_grid(state_times=landing.state_times, control_times=landing.control_times,
-                                        controls=landing.controls)) for landing in landings]
+                                        controls=landing.controls), landing.episode.get('reason', ''))
+                for landing in landings]
     records = evaluate_states(problem=args.problem, model_dir=model_dir, states=states, workers=args.workers,
                               recorded=recorded)
-    for record, landing in zip(records, landings):
-        record['recorded']['end_reason'] = landing.episode.get('reason', '')
     comparison = compare(ros=[r['recorded'] for r in records], offline=records)
     ticks = sum(int(landing.episode['ticks']) for landing in landings)
     landing_wall_s = sum(float(landing.episode['wall_s']) for landing in landings)

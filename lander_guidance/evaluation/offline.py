@@ -42,10 +42,10 @@ def _init(problem_name: str, model_dir: str, area_level: int = 0) -> None:
 
 
 def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = None,
-                   recorded: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> dict:
+                   recorded: tuple[np.ndarray, np.ndarray, np.ndarray, str] | None = None) -> dict:
     """Fly the worker's policy from ``initial_state`` and evaluate it against the optimal solution; with
-    ``recorded`` = (times, states, controls) of the same landing run elsewhere (through the nodes), evaluate
-    that one too, against the same optimal solution (``record['recorded']``)."""
+    ``recorded`` = (times, states, controls, end reason) of the same landing run elsewhere (through the nodes),
+    evaluate that one too, against the same optimal solution (``record['recorded']``)."""
     problem, policy, solver = _worker['problem'], _worker['policy'], _worker['solver']
     run = fly(problem=problem, policy=policy, initial_state=initial_state,
               settings=settings or _worker.get('settings'))
@@ -58,12 +58,12 @@ def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = No
     record.update(initial_state=[float(v) for v in initial_state], end_reason=run.end_reason,
                   optimal_solved=bool(accepted), flight_time=float(run.times[-1]))
     if recorded is not None:
-        times, states, controls = recorded
+        times, states, controls, end_reason = recorded
         record['recorded'] = evaluate_landing(problem=problem, times=times, states=states, controls=controls,
                                               optimal=optimal if accepted else None,
                                               optimal_dense=dense).as_dict()
         record['recorded'].update(initial_state=record['initial_state'], optimal_solved=bool(accepted),
-                                  flight_time=float(times[-1]), end_reason='')
+                                  flight_time=float(times[-1]), end_reason=end_reason)
     return record
 
 
@@ -113,7 +113,7 @@ def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, w
 
 def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, workers: int | None = None,
                     progress: bool = True, area_level: int = 0,
-                    recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None) -> list[dict]:
+                    recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] | None = None) -> list[dict]:
     """``evaluate_state`` of every initial state in worker processes, in order (``recorded``: one per state)."""
     from tqdm import tqdm
 
