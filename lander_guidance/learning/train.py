@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from lander_guidance.data.store import read_attrs, read_split
+from lander_guidance.data.store import Split, read_attrs, read_split
 from lander_guidance.learning.network import HIDDEN, OUTPUTS, ControlNetwork, normalisation
 from lander_guidance.learning.policy import save_policy
 from lander_guidance.problems import Problem, get_problem
@@ -134,27 +134,25 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
     torch.set_num_threads(threads or max(1, min(2, os.cpu_count() or 1)))
 
     data_path = Path(data_path)
-    data = _load_data(prob, data_path, seed=seed)
+    data = load_training_data(prob, data_path, seed=seed)
     model = prob.model
     specs, histories, times, epochs, maes, runs = [], {}, {}, {}, {}, {}
     interrupted = False
     for index, name in enumerate(model.control_names):
-        bounds = (float(model.control_lower[index]), float(model.control_upper[index]))
-        norm = normalisation(states=data['fit_x'], control=data['fit_u'][:, index], output=outputs[name], bounds=bounds)
-        generator = torch.Generator().manual_seed(seed * 1000 + index)
-        net = ControlNetwork(name=name, n_inputs=model.n_state, layers=layers, units=units, hidden=hidden,
-                             output=outputs[name], **norm)
-        net.reset_parameters(generator)
         if interrupted:
+            net = new_control_network(problem=prob, data=data, index=index, layers=layers, units=units,
+                                      hidden=hidden, output=outputs[name],
+                                      generator=torch.Generator().manual_seed(seed * 1000 + index))
             histories[name], times[name], epochs[name] = _empty_history(), 0.0, 0
             runs[name] = {'best_epoch': 0, 'batch': None}
         else:
-            record = _fit(net, data, index, settings, epoch_cap=epoch_cap, time_limit_s=time_limit_s,
-                          generator=generator, progress=progress)
+            net, record = fit_control(problem=prob, data=data, index=index, layers=layers, units=units,
+                                      hidden=hidden, output=outputs[name], settings=settings, epoch_cap=epoch_cap,
+                                      time_limit_s=time_limit_s, seed=seed, progress=progress)
             interrupted = record['interrupted']
             histories[name], times[name], epochs[name] = record['history'], record['time_s'], record['epochs']
             runs[name] = {'best_epoch': record['best_epoch'], 'batch': record['batch']}
-        maes[name] = _json_number(_mae(net, data['val_x'], data['val_u'][:, index], bounds))
+        maes[name] = _json_number(validation_mae(net, data['val_x'], data['val_u'][:, index], net.bounds))
         specs.append(net.to_spec())
 
     metadata = {
@@ -183,8 +181,42 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
                        interrupted=interrupted, history=histories)
 
 
-def _load_data(problem: Problem, path: Path, *, seed: int) -> dict:
-    """Train/held-out/validation arrays and the dataset record for the metadata."""
+def new_control_network(*, problem: Problem, data: dict, index: int, layers: int, units: int, hidden: str,
+                        output: str, generator: torch.Generator) -> ControlNetwork:
+    """The untrained network of control ``index``: normalised on ``data['fit_x']``/``data['fit_u']``,
+    Xavier weights drawn from ``generator``."""
+    model = problem.model
+    bounds = (float(model.control_lower[index]), float(model.control_upper[index]))
+    norm = normalisation(states=data['fit_x'], control=data['fit_u'][:, index], output=output, bounds=bounds)
+    net = ControlNetwork(name=model.control_names[index], n_inputs=model.n_state, layers=layers, units=units,
+                         hidden=hidden, output=output, **norm)
+    net.reset_parameters(generator)
+    return net
+
+
+def fit_control(*, problem: Problem, data: dict, index: int, layers: int, units: int, hidden: str, output: str,
+                settings: Preset, epoch_cap: int, time_limit_s: float | None, seed: int,
+                progress: bool) -> tuple[ControlNetwork, dict]:
+    """Train the network of control ``index`` on ``data`` (the arrays of :func:`load_training_data`).
+
+    One generator, seeded ``seed * 1000 + index``, draws the initial weights and then the shuffles.
+    Returns the network (best held-out weights) and its record: history, time_s, epochs, best_epoch,
+    batch, interrupted; the history's per-epoch validation MAE is taken on ``data['val_x']``.
+    """
+    generator = torch.Generator().manual_seed(seed * 1000 + index)
+    net = new_control_network(problem=problem, data=data, index=index, layers=layers, units=units, hidden=hidden,
+                              output=output, generator=generator)
+    record = _fit(net, data, index, settings, epoch_cap=epoch_cap, time_limit_s=time_limit_s, generator=generator,
+                  progress=progress)
+    return net, record
+
+
+def load_training_data(problem: Problem, path: Path, *, seed: int, train_trajectories: int | None = None) -> dict:
+    """Fit/held-out/validation arrays and the dataset record for the metadata.
+
+    ``train_trajectories``: fit on that many whole trajectories of the train split, drawn at random
+    (seeded), instead of all of them; the validation split is always used whole.
+    """
     attrs = read_attrs(path)  # DatasetError (a ValueError) for a missing or foreign file
     model = problem.model
     if attrs.get('problem') != problem.name:
@@ -203,6 +235,15 @@ def _load_data(problem: Problem, path: Path, *, seed: int) -> dict:
                             f'{problem.name} ({model.n_state} states, {model.n_control} controls)')
     rng = np.random.default_rng(seed)
     trajectories = np.unique(train.trajectory)
+    if train_trajectories is not None:
+        if not 1 <= train_trajectories <= len(trajectories):
+            raise TrainingError(f'{path}: {train_trajectories} training trajectories asked for, the train split '
+                                f'has {len(trajectories)}')
+        if train_trajectories < len(trajectories):
+            trajectories = np.sort(rng.choice(trajectories, size=train_trajectories, replace=False))
+            keep = np.isin(train.trajectory, trajectories)
+            train = Split(state=train.state[keep], control=train.control[keep], time=train.time[keep],
+                          trajectory=train.trajectory[keep])
     if len(trajectories) >= 20:
         held = rng.choice(trajectories, size=max(1, round(HOLDOUT_FRACTION * len(trajectories))), replace=False)
         hold = np.isin(train.trajectory, held)
@@ -223,6 +264,7 @@ def _load_data(problem: Problem, path: Path, *, seed: int) -> dict:
         'code_version': attrs.get('code_version'), 'seed': attrs.get('seed'),
         'n_fit_pairs': int((~hold).sum()), 'n_holdout_pairs': int(hold.sum()), 'holdout_by': holdout_by,
         'n_validation_pairs': int(len(out['val_x'])), 'validation_source': source,
+        'n_train_trajectories': int(len(trajectories)),
     }
     return out
 
@@ -279,7 +321,7 @@ def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch
             epoch += 1
             net.eval()
             holdout = _mse(net, hx, hy)
-            mae = _mae(net, data['val_x'], data['val_u'][:, index], bounds)
+            mae = validation_mae(net, data['val_x'], data['val_u'][:, index], bounds)
             for key, value in (('epoch', epoch), ('train_loss', total / n), ('holdout_loss', holdout),
                                ('validation_mae', mae), ('lr', lr), ('time_s', time.perf_counter() - start)):
                 history[key].append(_json_number(value))
@@ -322,7 +364,7 @@ def _mse(net: ControlNetwork, x_n: torch.Tensor, target: torch.Tensor) -> float:
 
 
 @torch.no_grad()
-def _mae(net: ControlNetwork, states: np.ndarray, control: np.ndarray, bounds: tuple[float, float]) -> float:
+def validation_mae(net: ControlNetwork, states: np.ndarray, control: np.ndarray, bounds: tuple[float, float]) -> float:
     """Mean |u_net - u*| in control units, the network output clipped to ``bounds``."""
     if len(states) == 0:
         return math.nan
