@@ -268,3 +268,35 @@ def test_paper_preset_is_sgd_with_momentum_and_patience(tmp_path):
         epochs, best = meta['epochs'][control], meta['best_epoch'][control]
         # early stopping: training ends exactly `patience` epochs after the last improvement (or at the cap)
         assert epochs == best + 5 < 400
+
+
+def test_near_target_weight_fits_the_pairs_near_the_target_better(tmp_path):
+    """Pairs within the radius (tolerance units) weigh W in the loss: with W = 50 the network fits them
+    better than unweighted training of the same budget, seed and data."""
+    rng = np.random.default_rng(4)
+    far = rng.uniform(MODEL.initial_area_lower, MODEL.initial_area_upper, size=(3800, MODEL.n_state))
+    near = rng.normal(0.0, [0.05, 0.05, 0.05, 0.05, 0.005], size=(200, MODEL.n_state))
+    near[:, 1] += 0.1  # just above the target, within a few tolerance units
+    states = np.concatenate([far, near])
+    assert np.all(PROBLEM.tolerance_units_distance(near) < 5.0)
+    # near the target u2 steps away from the smooth function around it (which is about 0 there)
+    control = synthetic_control(states)
+    control[len(far):, 1] = 0.9
+    order = rng.permutation(len(states))
+    split = Split(state=states[order], control=control[order], time=np.zeros(len(states)),
+                  trajectory=np.arange(len(states)) // 10)
+    attrs = {'problem': 'quad-qc', 'model': MODEL.name, 'state_columns': list(MODEL.state_names),
+             'control_columns': list(MODEL.control_names), 'seed': 0, 'code_version': 'test'}
+    data = write_dataset(tmp_path / 'data.h5', attrs=attrs, splits={'train': split})
+    errors = {}
+    for weight in (1.0, 50.0):
+        out = tmp_path / f'model_{weight:g}'
+        result = train_policy(problem='quad-qc', data_path=data, out_dir=out, layers=2, units=32, seed=0,
+                              max_epochs=40, progress=False, threads=1, near_target_weight=weight)
+        meta = load_policy(result.out_dir).metadata
+        assert meta['training']['hyperparameters']['near_target_weight'] == weight
+        errors[weight] = np.mean(np.abs(load_policy(out)(near)[:, 1] - control[len(far):, 1]))
+    assert errors[50.0] < 0.7 * errors[1.0], errors
+    with pytest.raises(ValueError, match='near_target_weight'):
+        train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'bad', near_target_weight=-1.0,
+                     progress=False)

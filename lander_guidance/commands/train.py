@@ -32,6 +32,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--time-limit', type=float, default=None, metavar='S',
                         help='wall-time limit per network [s]')
     parser.add_argument('--threads', type=positive_int, default=None, help='CPU threads for training (default <= 2)')
+    parser.add_argument('--near-target-weight', type=float, default=1.0, metavar='W',
+                        help='loss weight of the pairs near the target (default 1: none)')
+    parser.add_argument('--near-target-radius', type=float, default=5.0, metavar='D',
+                        help='"near": within D tolerance units of the target (default 5)')
     parser.add_argument('--no-progress', '--quiet', dest='no_progress', action='store_true', help='no progress bars')
     parser.set_defaults(handler=run)
 
@@ -54,7 +58,9 @@ def run(args: argparse.Namespace) -> int:
         result = train_policy(problem=args.problem, data_path=args.data, out_dir=args.out, preset=args.preset,
                               layers=args.layers, units=args.units, hidden=args.hidden,
                               output=parse_output(args.output), seed=args.seed, max_epochs=args.max_epochs,
-                              time_limit_s=args.time_limit, progress=not args.no_progress, threads=args.threads)
+                              time_limit_s=args.time_limit, progress=not args.no_progress, threads=args.threads,
+                              near_target_weight=args.near_target_weight,
+                              near_target_radius=args.near_target_radius)
     except (DatasetError, ValueError, OSError) as error:
         print(f'lander train: {error}', file=sys.stderr)
         return 2

@@ -42,6 +42,7 @@ from lander_guidance.learning.policy import save_policy
 from lander_guidance.problems import Problem, get_problem
 
 HOLDOUT_FRACTION = 0.05
+NEAR_TARGET_RADIUS = 5.0  # tolerance units
 EVAL_CHUNK = 65536
 
 
@@ -108,11 +109,16 @@ def resolve_outputs(problem: Problem, output: str | dict | None) -> dict[str, st
 def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, preset: str = 'default',
                  layers: int = 5, units: int = 32, hidden: str = 'relu', output: str | dict | None = None,
                  seed: int = 0, max_epochs: int | None = None, time_limit_s: float | None = None,
-                 progress: bool = True, threads: int | None = None) -> TrainResult:
+                 progress: bool = True, threads: int | None = None, near_target_weight: float = 1.0,
+                 near_target_radius: float = NEAR_TARGET_RADIUS) -> TrainResult:
     """Train the networks of all controls of ``problem`` on ``data_path``; write the model to ``out_dir``.
 
     ``layers`` hidden layers of ``units`` units; ``max_epochs`` and ``time_limit_s`` (seconds, per
     network) cap the preset's budget. ``threads``: torch CPU threads (default min(2, cores)).
+    ``near_target_weight``: the loss weight of the pairs whose state lies within ``near_target_radius``
+    tolerance units of the target (``Problem.tolerance_units_distance``; the others weigh 1). The optimal
+    trajectories spend little time there (a few pairs in a thousand), yet that is where the hover or the
+    touchdown is decided.
     """
     if preset not in PRESETS:
         raise TrainingError(f'unknown preset {preset!r}; known: {", ".join(PRESETS)}')
@@ -124,6 +130,8 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
         raise TrainingError('max_epochs must be >= 1')
     if time_limit_s is not None and not time_limit_s > 0:
         raise TrainingError('time_limit_s must be > 0')
+    if not (math.isfinite(near_target_weight) and near_target_weight > 0 and near_target_radius > 0):
+        raise TrainingError('near_target_weight and near_target_radius must be positive and finite')
     try:
         prob = get_problem(problem)
     except ValueError as error:
@@ -135,6 +143,11 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
 
     data_path = Path(data_path)
     data = load_training_data(prob, data_path, seed=seed)
+    if near_target_weight != 1.0:
+        for part in ('fit', 'hold'):
+            near = prob.tolerance_units_distance(data[f'{part}_x']) < near_target_radius
+            data[f'{part}_w'] = np.where(near, near_target_weight, 1.0)
+        data['record']['n_fit_pairs_near_target'] = int(np.sum(data['fit_w'] != 1.0))
     model = prob.model
     specs, histories, times, epochs, maes, runs = [], {}, {}, {}, {}, {}
     interrupted = False
@@ -162,8 +175,10 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
             'preset': preset, 'optimizer': asdict(settings),
             'hyperparameters': {'layers': layers, 'units': units, 'hidden': hidden, 'output': outputs,
                                 'seed': seed, 'max_epochs': epoch_cap, 'time_limit_s': time_limit_s,
+                                'near_target_weight': near_target_weight, 'near_target_radius': near_target_radius,
                                 'holdout_fraction': HOLDOUT_FRACTION},
-            'loss': 'mean squared error of the normalised target',
+            'loss': 'mean squared error of the normalised target' + (
+                '' if near_target_weight == 1.0 else ', weighted near the target'),
             'torch_version': torch.__version__, 'threads': torch.get_num_threads(),
         },
         'validation_mae': maes,
@@ -282,6 +297,8 @@ def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch
         y = net.target(torch.as_tensor(data['fit_u'][:, index])).float()
         hx = net.normalise_input(torch.as_tensor(data['hold_x'])).float()
         hy = net.target(torch.as_tensor(data['hold_u'][:, index])).float()
+        w = torch.as_tensor(data['fit_w']).float() if 'fit_w' in data else None
+        hw = torch.as_tensor(data['hold_w']).float() if 'hold_w' in data else None
     bounds = net.bounds
     if settings.optimizer == 'sgd':
         opt = torch.optim.SGD(net.parameters(), lr=settings.lr, momentum=settings.momentum)
@@ -300,6 +317,7 @@ def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch
             net.train()
             perm = torch.randperm(n, generator=generator)
             xs, ys = x[perm], y[perm]
+            ws = w[perm] if w is not None else None
             total, lr = 0.0, settings.lr
             for i in range(0, n, batch):
                 if settings.schedule == 'cosine':
@@ -310,7 +328,12 @@ def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch
                     for group in opt.param_groups:
                         group['lr'] = lr
                 xb, yb = xs[i:i + batch], ys[i:i + batch]
-                loss = torch.mean((net.forward_normalised(xb) - yb) ** 2)
+                squared = (net.forward_normalised(xb) - yb) ** 2
+                if ws is None:
+                    loss = torch.mean(squared)
+                else:
+                    wb = ws[i:i + batch]
+                    loss = torch.sum(wb * squared) / torch.sum(wb)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -320,7 +343,7 @@ def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch
                     break
             epoch += 1
             net.eval()
-            holdout = _mse(net, hx, hy)
+            holdout = _mse(net, hx, hy, hw)
             mae = validation_mae(net, data['val_x'], data['val_u'][:, index], bounds)
             for key, value in (('epoch', epoch), ('train_loss', total / n), ('holdout_loss', holdout),
                                ('validation_mae', mae), ('lr', lr), ('time_s', time.perf_counter() - start)):
@@ -354,13 +377,15 @@ def _cosine(done: float, final_fraction: float) -> float:
 
 
 @torch.no_grad()
-def _mse(net: ControlNetwork, x_n: torch.Tensor, target: torch.Tensor) -> float:
+def _mse(net: ControlNetwork, x_n: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None) -> float:
+    """Mean squared error, weighted by ``weight`` (B,) when given."""
     if x_n.shape[0] == 0:
         return math.inf
     total = 0.0
     for i in range(0, x_n.shape[0], EVAL_CHUNK):
-        total += float(torch.sum((net.forward_normalised(x_n[i:i + EVAL_CHUNK]) - target[i:i + EVAL_CHUNK]) ** 2))
-    return total / x_n.shape[0]
+        squared = (net.forward_normalised(x_n[i:i + EVAL_CHUNK]) - target[i:i + EVAL_CHUNK]) ** 2
+        total += float(torch.sum(squared if weight is None else weight[i:i + EVAL_CHUNK] * squared))
+    return total / (x_n.shape[0] if weight is None else float(torch.sum(weight)))
 
 
 @torch.no_grad()
