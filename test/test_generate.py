@@ -174,3 +174,23 @@ def test_the_walk_retries_a_failed_warm_step_as_its_rescue_setting_says(rescue, 
 def test_an_unknown_rescue_setting_is_refused():
     with pytest.raises(ValueError, match='rescue must be one of'):
         WalkSettings(rescue='always')
+
+
+def test_walks_of_an_extended_area_start_and_stay_in_it():
+    """With area_level 2 the walks start uniformly in the whole of A2 (Problem.extended_area) and end when
+    they leave it, not A: the states of 6 short SSC-QC walks lie in A2, and some outside A."""
+    from lander_guidance.data.walks import random_walk
+    from lander_guidance.optimal.solve import IndirectSolver
+
+    problem = get_problem('ssc-qc')
+    lower, upper = problem.extended_area(2)
+    solver = IndirectSolver(problem=problem)
+    rng = np.random.default_rng(11)
+    states = np.array([solution.initial_state for _ in range(6) for solution in
+                       random_walk(solver=solver, rng=rng,
+                                   settings=WalkSettings(max_length=2, area_level=2)).trajectories])
+    assert len(states) >= 6
+    assert np.all(states >= lower) and np.all(states <= upper)
+    assert not all(problem.model.in_initial_area(state) for state in states)
+    with pytest.raises(ValueError, match='area_level'):
+        WalkSettings(area_level=-1)

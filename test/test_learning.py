@@ -300,3 +300,19 @@ def test_near_target_weight_fits_the_pairs_near_the_target_better(tmp_path):
     with pytest.raises(ValueError, match='near_target_weight'):
         train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'bad', near_target_weight=-1.0,
                      progress=False)
+
+
+def test_extra_data_adds_its_train_split_and_keeps_the_validation_of_the_main_file(tmp_path):
+    main_data = synthetic_dataset(tmp_path / 'main.h5', n_trajectories=30, per_trajectory=10, seed=1)
+    wide = synthetic_dataset(tmp_path / 'wide.h5', n_trajectories=20, per_trajectory=10, seed=2, validation=False)
+    result = train_policy(problem='quad-qc', data_path=main_data, out_dir=tmp_path / 'model', layers=1, units=8,
+                          max_epochs=1, progress=False, threads=1, extra_data=(wide,))
+    record = load_policy(result.out_dir).metadata['data']
+    assert record['n_train_trajectories'] == 50  # 30 + 20, the trajectory numbers of the second offset
+    assert record['n_fit_pairs'] + record['n_holdout_pairs'] == 500
+    assert record['n_validation_pairs'] == 30 // 10 * 10 and record['validation_source'] == 'validation'
+    assert list(record['extra_train_data']) == [str(wide)]
+    other = synthetic_dataset(tmp_path / 'other.h5', n_trajectories=4, per_trajectory=5, problem='ssc-moc')
+    with pytest.raises(ValueError, match='ssc-moc'):
+        train_policy(problem='quad-qc', data_path=main_data, out_dir=tmp_path / 'm2', extra_data=(other,),
+                     progress=False)

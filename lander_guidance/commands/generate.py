@@ -26,11 +26,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--rescue', choices=RESCUES, default=None,
                         help="how a failed warm walk step is retried before the walk ends (default: the "
                              "problem's own; bench/walk_rescue.py measures what the retries rescue)")
+    parser.add_argument('--area', choices=('A', 'A1', 'A2'), default='A',
+                        help='where the walks start and stay: the initial area A (default), or the whole of A1 '
+                             'or A2, the generalisation areas (A included), for data beyond A')
     parser.add_argument('--no-progress', action='store_true')
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from lander_guidance.commands.evaluate import AREA_LEVELS
     from lander_guidance.data.generate import generate_dataset
 
     if args.trajectories < 1 or (args.workers is not None and args.workers < 1):
@@ -40,6 +44,9 @@ def run(args: argparse.Namespace) -> int:
         print('lander generate: --workers sets the local process pool; with --scheduler the cluster has its '
               'own workers', file=sys.stderr)
         return 2
+    if args.area != 'A' and not get_problem(args.problem).area_extension:
+        print(f'lander generate: {args.problem} has no area {args.area}', file=sys.stderr)
+        return 2
     validation = args.validation_trajectories
     if validation is None:
         validation = max(1, round(args.trajectories / 9))
@@ -47,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
         path = generate_dataset(problem=args.problem, trajectories=args.trajectories,
                                 validation_trajectories=validation, out=args.out, workers=args.workers,
                                 seed=args.seed, settings=WalkSettings(eta=args.eta, max_length=args.walk_length,
-                                                      rescue=args.rescue or get_problem(args.problem).walk_rescue),
+                                                      rescue=args.rescue or get_problem(args.problem).walk_rescue,
+                                                      area_level=AREA_LEVELS[args.area]),
                                 progress=not args.no_progress, scheduler=args.scheduler)
     except ValueError as error:
         print(f'lander generate: {error}', file=sys.stderr)

@@ -18,6 +18,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description='Train one network per control on a dataset of optimal pairs and write a model directory.')
     parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
     parser.add_argument('--data', required=True, help='dataset file (HDF5) of the problem')
+    parser.add_argument('--extra-data', action='append', default=[], metavar='FILE',
+                        help='another dataset of the problem whose train split is fitted too (repeatable; '
+                             'the validation split stays that of --data)')
     parser.add_argument('--out', required=True, help='model directory to write (replaced atomically)')
     parser.add_argument('--preset', choices=('default', 'paper'), default='default',
                         help="'paper': SGD lr 1e-3, momentum 0.9, batch 8; 'default': faster Adam schedule")
@@ -60,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
                               output=parse_output(args.output), seed=args.seed, max_epochs=args.max_epochs,
                               time_limit_s=args.time_limit, progress=not args.no_progress, threads=args.threads,
                               near_target_weight=args.near_target_weight,
-                              near_target_radius=args.near_target_radius)
+                              near_target_radius=args.near_target_radius, extra_data=tuple(args.extra_data))
     except (DatasetError, ValueError, OSError) as error:
         print(f'lander train: {error}', file=sys.stderr)
         return 2

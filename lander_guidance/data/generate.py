@@ -313,6 +313,8 @@ def generate_dataset(*, problem: str, trajectories: int, validation_trajectories
         if count:
             splits[split], stats[split] = _assemble(parts=parts, split=split, trajectories=count)
     model = problem_def.model
+    area = (problem_def.extended_area(settings.area_level) if settings.area_level
+            else (model.initial_area_lower, model.initial_area_upper))
     attrs = {
         'problem': problem,
         'model': model.name,
@@ -321,10 +323,11 @@ def generate_dataset(*, problem: str, trajectories: int, validation_trajectories
         'state_units': list(model.state_units),
         'control_columns': list(model.control_names),
         'control_units': list(model.control_units),
-        'initial_area': {'lower': list(model.initial_area_lower), 'upper': list(model.initial_area_upper)},
+        'initial_area': {'lower': list(area[0]), 'upper': list(area[1])},
         'seed': seed,
         'code_version': version,
         'generator': {'eta': settings.eta, 'max_walk_length': settings.max_length, 'rescue': settings.rescue,
+                      'area_level': settings.area_level,
                       'pairs_per_trajectory': 100, 'pair_times': 't_i = i t_f / 100, i = 0..99',
                       'method': 'indirect multiple shooting, warm-started along random walks',
                       'walk_stats': stats, 'backend_this_run': backend_description,

@@ -29,10 +29,13 @@ class WalkSettings:
     max_length: int = 300
     start_attempts: int = 10
     rescue: str = 'cold-and-homotopy'  # how a failed warm step is retried before the walk ends: RESCUES
+    area_level: int = 0  # walks start and stay in A_level (Problem.extended_area); 0: the area A itself
 
     def __post_init__(self) -> None:
         if self.rescue not in RESCUES:
             raise ValueError(f'rescue must be one of {", ".join(RESCUES)}, not {self.rescue!r}')
+        if self.area_level < 0:
+            raise ValueError(f'area_level must be >= 0, not {self.area_level}')
 
 
 @dataclass(kw_only=True)
@@ -47,9 +50,15 @@ class WalkResult:
 
 
 def random_walk(*, solver: IndirectSolver, rng: np.random.Generator, settings: WalkSettings) -> WalkResult:
-    """One random walk in the initialization area of ``solver.problem``."""
-    model = solver.problem.model
-    lower, upper = solver.problem.walk_start_area
+    """One random walk in the initialization area of ``solver.problem`` (``settings.area_level`` > 0: in its
+    extension A_level, from starts uniform there; the step stays η times the ranges of A)."""
+    problem = solver.problem
+    model = problem.model
+    if settings.area_level:
+        lower, upper = area_lower, area_upper = problem.extended_area(settings.area_level)
+    else:
+        lower, upper = problem.walk_start_area
+        area_lower, area_upper = np.asarray(model.initial_area_lower), np.asarray(model.initial_area_upper)
     step = settings.eta * (np.asarray(model.initial_area_upper) - np.asarray(model.initial_area_lower))
     rejected = 0
     current = None
@@ -66,7 +75,7 @@ def random_walk(*, solver: IndirectSolver, rng: np.random.Generator, settings: W
     rescued, rescue_seconds = 0, 0.0
     while len(trajectories) < settings.max_length:
         x_next = current.initial_state + rng.uniform(-step, step)
-        if not model.in_initial_area(x_next):
+        if not (np.all(x_next >= area_lower) and np.all(x_next <= area_upper)):
             end_reason = 'left the area'
             break
         started = time.perf_counter()

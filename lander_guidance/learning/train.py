@@ -110,7 +110,7 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
                  layers: int = 5, units: int = 32, hidden: str = 'relu', output: str | dict | None = None,
                  seed: int = 0, max_epochs: int | None = None, time_limit_s: float | None = None,
                  progress: bool = True, threads: int | None = None, near_target_weight: float = 1.0,
-                 near_target_radius: float = NEAR_TARGET_RADIUS) -> TrainResult:
+                 near_target_radius: float = NEAR_TARGET_RADIUS, extra_data: tuple[str | Path, ...] = ()) -> TrainResult:
     """Train the networks of all controls of ``problem`` on ``data_path``; write the model to ``out_dir``.
 
     ``layers`` hidden layers of ``units`` units; ``max_epochs`` and ``time_limit_s`` (seconds, per
@@ -118,7 +118,7 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
     ``near_target_weight``: the loss weight of the pairs whose state lies within ``near_target_radius``
     tolerance units of the target (``Problem.tolerance_units_distance``; the others weigh 1). The optimal
     trajectories spend little time there (a few pairs in a thousand), yet that is where the hover or the
-    touchdown is decided.
+    touchdown is decided. ``extra_data``: more datasets of the problem whose train splits are fitted too.
     """
     if preset not in PRESETS:
         raise TrainingError(f'unknown preset {preset!r}; known: {", ".join(PRESETS)}')
@@ -142,7 +142,7 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
     torch.set_num_threads(threads or max(1, min(2, os.cpu_count() or 1)))
 
     data_path = Path(data_path)
-    data = load_training_data(prob, data_path, seed=seed)
+    data = load_training_data(prob, data_path, seed=seed, extra_paths=tuple(Path(p) for p in extra_data))
     if near_target_weight != 1.0:
         for part in ('fit', 'hold'):
             near = prob.tolerance_units_distance(data[f'{part}_x']) < near_target_radius
@@ -226,28 +226,25 @@ def fit_control(*, problem: Problem, data: dict, index: int, layers: int, units:
     return net, record
 
 
-def load_training_data(problem: Problem, path: Path, *, seed: int, train_trajectories: int | None = None) -> dict:
+def load_training_data(problem: Problem, path: Path, *, seed: int, train_trajectories: int | None = None,
+                       extra_paths: tuple[Path, ...] = ()) -> dict:
     """Fit/held-out/validation arrays and the dataset record for the metadata.
 
     ``train_trajectories``: fit on that many whole trajectories of the train split, drawn at random
-    (seeded), instead of all of them; the validation split is always used whole.
+    (seeded), instead of all of them. ``extra_paths``: datasets of the same problem whose train splits
+    are added to that of ``path`` (e.g. walks from a wider area); the validation split is always that of
+    ``path``, used whole.
     """
-    attrs = read_attrs(path)  # DatasetError (a ValueError) for a missing or foreign file
-    model = problem.model
-    if attrs.get('problem') != problem.name:
-        raise TrainingError(f'{path}: dataset of problem {attrs.get("problem")!r}, not {problem.name!r}')
-    for key, expected in (('state_columns', model.state_names), ('control_columns', model.control_names)):
-        if key in attrs and list(attrs[key]) != list(expected):
-            raise TrainingError(f'{path}: {key} {list(attrs[key])} do not match {problem.name} {list(expected)}')
-    with h5py.File(path, 'r') as f:
-        splits = list(f.keys())
-        sha = {name: str(f[name].attrs.get('sha256', '')) for name in splits}
-    train = read_split(path, 'train')
-    if train.n_pairs < 2:
-        raise TrainingError(f'{path}: the train split has {train.n_pairs} pairs')
-    if train.state.shape[1] != model.n_state or train.control.shape[1] != model.n_control:
-        raise TrainingError(f'{path}: arrays of shape {train.state.shape}/{train.control.shape} do not fit '
-                            f'{problem.name} ({model.n_state} states, {model.n_control} controls)')
+    train, splits, sha, attrs = _checked_train_split(problem, Path(path))
+    extras = {}
+    for extra in extra_paths:
+        more, _, more_sha, _ = _checked_train_split(problem, Path(extra))
+        offset = int(train.trajectory.max()) + 1
+        train = Split(state=np.concatenate([train.state, more.state]),
+                      control=np.concatenate([train.control, more.control]),
+                      time=np.concatenate([train.time, more.time]),
+                      trajectory=np.concatenate([train.trajectory, more.trajectory + offset]))
+        extras[str(extra)] = more_sha.get('train', '')
     rng = np.random.default_rng(seed)
     trajectories = np.unique(train.trajectory)
     if train_trajectories is not None:
@@ -280,8 +277,31 @@ def load_training_data(problem: Problem, path: Path, *, seed: int, train_traject
         'n_fit_pairs': int((~hold).sum()), 'n_holdout_pairs': int(hold.sum()), 'holdout_by': holdout_by,
         'n_validation_pairs': int(len(out['val_x'])), 'validation_source': source,
         'n_train_trajectories': int(len(trajectories)),
+        **({'extra_train_data': extras} if extras else {}),
     }
     return out
+
+
+def _checked_train_split(problem: Problem, path: Path) -> tuple[Split, list[str], dict[str, str], dict]:
+    """The train split of the dataset at ``path`` (checked against ``problem``), its split names, checksums
+    and attributes."""
+    attrs = read_attrs(path)  # DatasetError (a ValueError) for a missing or foreign file
+    model = problem.model
+    if attrs.get('problem') != problem.name:
+        raise TrainingError(f'{path}: dataset of problem {attrs.get("problem")!r}, not {problem.name!r}')
+    for key, expected in (('state_columns', model.state_names), ('control_columns', model.control_names)):
+        if key in attrs and list(attrs[key]) != list(expected):
+            raise TrainingError(f'{path}: {key} {list(attrs[key])} do not match {problem.name} {list(expected)}')
+    with h5py.File(path, 'r') as f:
+        splits = list(f.keys())
+        sha = {name: str(f[name].attrs.get('sha256', '')) for name in splits}
+    train = read_split(path, 'train')
+    if train.n_pairs < 2:
+        raise TrainingError(f'{path}: the train split has {train.n_pairs} pairs')
+    if train.state.shape[1] != model.n_state or train.control.shape[1] != model.n_control:
+        raise TrainingError(f'{path}: arrays of shape {train.state.shape}/{train.control.shape} do not fit '
+                            f'{problem.name} ({model.n_state} states, {model.n_control} controls)')
+    return train, splits, sha, attrs
 
 
 def _empty_history() -> dict[str, list]:
