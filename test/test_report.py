@@ -4,7 +4,13 @@ import json
 import subprocess
 import sys
 
+import numpy as np
+
+from lander_guidance.evaluation.figures import control_profiles, dnn_against_optimal
 from lander_guidance.evaluation.report import PAPER_TRAJECTORY_TABLE, trajectory_table
+from lander_guidance.learning.policy import default_model_dir, load_policy
+from lander_guidance.optimal.solve import IndirectSolver
+from lander_guidance.problems import get_problem
 
 
 def test_the_table_puts_each_evaluated_problem_above_the_paper_row():
@@ -31,9 +37,40 @@ def test_lander_report_evaluates_once_and_resumes(tmp_path):
     assert far['area'] == 'A2' and far['n'] == 3
     rows = [line for line in (tmp_path / 'generalisation_table.md').read_text().splitlines() if 'this project' in line]
     assert [row.split('|')[2].strip() for row in rows] == ['A1', 'A2']
-    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0
+    figures = tmp_path / 'figures'
+    again = subprocess.run(command + ['--figures', '--figure-flights', '2', '--data', str(tmp_path / 'no_data')],
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
     assert all(f'quad-qc {area}: kept' in again.stderr for area in ('A', 'A1', 'A2'))
+    for name in ('quad_qc_dnn_vs_optimal.png', 'quad_qc_areas.png'):
+        assert (figures / name).read_bytes()[:4] == b'\x89PNG'
+    assert 'quad-qc: no control profiles' in again.stderr and not (figures / 'quad_qc_control_profiles.png').exists()
+    empty = subprocess.run(command + ['--study', str(tmp_path / 'no_study')], capture_output=True, text=True,
+                           timeout=300)
+    assert empty.returncode == 2 and 'no study cells' in empty.stderr
+
+
+def test_dnn_against_optimal_follows_the_extremal_with_the_shipped_quad_model():
+    """The figure's data from the default state: the extremal ends at the target (its accepted solve's final-state
+    error is below 1e-6), and the shipped network on the extremal's states is within a few times its validation MAE
+    (u1 0.0011, u2 0.0037, RESULTS.md) of u*; the DNN-driven flight reaches the target."""
+    problem = get_problem('quad-qc')
+    data = dnn_against_optimal(problem=problem, policy=load_policy(default_model_dir('quad-qc')),
+                               solver=IndirectSolver(problem=problem), initial_state=problem.default_initial_state)
+    assert np.allclose(data.optimal_states[0], problem.default_initial_state)
+    assert np.max(np.abs(data.optimal_states[-1])) < 1e-5  # the quad's target is the origin of all five states
+    mae = np.mean(np.abs(data.predicted_controls - data.optimal_controls), axis=0)
+    assert mae[0] < 0.02 and mae[1] < 0.05, mae
+    assert data.end_reason == 'target' and data.dnn_controls.shape == (len(data.dnn_times) - 1, 2)
+
+
+def test_control_profiles_split_the_pairs_by_trajectory():
+    times = np.array([0.0, 0.5, 0.0, 0.2, 0.4, 0.0])
+    controls = np.arange(12.0).reshape(6, 2)
+    trajectory = np.array([3, 3, 7, 7, 7, 9])
+    profiles = control_profiles(times=times, controls=controls, trajectory=trajectory, count=2)
+    assert [len(t) for t, _ in profiles] == [2, 3]
+    np.testing.assert_array_equal(profiles[1][1], controls[2:5])
 
 
 def test_after_the_target_the_shipped_quad_model_hovers_at_its_weight():

@@ -5,7 +5,9 @@ Each set of landings is evaluated once (``lander evaluate``'s evaluation) and it
 ``OUT/trajectories/<problem>[_<area>].json`` (written, then renamed): an interrupted report resumes with what
 is not yet done, and ``--force`` evaluates again. The tables are rewritten from every summary in the folder
 (so runs for different problems, or with different ``--n``, add up; each row gives its landing count):
-``OUT/trajectory_table.md`` and ``OUT/generalisation_table.md``.
+``OUT/trajectory_table.md`` and ``OUT/generalisation_table.md``. ``--after-target``, ``--study`` and
+``--figures`` add the after-target table and PNGs, the nonlinearity and depth tables (from the cells of
+``lander study``) and the figures (``OUT/figures``).
 """
 from __future__ import annotations
 
@@ -38,6 +40,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--after-target', type=float, default=None, metavar='S',
                         help="also the behaviour after the target: from each problem's default state, S seconds "
                              'after entering the success region (table and PNGs)')
+    parser.add_argument('--figures', action='store_true',
+                        help="also the figures (PNG, OUT/figures): each problem's DNN against the optimal control "
+                             'from its default state, its optimal control profiles (with --data), and with '
+                             '--generalisation DNN-driven trajectories from A1 and A2')
+    parser.add_argument('--data', default='data/paper', help='folder of the datasets <problem>.h5 (for --figures)')
+    parser.add_argument('--figure-flights', type=positive_int, default=20,
+                        help='flights per area in the A1/A2 figures (default 20)')
+    parser.add_argument('--study', default=None, metavar='DIR',
+                        help="also the nonlinearity and depth tables, from the cells that 'lander study' kept in DIR")
     parser.add_argument('--force', action='store_true', help='evaluate again problems already summarised')
     parser.set_defaults(handler=run)
 
@@ -105,7 +116,62 @@ def run(args: argparse.Namespace) -> int:
         table = _after_target(names=names, models=args.models, hold_s=args.after_target, out=out)
         (out / 'after_target_table.md').write_text(table)
         print(table)
+    if args.study is not None:
+        from lander_guidance.learning.study import budget_text, depth_table, load_cells, nonlinearity_table
+
+        records = load_cells(args.study)
+        if not records:
+            print(f'lander report: no study cells in {args.study} (lander study --out {args.study})', file=sys.stderr)
+            return 2
+        for name, render in (('nonlinearity', nonlinearity_table), ('depth', depth_table)):
+            table = render(records) + '\n' + budget_text(records)
+            (out / f'{name}_table.md').write_text(table)
+            print(table)
+    if args.figures:
+        _figures(names=names, models=args.models, data_dir=Path(args.data), out=out / 'figures',
+                 areas=args.generalisation, flights=args.figure_flights, seed=args.seed)
     return 0
+
+
+def _figures(*, names: list[str], models: str | None, data_dir: Path, out: Path, areas: bool, flights: int,
+             seed: int) -> None:
+    from lander_guidance.data.store import DatasetError, read_split
+    from lander_guidance.evaluation.figures import (area_flights, control_profiles, dnn_against_optimal,
+                                                    plot_area_flights, plot_control_profiles,
+                                                    plot_dnn_against_optimal)
+    from lander_guidance.evaluation.offline import draw_initial_states
+    from lander_guidance.evaluation.report import GENERALISATION_PROBLEMS
+    from lander_guidance.learning.policy import default_model_dir, load_policy
+    from lander_guidance.optimal.solve import IndirectSolver
+    from lander_guidance.problems import get_problem
+
+    for name in names:
+        problem = get_problem(name)
+        policy = load_policy((Path(models) / problem.slug) if models else default_model_dir(name))
+        data = dnn_against_optimal(problem=problem, policy=policy, solver=IndirectSolver(problem=problem),
+                                   initial_state=problem.default_initial_state)
+        if data is None:
+            print(f'{name}: no accepted optimal solution from the default state; no DNN-against-optimal figure',
+                  file=sys.stderr)
+        else:
+            print(plot_dnn_against_optimal(path=out / f'{problem.slug}_dnn_vs_optimal.png', problem=problem,
+                                           data=data), file=sys.stderr)
+        dataset = data_dir / f'{problem.slug}.h5'
+        try:
+            split = read_split(dataset, 'validation')
+        except DatasetError as error:
+            print(f'{name}: no control profiles ({error})', file=sys.stderr)
+        else:
+            profiles = control_profiles(times=split.time, controls=split.control, trajectory=split.trajectory,
+                                        count=5)
+            print(plot_control_profiles(path=out / f'{problem.slug}_control_profiles.png', problem=problem,
+                                        profiles=profiles), file=sys.stderr)
+        if areas and name in GENERALISATION_PROBLEMS:
+            states = {area: draw_initial_states(problem_name=name, n=flights, seed=seed, area_level=level)
+                      for area, level in (('A1', 1), ('A2', 2))}
+            print(plot_area_flights(path=out / f'{problem.slug}_areas.png', problem=problem,
+                                    flights=area_flights(problem=problem, policy=policy, states_by_area=states)),
+                  file=sys.stderr)
 
 
 def _after_target(*, names: list[str], models: str | None, hold_s: float, out: Path) -> str:
