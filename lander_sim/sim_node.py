@@ -46,13 +46,14 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from lander_guidance.nodes.spinning import spin_until
 from lander_guidance.problems import get_problem
 from lander_sim.episode import EpisodeMonitor
 from lander_sim.integrator import hold_and_propagate
@@ -347,10 +348,7 @@ def main(args: list[str] | None = None) -> int:
             print(f'sim_node: {error}', file=sys.stderr)
             code = 2
         else:
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-            while rclpy.ok() and not node.done:
-                executor.spin_once(timeout_sec=0.1)
+            spin_until(node, lambda: node.done)
             code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 130

@@ -38,6 +38,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
+from lander_guidance.nodes.spinning import spin_until
 from lander_guidance.problems import Problem, get_problem
 
 STATE_TOPIC = '/lander/state'
@@ -204,7 +205,7 @@ def main(args: list[str] | None = None) -> int:
             print(f'dnn_node: cannot start: {error}', file=sys.stderr)
             code = 1
         else:
-            rclpy.spin(node)
+            spin_until(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

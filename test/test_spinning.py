@@ -1,0 +1,51 @@
+"""The nodes' spin loop: both executors run timers and subscriptions until told to stop."""
+from __future__ import annotations
+
+import pytest
+
+from lander_guidance.nodes.spinning import EXECUTOR_ENV, executor_kind, spin_until
+from lander_guidance.nodes.supervisor import reserve_domain_id
+
+
+def test_the_executor_kind_comes_from_the_environment(monkeypatch):
+    monkeypatch.delenv(EXECUTOR_ENV, raising=False)
+    assert executor_kind() == 'events'  # this rclpy has it
+    monkeypatch.setenv(EXECUTOR_ENV, 'single')
+    assert executor_kind() == 'single'
+    monkeypatch.setenv(EXECUTOR_ENV, 'multi')
+    with pytest.raises(ValueError, match=EXECUTOR_ENV):
+        executor_kind()
+
+
+@pytest.mark.parametrize('kind', ['events', 'single'])
+def test_spin_until_delivers_every_message_in_order_then_stops(kind, monkeypatch):
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import UInt32
+
+    monkeypatch.setenv(EXECUTOR_ENV, kind)
+    with reserve_domain_id(None) as domain:
+        monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+        monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        rclpy.init()
+        try:
+            node = rclpy.create_node(f'spin_test_{kind}')
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+            received, raw = [], []
+            publisher = node.create_publisher(UInt32, '/spin_test', qos)
+            node.create_subscription(UInt32, '/spin_test', lambda msg: received.append(msg.data), qos)
+            node.create_subscription(UInt32, '/spin_test', raw.append, qos, raw=True)
+            sent = []
+
+            def send() -> None:  # one message per timer call: timers and subscriptions interleave
+                if len(sent) < 200:
+                    sent.append(len(sent))
+                    publisher.publish(UInt32(data=sent[-1]))
+
+            node.create_timer(0.001, send)
+            spin_until(node, lambda: len(received) >= 200 and len(raw) >= 200, timeout_sec=0.05)
+            assert received == list(range(200))
+            assert len(raw) == 200 and all(isinstance(data, bytes) for data in raw)
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown()
