@@ -7,7 +7,10 @@ Topics (all reliable):
   ``position`` = the state values in SI units (m, m, m/s, m/s, rad); ``velocity`` and ``effort`` empty.
 - ``/lander/control`` (in, ``sensor_msgs/JointState``): ``name`` = ['u1', 'u2'], ``effort`` = the controls
   (quad: thrust fraction, pitch-rate fraction), ``header.stamp`` = stamp of the state it answers.
-- ``/clock`` (out, ``rosgraph_msgs/Clock``): the simulated time of each published state.
+- ``/clock`` (out, ``rosgraph_msgs/Clock``, with ``publish_clock``): the simulated time of each published state,
+  sent right after it. A supervised run (``lander run``, ``lander campaign``) turns it off: nothing there reads it
+  (the states carry their stamps) and it would cost each lockstep tick a third message out and one more into the
+  recorder.
 - ``/lander/episode`` (out, ``std_msgs/String``): at the end of each landing, JSON with ``reason`` ('crash',
   'target', 'time limit', 'non-finite state', 'startup timeout'), ``t`` [s], ``state`` (SI), ``state_names``,
   ``ticks``, ``episode`` (its index), ``start_t`` [s] (the stamp of its tick 0), ``control_rate_hz``, ``last``
@@ -30,8 +33,8 @@ control, the held control is the model's lower control bound clipped zero (quad:
 wrong-size controls are logged and ignored (the last control is held).
 
 Before the first tick the node waits (up to ``startup_timeout_s``) for ``min_state_subscribers`` matched
-subscriptions on /lander/state, ``min_episode_subscribers`` on /lander/episode and /clock, and in lockstep for a
-publisher on /lander/control; it exits with status 1 when they do not appear.
+subscriptions on /lander/state, ``min_episode_subscribers`` on /lander/episode (and /clock when published), and in
+lockstep for a publisher on /lander/control; it exits with status 1 when they do not appear.
 """
 from __future__ import annotations
 
@@ -105,6 +108,7 @@ class SimNode(Node):
         self.declare_parameter('startup_timeout_s', 30.0, _descriptor('wall time [s] to wait for subscribers and the controller before giving up', p.PARAMETER_DOUBLE))
         self.declare_parameter('min_state_subscribers', 1, _descriptor('matched subscriptions [count] on /lander/state needed to start', p.PARAMETER_INTEGER))
         self.declare_parameter('min_episode_subscribers', 0, _descriptor('matched subscriptions [count] on /lander/episode and /clock needed to start (1 with a recorder)', p.PARAMETER_INTEGER))
+        self.declare_parameter('publish_clock', True, _descriptor('publish /clock after each state', p.PARAMETER_BOOL))
 
         gp = self.get_parameter
         self.problem = get_problem(gp('problem').value)
@@ -156,7 +160,7 @@ class SimNode(Node):
         self._start_wall = time.monotonic()
 
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, _QOS)
-        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, _QOS)
+        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, _QOS) if gp('publish_clock').value else None
         self.episode_pub = self.create_publisher(String, EPISODE_TOPIC, _QOS)
         self.control_sub = self.create_subscription(JointState, CONTROL_TOPIC, self._on_control, _QOS)
         self.startup_timer = self.create_timer(0.02, self._on_startup)
@@ -181,7 +185,6 @@ class SimNode(Node):
 
     def _publish_state(self) -> None:
         stamp = stamp_of(self._t_ns(self.k))
-        self.clock_pub.publish(Clock(clock=stamp))
         msg = JointState()
         msg.header.stamp = stamp
         msg.header.frame_id = FRAME_ID
@@ -190,6 +193,8 @@ class SimNode(Node):
         self.state_pub.publish(msg)
         self._current_stamp = (stamp.sec, stamp.nanosec)
         self._waiting_since = time.monotonic()
+        if self.clock_pub is not None:  # after the state: the controller is not kept waiting for it
+            self.clock_pub.publish(Clock(clock=stamp))
 
     def _finish(self, reason: str) -> None:
         """Publish the episode summary; start the campaign's next landing, or wait (bounded) for the delivery
@@ -231,7 +236,7 @@ class SimNode(Node):
         # the recorder's, whose acknowledgement shows that the last messages were delivered.
         for pub, timeout_s in ((self.episode_pub, ACK_TIMEOUT_S), (self.clock_pub, ACK_TIMEOUT_S),
                                (self.state_pub, STATE_ACK_TIMEOUT_S)):
-            if not pub.wait_for_all_acked(Duration(seconds=timeout_s)):
+            if pub is not None and not pub.wait_for_all_acked(Duration(seconds=timeout_s)):
                 self.get_logger().debug(f'{pub.topic_name}: not all acknowledged within {timeout_s:g} s')
         self.get_logger().info(f'run over: {reason} at t = {summary["t"]:.3f} s, x = {summary["state"]}')
         self.done = True
@@ -241,7 +246,8 @@ class SimNode(Node):
     def _graph_ready(self) -> bool:
         ready = (self.state_pub.get_subscription_count() >= self.min_state_subscribers
                  and self.episode_pub.get_subscription_count() >= self.min_episode_subscribers
-                 and self.clock_pub.get_subscription_count() >= self.min_episode_subscribers)
+                 and (self.clock_pub is None
+                      or self.clock_pub.get_subscription_count() >= self.min_episode_subscribers))
         if self.clock_mode == 'lockstep':
             ready = ready and self.control_sub.get_publisher_count() >= 1
         return ready

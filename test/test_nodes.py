@@ -40,6 +40,9 @@ def test_lockstep_landing_matches_the_offline_loop(tmp_path, domain_id):
     np.testing.assert_allclose(run.control_times, run.state_times)  # every state answered, the last one included
     assert run.episode['t'] == pytest.approx(run.state_times[-1])
     assert run.episode['control_timeouts'] == 0 and run.episode['ignored_controls'] == 0
+    ticks = run.episode['ticks']
+    # every tick recorded (state and control), and nothing else per tick: a supervised run publishes no /clock
+    assert _topic_counts(path) == {'/lander/state': ticks + 1, '/lander/control': ticks + 1, '/lander/episode': 1}
     log_times = _state_log_times(path)
     assert (log_times[-1] - log_times[0]) / 1e9 < run.episode['t']  # faster than real time
 
@@ -174,7 +177,7 @@ def test_realtime_short_run(tmp_path, domain_id):
     model_dir = write_pd_model(tmp_path / 'model')
     path = run_landing(problem='quad-qc', initial_state=X0, out_dir=tmp_path / 'run', model_dir=model_dir,
                        domain_id=domain_id, clock_mode='realtime', timeout_s=60.0,
-                       sim_parameters={'time_limit_s': 1.0})
+                       sim_parameters={'time_limit_s': 1.0, 'publish_clock': True})
     run = read_run(path)
     assert run.episode['reason'] == 'time limit' and run.episode['clock_mode'] == 'realtime'
     assert run.episode['t'] == pytest.approx(1.0)
@@ -182,6 +185,20 @@ def test_realtime_short_run(tmp_path, domain_id):
     assert len(run.controls) >= 90  # about one control per state, answered from the latest state
     log_times = [m for m in _state_log_times(path)]
     assert (log_times[-1] - log_times[0]) / 1e9 == pytest.approx(1.0, abs=0.3)  # paced by the wall clock
+    np.testing.assert_array_equal(_clock_times(path), run.state_times)  # with publish_clock: one per state
+
+
+def _topic_counts(path) -> dict:
+    from mcap.reader import make_reader
+    with open(path, 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    return {summary.channels[i].topic: n for i, n in summary.statistics.channel_message_counts.items() if n}
+
+
+def _clock_times(path) -> np.ndarray:
+    from mcap_ros2.reader import read_ros2_messages
+    return np.array([m.ros_msg.clock.sec + 1e-9 * m.ros_msg.clock.nanosec
+                     for m in read_ros2_messages(str(path), topics=['/clock'])])
 
 
 def _state_log_times(path):

@@ -115,7 +115,7 @@ def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, 
     if model_dir is not None:
         dnn_parameters['model_dir'] = str(Path(model_dir).resolve())
     sim = {'problem': problem, 'initial_state': [float(v) for v in initial_state], 'clock_mode': clock_mode,
-           'min_state_subscribers': 2, 'min_episode_subscribers': 1,
+           'min_state_subscribers': 2, 'min_episode_subscribers': 1, 'publish_clock': False,
            'startup_timeout_s': max(1.0, min(30.0, timeout_s)), **(sim_parameters or {})}
     nodes = {
         'recorder_node': ('lander_guidance.nodes.recorder_node', {'output': str(recording.resolve())}),
