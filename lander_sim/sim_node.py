@@ -26,11 +26,14 @@ the control u_k is taken, x_{k+1} = hold_and_propagate(x_k, u_k, 1/rate, physics
 ``EpisodeMonitor.update(t_{k+1}, x_{k+1})`` (``update(0, x_0)`` at the start); when it says the run is over, the final
 state and the episode message are published and the node exits with status 0.
 
+The state goes out and the control comes in serialized (``lander_guidance.nodes.joint_state_cdr``): the same
+JointStates on the wire, without building a Python message for each.
+
 Clock modes: 'lockstep' advances only when the control whose stamp equals t_k has arrived (deterministic, faster
 than real time); after ``control_timeout_s`` [s] of wall time without it, it logs and holds the last control.
 'realtime' steps on a wall timer at the control rate, holding the latest control received. Until the first valid
-control, the held control is the model's lower control bound clipped zero (quad: u1 = 0.05, u2 = 0). Non-finite or
-wrong-size controls are logged and ignored (the last control is held).
+control, the held control is the model's lower control bound clipped zero (quad: u1 = 0.05, u2 = 0). Non-finite,
+wrong-size or unreadable controls are logged and ignored (the last control is held).
 
 Before the first tick the node waits (up to ``startup_timeout_s``) for ``min_state_subscribers`` matched
 subscriptions on /lander/state, ``min_episode_subscribers`` on /lander/episode (and /clock when published), and in
@@ -56,6 +59,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from lander_guidance.nodes.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
 from lander_guidance.nodes.spinning import spin_until
 from lander_guidance.problems import get_problem
 from lander_sim.episode import EpisodeMonitor
@@ -162,7 +166,10 @@ class SimNode(Node):
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, _QOS)
         self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, _QOS) if gp('publish_clock').value else None
         self.episode_pub = self.create_publisher(String, EPISODE_TOPIC, _QOS)
-        self.control_sub = self.create_subscription(JointState, CONTROL_TOPIC, self._on_control, _QOS)
+        self._state_layout = JointStateLayout(frame_id=FRAME_ID, name=self.model.state_names, field='position',
+                                              n_values=self.model.n_state)
+        self._read_control = JointStateReader('effort')
+        self.control_sub = self.create_subscription(JointState, CONTROL_TOPIC, self._on_control, _QOS, raw=True)
         self.startup_timer = self.create_timer(0.02, self._on_startup)
         self.tick_timer = None
         self.get_logger().info(
@@ -185,12 +192,7 @@ class SimNode(Node):
 
     def _publish_state(self) -> None:
         stamp = stamp_of(self._t_ns(self.k))
-        msg = JointState()
-        msg.header.stamp = stamp
-        msg.header.frame_id = FRAME_ID
-        msg.name = list(self.model.state_names)
-        msg.position = [float(v) for v in self.x]
-        self.state_pub.publish(msg)
+        self.state_pub.publish(self._state_layout.encode(stamp.sec, stamp.nanosec, self.x.tolist()))
         self._current_stamp = (stamp.sec, stamp.nanosec)
         self._waiting_since = time.monotonic()
         if self.clock_pub is not None:  # after the state: the controller is not kept waiting for it
@@ -295,9 +297,9 @@ class SimNode(Node):
         if over:
             self._finish(self.monitor.reason)
 
-    def _valid_control(self, msg: JointState) -> np.ndarray | None:
-        u = np.asarray(msg.effort, dtype=float)
-        names = tuple(msg.name)
+    def _valid_control(self, msg: JointStateData) -> np.ndarray | None:
+        u = np.array(msg.effort, dtype=float)
+        names = msg.name
         if u.shape != (self.model.n_control,) or (names and names != self.model.control_names):
             problem = f'names {list(names)}, {u.size} efforts (want {list(self.model.control_names)})'
         elif not np.all(np.isfinite(u)):
@@ -308,11 +310,18 @@ class SimNode(Node):
         self.get_logger().warning(f'ignoring control: {problem}; holding {self.u.tolist()}', throttle_duration_sec=1.0)
         return None
 
-    def _on_control(self, msg: JointState) -> None:
+    def _on_control(self, data: bytes) -> None:
         try:
             if not self._running:
                 return
-            stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+            try:
+                msg = self._read_control(data)
+            except ValueError as error:  # no stamp to match: it answers no tick
+                self.ignored_controls += 1
+                self.get_logger().warning(f'ignoring control: {error}; holding {self.u.tolist()}',
+                                          throttle_duration_sec=1.0)
+                return
+            stamp = (msg.sec, msg.nanosec)
             if self.clock_mode == 'lockstep' and stamp != self._current_stamp:
                 return  # an answer to an earlier state (e.g. after a timeout): stale
             u = self._valid_control(msg)

@@ -108,6 +108,7 @@ def test_dnn_node_survives_bad_states(tmp_path, domain_id, monkeypatch):
             wrong_names = _state_message(X0, 5.0)
             wrong_names.name = ['a', 'b', 'c', 'd', 'e']
             pub.publish(wrong_names)
+            pub.publish(b'\x00\x01\x00\x00' + bytes(range(40)))  # not a readable JointState
             pub.publish(_state_message([100.0, 500.0, 50.0, 0.0, 3.0], 6.0))  # outside the envelope
             pub.publish(_state_message(X0, 7.0))
             _spin_for(executor, 5.0, until=lambda: len(arrivals) >= 2)
@@ -125,7 +126,7 @@ def test_dnn_node_survives_bad_states(tmp_path, domain_id, monkeypatch):
     np.testing.assert_allclose(controls[1].effort, load_policy(model_dir)(np.array(X0)))
     text = log.read_text()
     assert code == 0, text
-    assert 'rejecting state' in text and 'outside the envelope' in text
+    assert 'rejecting state' in text and 'outside the envelope' in text and 'ill-formed string' in text
 
 
 def test_dnn_node_timer_publishes_at_its_rate_and_rides_out_a_nan_state(tmp_path, domain_id, monkeypatch):

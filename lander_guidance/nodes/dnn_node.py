@@ -10,8 +10,12 @@ Topics (reliable):
 Triggers: 'state' answers every valid state at once (lockstep simulation); 'timer' publishes at ``rate_hz`` from
 the latest valid state.
 
-Input checks: a state of the wrong size, with names that differ from the model's, or with non-finite values is
-rejected (logged, throttled): no control is computed from it (in 'timer' mode the last valid state is used).
+Messages are taken and sent serialized (``lander_guidance.nodes.joint_state_cdr``): the same JointStates on the
+wire, without building a Python message for each.
+
+Input checks: a message that is not a readable JointState, a state of the wrong size, with names that differ
+from the model's, or with non-finite values is rejected (logged, throttled): no control is computed from it (in
+'timer' mode the last valid state is used).
 A state outside the envelope still gets a finite clipped control, with a throttled warning. The envelope is, per
 state component, the hull of two boxes: target ± ``envelope_scale`` × (largest distance from the target to a bound
 of the initialization area A), and the training states' mean ± ``envelope_sigmas`` standard deviations (stored with
@@ -38,6 +42,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
+from lander_guidance.nodes.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
 from lander_guidance.nodes.spinning import spin_until
 from lander_guidance.problems import Problem, get_problem
 
@@ -105,8 +110,11 @@ class DnnNode(Node):
         self.envelope = state_envelope(self.problem, self.policy, scale=float(gp('envelope_scale').value),
                                        sigmas=float(gp('envelope_sigmas').value))
 
-        self._latest: JointState | None = None  # the last valid state message
+        self._latest: JointStateData | None = None  # the last valid state message
         self._latest_x: np.ndarray | None = None
+        self._read_state = JointStateReader('position')
+        self._control_layout = JointStateLayout(frame_id='', name=self.model.control_names, field='effort',
+                                                n_values=self.model.n_control)
         self._last_state_wall = time.monotonic()
         self.control_pub = self.create_publisher(JointState, CONTROL_TOPIC, _QOS)
         # The state subscription waits for the control readers (e.g. simulator and recorder): a simulator that
@@ -123,17 +131,22 @@ class DnnNode(Node):
     def _on_subscribe_check(self) -> None:
         try:
             if self.state_sub is None and self.control_pub.get_subscription_count() >= self.min_control_subscribers:
-                self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, _QOS)
+                self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, _QOS, raw=True)
                 self.subscribe_timer.cancel()
         except Exception as error:  # noqa: BLE001
             self.get_logger().error(f'subscription check failed: {error!r}', throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ pure-ish helpers
 
-    def _parse_state(self, msg: JointState) -> np.ndarray | None:
-        """The state of a message, or None (logged) when it is unusable."""
-        x = np.asarray(msg.position, dtype=float)
-        names = tuple(msg.name)
+    def _parse_state(self, data: bytes) -> tuple[JointStateData, np.ndarray] | None:
+        """The message and the state of serialized JointState, or None (logged) when it is unusable."""
+        try:
+            msg = self._read_state(data)
+        except ValueError as error:
+            self.get_logger().warning(f'rejecting state: {error}', throttle_duration_sec=1.0)
+            return None
+        x = np.array(msg.position, dtype=float)
+        names = msg.name
         if x.shape != (self.model.n_state,):
             problem = f'{x.size} values, want {self.model.n_state}'
         elif names and names != self.model.state_names:
@@ -141,11 +154,11 @@ class DnnNode(Node):
         elif not np.all(np.isfinite(x)):
             problem = f'non-finite values {x.tolist()}'
         else:
-            return x
+            return msg, x
         self.get_logger().warning(f'rejecting state: {problem}', throttle_duration_sec=1.0)
         return None
 
-    def _publish_control(self, msg: JointState, x: np.ndarray) -> None:
+    def _publish_control(self, msg: JointStateData, x: np.ndarray) -> None:
         low, high = self.envelope
         if np.any(x < low) or np.any(x > high):
             self.get_logger().warning(f'state {x.tolist()} outside the envelope; control may be poor',
@@ -155,19 +168,20 @@ class DnnNode(Node):
             self.get_logger().error(f'policy gave {u.tolist()} for {x.tolist()}; nothing published',
                                     throttle_duration_sec=1.0)
             return
-        out = JointState()
-        out.header = msg.header
-        out.name = list(self.model.control_names)
-        out.effort = [float(v) for v in u]
-        self.control_pub.publish(out)
+        layout = self._control_layout
+        if layout.frame_id != msg.frame_id:  # the header is the answered state's
+            layout = self._control_layout = JointStateLayout(frame_id=msg.frame_id, name=layout.name,
+                                                             field='effort', n_values=layout.n_values)
+        self.control_pub.publish(layout.encode(msg.sec, msg.nanosec, u.tolist()))
 
     # ------------------------------------------------------------------ callbacks
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, data: bytes) -> None:
         try:
-            x = self._parse_state(msg)
-            if x is None:
+            parsed = self._parse_state(data)
+            if parsed is None:
                 return
+            msg, x = parsed
             self._latest, self._latest_x = msg, x
             self._last_state_wall = time.monotonic()
             if self.trigger == 'state':
