@@ -59,18 +59,38 @@ def rk4_step(model: LandingModel, x: np.ndarray, u: np.ndarray, dt: float) -> np
     return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+class Propagator:
+    """``hold_and_propagate`` for one model, control period ``duration`` [s] and largest step ``physics_dt`` [s],
+    prepared once (the step count, the unit scales, the control bounds): the same steps and the same arithmetic,
+    so the same result to the last bit, with less work per call (the simulator calls it every tick).
+
+    :raises ValueError: ``duration`` < 0 or ``physics_dt`` <= 0.
+    """
+
+    def __init__(self, *, model: LandingModel, duration: float, physics_dt: float) -> None:
+        if duration < 0.0 or physics_dt <= 0.0:
+            raise ValueError(f'need duration >= 0 and physics_dt > 0, got {duration}, {physics_dt}')
+        self.model = model
+        self.steps = max(1, int(np.ceil(duration / physics_dt - 1e-9)))
+        self.dt = duration / self.steps
+        self._dt_model = self.dt / model.time_scale_s
+        self._scales = model.scales
+        self._lower = np.asarray(model.control_lower, dtype=float)
+        self._upper = np.asarray(model.control_upper, dtype=float)
+        self._propagate = _compiled_propagator(model)
+
+    def __call__(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """x propagated under ``u`` (clipped to the control bounds) held constant; SI in, SI out."""
+        u = np.clip(np.asarray(u, dtype=float), self._lower, self._upper)  # model.clip_control
+        x = np.asarray(x, dtype=float)
+        if self._propagate is not None and np.isfinite(x).all() and np.isfinite(u).all():
+            return self._propagate(x / self._scales, u, self._dt_model, self.steps) * self._scales
+        for _ in range(self.steps):
+            x = rk4_step(self.model, x, u, self.dt)
+        return x
+
+
 def hold_and_propagate(*, model: LandingModel, x: np.ndarray, u: np.ndarray,
                        duration: float, physics_dt: float) -> np.ndarray:
     """Propagate ``x`` for ``duration`` [s] under ``u`` held constant, in steps of at most ``physics_dt`` [s]."""
-    if duration < 0.0 or physics_dt <= 0.0:
-        raise ValueError(f'need duration >= 0 and physics_dt > 0, got {duration}, {physics_dt}')
-    steps = max(1, int(np.ceil(duration / physics_dt - 1e-9)))
-    dt = duration / steps
-    u = model.clip_control(np.asarray(u, dtype=float))
-    x = np.asarray(x, dtype=float)
-    propagate = _compiled_propagator(model)
-    if propagate is not None and np.all(np.isfinite(x)) and np.all(np.isfinite(u)):
-        return model.to_si(propagate(model.to_model_units(x), u, dt / model.time_scale_s, steps))
-    for _ in range(steps):
-        x = rk4_step(model, x, u, dt)
-    return x
+    return Propagator(model=model, duration=duration, physics_dt=physics_dt)(x, u)

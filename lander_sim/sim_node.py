@@ -63,7 +63,7 @@ from lander_guidance.nodes.joint_state_cdr import JointStateData, JointStateLayo
 from lander_guidance.nodes.spinning import spin_until
 from lander_guidance.problems import get_problem
 from lander_sim.episode import EpisodeMonitor
-from lander_sim.integrator import hold_and_propagate
+from lander_sim.integrator import Propagator
 
 STATE_TOPIC = '/lander/state'
 CONTROL_TOPIC = '/lander/control'
@@ -151,8 +151,8 @@ class SimNode(Node):
         self.episode = 0
         self.tick_offset = 0  # ticks of the earlier landings of a campaign, each plus one
         self._reset(x0)
-        # compile the integrator now, not in the first tick's callback (about a second, once per process)
-        hold_and_propagate(model=self.model, x=x0, u=self.u, duration=1.0 / self.rate_hz, physics_dt=self.physics_dt)
+        self.propagate = Propagator(model=self.model, duration=1.0 / self.rate_hz, physics_dt=self.physics_dt)
+        self.propagate(x0, self.u)  # compile the integrator now, not in the first tick's callback (about a second)
         self.done = False
         self.exit_code = 0
         self.control_timeouts = 0
@@ -289,8 +289,7 @@ class SimNode(Node):
 
     def _step(self) -> None:
         """Advance one control period under the held control, publish x_{k+1}, end the run if it is over."""
-        self.x = hold_and_propagate(model=self.model, x=self.x, u=self.u,
-                                    duration=1.0 / self.rate_hz, physics_dt=self.physics_dt)
+        self.x = self.propagate(self.x, self.u)
         self.k += 1
         over = self.monitor.update(self.k / self.rate_hz, self.x)
         self._publish_state()

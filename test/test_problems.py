@@ -384,6 +384,37 @@ def test_the_compiled_held_control_integration_is_the_plain_rk4(name):
     assert np.max(np.abs(fast - x)) > 1e-3  # it moved
 
 
+@pytest.mark.parametrize('name', ['quad-qc', 'rwsc-moc', 'tvr-moc'])
+def test_a_prepared_propagator_is_the_plain_one_step_by_step(name):
+    """The simulator's Propagator, called tick after tick with controls partly out of bounds: bitwise equal to
+    hold_and_propagate, equal to rounding to plain-Python RK4 steps in SI units, and a non-finite state still goes
+    through the plain steps."""
+    from lander_sim import integrator
+    from lander_sim.integrator import Propagator, rk4_step
+
+    problem = get_problem(name)
+    model = problem.model
+    propagate = Propagator(model=model, duration=0.01, physics_dt=0.003)
+    assert propagate.steps == 4 and propagate.dt == pytest.approx(0.0025)
+    rng = np.random.default_rng(3)
+    x = problem.default_initial_state
+    for _ in range(50):
+        u = rng.uniform(-1.5, 1.5, model.n_control)  # partly outside the bounds: clipped
+        fast = propagate(x, u)
+        assert np.array_equal(fast, hold_and_propagate(model=model, x=x, u=u, duration=0.01, physics_dt=0.003))
+        slow = x.copy()
+        for _ in range(4):
+            slow = rk4_step(model, slow, model.clip_control(u), 0.0025)
+        assert np.all(np.abs(fast - slow) <= 1e-12 * np.maximum(1.0, np.abs(slow)))
+        x = fast
+    bad = x.copy()
+    bad[0] = np.nan
+    assert np.isnan(propagate(bad, u)[0])
+    with pytest.raises(ValueError, match='physics_dt'):
+        Propagator(model=model, duration=0.01, physics_dt=0.0)
+    assert integrator._compiled_propagator(model) is not None
+
+
 @pytest.mark.parametrize('name', sorted(PROBLEMS))
 def test_the_success_region_is_the_tolerances_on_the_target_distances(name):
     """in_success_region (scalar, per tick) against the vectorised target_distances <= tolerances, on states
