@@ -83,7 +83,11 @@ def round_trips(*, pings: int, n_values: int) -> np.ndarray:
         node.destroy_node()
         rclpy.try_shutdown()
         child.terminate()
-        child.wait(timeout=10)
+        try:
+            child.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # an echo stuck in its middleware's shutdown: do not leave it running
+            child.kill()
+            child.wait()
 
 
 def main() -> None:
