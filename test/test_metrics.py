@@ -49,3 +49,31 @@ def test_a_hover_after_the_entry_changes_the_distances_but_not_the_optimality(op
                              controls=np.vstack((controls, hover_controls)), optimal=optimal, optimal_dense=dense)
     assert after.distance_r < before.distance_r
     assert after.optimality_error == pytest.approx(before.optimality_error, abs=1e-12)
+
+
+def test_walk_initial_states_are_the_first_states_of_validation_trajectories(tmp_path):
+    """``lander evaluate --states-from``: each drawn state is the t = 0 pair of one validation trajectory of
+    the file, none twice, the same for the same seed; a file of another problem or too few trajectories is
+    refused."""
+    from lander_guidance.data.store import DatasetError, Split, write_dataset
+    from lander_guidance.evaluation.offline import walk_initial_states
+
+    model = get_problem('tvr-moc').model
+    rng = np.random.default_rng(2)
+    per, count = 5, 12
+    state = rng.normal(size=(per * count, model.n_state))
+    time = np.tile(np.arange(per, dtype=float), count)
+    split = Split(state=state, control=rng.uniform(size=(per * count, model.n_control)), time=time,
+                  trajectory=np.repeat(np.arange(100, 100 + count), per))
+    attrs = {'problem': 'tvr-moc', 'model': model.name, 'state_columns': list(model.state_names),
+             'control_columns': list(model.control_names), 'seed': 0, 'code_version': 'test'}
+    path = write_dataset(tmp_path / 'tvr.h5', attrs=attrs, splits={'train': split, 'validation': split})
+    drawn = walk_initial_states(path=path, problem_name='tvr-moc', n=7, seed=3)
+    firsts = state[::per]
+    matches = [int(np.flatnonzero(np.all(firsts == row, axis=1))[0]) for row in drawn]
+    assert len(set(matches)) == 7
+    np.testing.assert_array_equal(drawn, walk_initial_states(path=path, problem_name='tvr-moc', n=7, seed=3))
+    with pytest.raises(DatasetError, match='not a dataset of tvr-qc'):
+        walk_initial_states(path=path, problem_name='tvr-qc', n=2, seed=0)
+    with pytest.raises(ValueError, match='12 validation trajectories'):
+        walk_initial_states(path=path, problem_name='tvr-moc', n=13, seed=0)

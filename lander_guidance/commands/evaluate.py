@@ -18,6 +18,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--seed', type=int, default=0, help='seed of the initial states')
     parser.add_argument('--area', choices=('A', 'A1', 'A2'), default='A',
                         help="initial states from A, or from the paper's extensions A1 (less A) and A2 (less A1)")
+    parser.add_argument('--states-from', default=None, metavar='FILE',
+                        help='initial states of the validation trajectories of this dataset (reached by random '
+                             'walks, as its data were; for TVR, whose walks start from a vertical descent) '
+                             'instead of uniform in an area')
     parser.add_argument('--workers', type=positive_int, default=None)
     parser.add_argument('--records', default=None, help='write every landing as JSON lines here')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
@@ -28,15 +32,27 @@ AREA_LEVELS = {'A': 0, 'A1': 1, 'A2': 2}
 
 
 def run(args: argparse.Namespace) -> int:
-    from lander_guidance.evaluation.offline import evaluate_policy
+    from lander_guidance.data.store import DatasetError
+    from lander_guidance.evaluation.offline import evaluate_policy, evaluate_states, summarise, walk_initial_states
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir
 
     model_dir = Path(args.model) if args.model else default_model_dir(args.problem)
+    if args.states_from and args.area != 'A':
+        print('lander evaluate: --states-from and --area are exclusive', file=sys.stderr)
+        return 2
     try:
-        summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
-                                           workers=args.workers, progress=not args.json,
-                                           area_level=AREA_LEVELS[args.area])
-    except PolicyLoadError as error:
+        if args.states_from:
+            states = walk_initial_states(path=args.states_from, problem_name=args.problem, n=args.n, seed=args.seed)
+            records = evaluate_states(problem=args.problem, model_dir=model_dir, states=states,
+                                      workers=args.workers, progress=not args.json)
+            summary = summarise(records)
+            summary.update(problem=args.problem, model=str(model_dir), seed=args.seed, area='walks',
+                           states_from=str(args.states_from))
+        else:
+            summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
+                                               workers=args.workers, progress=not args.json,
+                                               area_level=AREA_LEVELS[args.area])
+    except (PolicyLoadError, DatasetError, ValueError) as error:
         print(f'lander evaluate: {error}', file=sys.stderr)
         return 2
     if args.records:

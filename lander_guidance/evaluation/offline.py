@@ -33,6 +33,23 @@ def draw_initial_states(*, problem_name: str, n: int, seed: int, area_level: int
     return states[:n]
 
 
+def walk_initial_states(*, path: str | Path, problem_name: str, n: int, seed: int) -> np.ndarray:
+    """``n`` initial states (SI) of the validation trajectories of the dataset at ``path``, drawn without
+    replacement from ``seed``: states reached by random walks, as the data's own walks reach them (for TVR,
+    from a vertical descent, where the walks do not fill A). ``DatasetError`` for a missing or foreign file,
+    ``ValueError`` when it holds fewer than ``n`` trajectories."""
+    from lander_guidance.data.store import DatasetError, read_attrs, read_split
+
+    if read_attrs(path).get('problem') != problem_name:
+        raise DatasetError(f'{path}: not a dataset of {problem_name}')
+    split = read_split(path, 'validation')
+    first = np.flatnonzero(np.r_[True, split.trajectory[1:] != split.trajectory[:-1]])
+    if len(first) < n:
+        raise ValueError(f'{path}: {len(first)} validation trajectories, {n} initial states asked for')
+    pick = np.sort(np.random.default_rng(seed).choice(len(first), size=n, replace=False))
+    return split.state[first[pick]]
+
+
 def _init(problem_name: str, model_dir: str, area_level: int = 0) -> None:
     from lander_guidance.optimal.solve import IndirectSolver
 
