@@ -146,7 +146,8 @@ def area_flights(*, problem: Problem, policy: Callable[[np.ndarray], np.ndarray]
 
 
 def plot_area_flights(*, path: str | Path, problem: Problem, flights: list[AreaFlight]) -> Path:
-    """PNG: one panel per area, the (x, z) paths, successes in blue and failures in red, the area's box."""
+    """PNG: one panel per area, the (x, z) paths, successes in blue and failures in red, the area's box (the view
+    is the area and the target: a path that flies off leaves it)."""
     from lander_guidance.commands.evaluate import AREA_LEVELS
 
     plt = _pyplot()
@@ -164,6 +165,10 @@ def plot_area_flights(*, path: str | Path, problem: Problem, flights: list[AreaF
             ax.plot([lower[x], upper[x], upper[x], lower[x], lower[x]],
                     [lower[z], lower[z], upper[z], upper[z], lower[z]], 'k' + style, lw=0.8)
         ax.plot([0], [0], 'k*', ms=9)
+        lower, upper = problem.extended_area(AREA_LEVELS[area])  # the view: the area and the target, not a fly-away
+        span_x, span_z = upper[x] - lower[x], upper[z] - min(lower[z], 0.0)
+        ax.set_xlim(lower[x] - 0.1 * span_x, upper[x] + 0.1 * span_x)
+        ax.set_ylim(min(lower[z], 0.0) - 0.1 * span_z, upper[z] + 0.1 * span_z)
         landed = sum(flight.success for flight in mine)
         ax.set_title(f'{problem.name} from {area}: {landed} of {len(mine)} landed (blue; red: failed)')
         ax.set_xlabel('x [m]')
