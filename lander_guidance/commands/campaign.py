@@ -11,13 +11,12 @@ error, and the throughput (ticks per second inside the landings, landings per mi
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 from pathlib import Path
 
 from lander_guidance.commands.common import positive_int
+from lander_guidance.files import write_json
 from lander_guidance.problems import PROBLEMS
 
 
@@ -92,10 +91,7 @@ def run(args: argparse.Namespace) -> int:
                   'landings_per_minute': 60.0 * args.n / node_wall_s, 'node_run_wall_s': node_wall_s}
     result = {'problem': args.problem, 'n': args.n, 'seed': args.seed, 'model': str(model_dir),
               'recording': str(recording), **comparison, 'throughput': throughput}
-    path = out / 'campaign.json'
-    tmp = path.with_name(path.name + '.tmp')
-    tmp.write_text(json.dumps(result, indent=1, default=float))
-    os.replace(tmp, path)
+    write_json(out / 'campaign.json', result)
     _print(result)
     return 0
 

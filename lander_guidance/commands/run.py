@@ -2,14 +2,13 @@
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from lander_guidance.commands.common import parse_state
+from lander_guidance.files import write_json
 from lander_guidance.problems import PROBLEMS, get_problem
 
 
@@ -82,10 +81,7 @@ def run_and_evaluate(*, problem_name: str, initial_state: np.ndarray, out_dir: P
         'optimal': optimal.summary(), 'evaluation': evaluation,
         'success': evaluation['success'], 'optimality_error': evaluation['optimality_error'],
     }
-    evaluation_file = out_dir / 'evaluation.json'
-    tmp = evaluation_file.with_suffix('.json.tmp')
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, evaluation_file)
+    evaluation_file = write_json(out_dir / 'evaluation.json', summary, indent=2)
     n = problem.model.n_state
     plot = plot_landing(
         path=out_dir / 'landing.png', problem_name=problem.name, state_names=problem.model.state_names,

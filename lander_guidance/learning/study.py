@@ -25,13 +25,15 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
+
+from lander_guidance.files import write_json
 
 TABLES = ('nonlinearity', 'depth')
 STUDY_CONTROLS = (('ssc-moc', 'u2'), ('quad-qc', 'u2'), ('rwsc-moc', 'u1'), ('rwsc-moc', 'u2'))
@@ -174,16 +176,10 @@ def train_cell(*, cell: StudyCell, data_path: str | Path, budget: StudyBudget, t
     }
 
 
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + '.tmp')
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
-
-
 def _run_cell(args: tuple[StudyCell, str, StudyBudget, str]) -> tuple[StudyCell, dict]:
     cell, data_path, budget, out_path = args
     record = train_cell(cell=cell, data_path=data_path, budget=budget)
-    _write_json(Path(out_path), record)
+    write_json(out_path, record)
     return cell, record
 
 
@@ -221,20 +217,12 @@ def run_study(*, tables: Iterable[str], data_dir: str | Path, out_dir: str | Pat
     jobs = [(cell, str(dataset_path(data_dir, cell.problem)), budget, str(Path(out_dir) / 'cells' / f'{cell.name}.json'))
             for cell in todo]
     done = len(cells) - len(todo)
-    if workers <= 1:
-        results = map(_run_cell, jobs)
-        for cell, record in results:
+    with ProcessPoolExecutor(max_workers=workers) if workers > 1 else nullcontext() as pool:
+        for cell, record in (pool.map if pool else map)(_run_cell, jobs):
             kept[cell] = record
             done += 1
             if on_cell:
                 on_cell(cell, record, done, len(cells))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for cell, record in pool.map(_run_cell, jobs):
-                kept[cell] = record
-                done += 1
-                if on_cell:
-                    on_cell(cell, record, done, len(cells))
     return {cell: kept[cell] for cell in cells}
 
 
