@@ -163,6 +163,8 @@ QUAD_TOC_EPSILON = 1e-3
 QUAD_DEMO_STATE = (3.0, 12.0, 0.5, -0.5, 0.1)  # x [m], z [m], vx [m/s], vz [m/s], θ [rad]
 
 
+# The initial area A and the paper's extensions of it, by name: the level of Problem.extended_area.
+AREA_LEVELS = {'A': 0, 'A1': 1, 'A2': 2}
 # The paper's extensions of A for its generalisation table, per level (A1, A2): quad 5 m in x and z; the landers
 # 100 m in x and 1,000 m in z. Our reading: both ways for the quad (the paper shows starts below the landing
 # point), upwards only in z for the landers (A starts 500 m above the ground).

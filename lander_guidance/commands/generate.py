@@ -5,7 +5,7 @@ import argparse
 import sys
 
 from lander_guidance.data.walks import RESCUES, WalkSettings
-from lander_guidance.problems import PROBLEMS, get_problem
+from lander_guidance.problems import AREA_LEVELS, PROBLEMS, get_problem
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -34,7 +34,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lander_guidance.commands.evaluate import AREA_LEVELS
     from lander_guidance.data.generate import generate_dataset
 
     if args.trajectories < 1 or (args.workers is not None and args.workers < 1):

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
 from lander_guidance.commands.common import positive_int
-from lander_guidance.problems import PROBLEMS
+from lander_guidance.files import write_json
+from lander_guidance.problems import AREA_LEVELS, PROBLEMS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -53,15 +53,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + '.tmp')
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
-
-
 def run(args: argparse.Namespace) -> int:
     from lander_guidance.evaluation.offline import evaluate_policy
-    from lander_guidance.commands.evaluate import AREA_LEVELS
     from lander_guidance.evaluation.report import GENERALISATION_PROBLEMS, generalisation_table, trajectory_table
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir
     from lander_guidance.problems import get_problem
@@ -98,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         except PolicyLoadError as error:
             print(f'lander report: {name}: {error}', file=sys.stderr)
             return 2
-        _write_json(path, summary)
+        write_json(path, summary)
         summaries[name, area] = summary
     for path in sorted((out / 'trajectories').glob('*.json')):  # earlier runs' summaries into the same folder
         summary = json.loads(path.read_text())
@@ -167,8 +160,8 @@ def _figures(*, names: list[str], models: str | None, data_dir: Path, out: Path,
             print(plot_control_profiles(path=out / f'{problem.slug}_control_profiles.png', problem=problem,
                                         profiles=profiles), file=sys.stderr)
         if areas and name in GENERALISATION_PROBLEMS:
-            states = {area: draw_initial_states(problem_name=name, n=flights, seed=seed, area_level=level)
-                      for area, level in (('A1', 1), ('A2', 2))}
+            states = {area: draw_initial_states(problem_name=name, n=flights, seed=seed, area_level=AREA_LEVELS[area])
+                      for area in ('A1', 'A2')}
             print(plot_area_flights(path=out / f'{problem.slug}_areas.png', problem=problem,
                                     flights=area_flights(problem=problem, policy=policy, states_by_area=states)),
                   file=sys.stderr)
@@ -191,7 +184,7 @@ def _after_target(*, names: list[str], models: str | None, hold_s: float, out: P
         measured = measure_after_target(problem=problem, run=run)
         plot_after_target(path=out / 'after_target' / f'{problem.slug}.png', problem=problem, run=run,
                           figures=measured)
-        _write_json(out / 'after_target' / f'{problem.slug}.json', {'problem': name, **asdict(measured)})
+        write_json(out / 'after_target' / f'{problem.slug}.json', {'problem': name, **asdict(measured)})
     for name in PROBLEMS:  # this run's and earlier runs' problems, in the usual order
         path = out / 'after_target' / f'{get_problem(name).slug}.json'
         if path.exists():

@@ -313,8 +313,7 @@ def generate_dataset(*, problem: str, trajectories: int, validation_trajectories
         if count:
             splits[split], stats[split] = _assemble(parts=parts, split=split, trajectories=count)
     model = problem_def.model
-    area = (problem_def.extended_area(settings.area_level) if settings.area_level
-            else (model.initial_area_lower, model.initial_area_upper))
+    area = problem_def.extended_area(settings.area_level)  # level 0: A itself
     attrs = {
         'problem': problem,
         'model': model.name,
@@ -323,7 +322,7 @@ def generate_dataset(*, problem: str, trajectories: int, validation_trajectories
         'state_units': list(model.state_units),
         'control_columns': list(model.control_names),
         'control_units': list(model.control_units),
-        'initial_area': {'lower': list(area[0]), 'upper': list(area[1])},
+        'initial_area': {'lower': [float(v) for v in area[0]], 'upper': [float(v) for v in area[1]]},
         'seed': seed,
         'code_version': version,
         'generator': {'eta': settings.eta, 'max_walk_length': settings.max_length, 'rescue': settings.rescue,

@@ -54,11 +54,8 @@ def random_walk(*, solver: IndirectSolver, rng: np.random.Generator, settings: W
     extension A_level, from starts uniform there; the step stays η times the ranges of A)."""
     problem = solver.problem
     model = problem.model
-    if settings.area_level:
-        lower, upper = area_lower, area_upper = problem.extended_area(settings.area_level)
-    else:
-        lower, upper = problem.walk_start_area
-        area_lower, area_upper = np.asarray(model.initial_area_lower), np.asarray(model.initial_area_upper)
+    area_lower, area_upper = problem.extended_area(settings.area_level)  # level 0: A itself
+    lower, upper = (area_lower, area_upper) if settings.area_level else problem.walk_start_area
     step = settings.eta * (np.asarray(model.initial_area_upper) - np.asarray(model.initial_area_lower))
     rejected = 0
     current = None
