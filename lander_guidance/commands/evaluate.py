@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from lander_guidance.commands.common import positive_int
-from lander_guidance.problems import PROBLEMS
+from lander_guidance.problems import AREA_LEVELS, PROBLEMS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -28,30 +28,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
-AREA_LEVELS = {'A': 0, 'A1': 1, 'A2': 2}
-
 
 def run(args: argparse.Namespace) -> int:
     from lander_guidance.data.store import DatasetError
-    from lander_guidance.evaluation.offline import evaluate_policy, evaluate_states, summarise, walk_initial_states
+    from lander_guidance.evaluation.offline import evaluate_policy
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir
 
     model_dir = Path(args.model) if args.model else default_model_dir(args.problem)
-    if args.states_from and args.area != 'A':
-        print('lander evaluate: --states-from and --area are exclusive', file=sys.stderr)
-        return 2
     try:
-        if args.states_from:
-            states = walk_initial_states(path=args.states_from, problem_name=args.problem, n=args.n, seed=args.seed)
-            records = evaluate_states(problem=args.problem, model_dir=model_dir, states=states,
-                                      workers=args.workers, progress=not args.json)
-            summary = summarise(records)
-            summary.update(problem=args.problem, model=str(model_dir), seed=args.seed, area='walks',
-                           states_from=str(args.states_from))
-        else:
-            summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
-                                               workers=args.workers, progress=not args.json,
-                                               area_level=AREA_LEVELS[args.area])
+        summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
+                                           workers=args.workers, progress=not args.json,
+                                           area_level=AREA_LEVELS[args.area], states_from=args.states_from)
     except (PolicyLoadError, DatasetError, ValueError) as error:
         print(f'lander evaluate: {error}', file=sys.stderr)
         return 2

@@ -117,14 +117,23 @@ def summarise(records: list[dict]) -> dict:
 
 
 def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, workers: int | None = None,
-                    progress: bool = True, area_level: int = 0) -> tuple[dict, list[dict]]:
-    """Evaluate the model on ``n`` landings from A (or from A_level less A_(level-1)); returns (summary,
+                    progress: bool = True, area_level: int = 0,
+                    states_from: str | Path | None = None) -> tuple[dict, list[dict]]:
+    """Evaluate the model on ``n`` landings from A (or from A_level less A_(level-1)), or with ``states_from``
+    from the initial states of that dataset's validation walks (``walk_initial_states``); returns (summary,
     per-landing records)."""
-    states = draw_initial_states(problem_name=problem, n=n, seed=seed, area_level=area_level)
+    if states_from is not None and area_level:
+        raise ValueError('initial states from a dataset or from an area, not both')
+    if states_from is not None:
+        states = walk_initial_states(path=states_from, problem_name=problem, n=n, seed=seed)
+        where = {'area': 'walks', 'states_from': str(states_from)}
+    else:
+        states = draw_initial_states(problem_name=problem, n=n, seed=seed, area_level=area_level)
+        where = {'area': f'A{area_level}' if area_level else 'A'}
     records = evaluate_states(problem=problem, model_dir=model_dir, states=states, workers=workers,
                               progress=progress, area_level=area_level)
     summary = summarise(records)
-    summary.update(problem=problem, model=str(model_dir), seed=seed, area=f'A{area_level}' if area_level else 'A')
+    summary.update(problem=problem, model=str(model_dir), seed=seed, **where)
     return summary, records
 
 
