@@ -13,7 +13,7 @@ import numpy as np
 
 from lander_guidance.problems import Problem
 from lander_sim.episode import EpisodeLimits, EpisodeMonitor
-from lander_sim.integrator import hold_and_propagate
+from lander_sim.integrator import Propagator
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -39,6 +39,7 @@ def fly(*, problem: Problem, policy: Callable[[np.ndarray], np.ndarray], initial
     settings = settings or LoopSettings()
     model = problem.model
     period = 1.0 / settings.control_rate_hz
+    propagate = Propagator(model=model, duration=period, physics_dt=settings.physics_dt_s)  # the simulator's own
     monitor = EpisodeMonitor(altitude_index=model.altitude_index, in_target=problem.in_success_region,
                              limits=settings.limits or problem.episode_limits)
     x = np.asarray(initial_state, dtype=float)
@@ -47,7 +48,7 @@ def fly(*, problem: Problem, policy: Callable[[np.ndarray], np.ndarray], initial
     if not monitor.update(0.0, x):
         while True:
             u = model.clip_control(np.asarray(policy(x), dtype=float))
-            x = hold_and_propagate(model=model, x=x, u=u, duration=period, physics_dt=settings.physics_dt_s)
+            x = propagate(x, u)
             k += 1
             t = k * period
             controls.append(u)

@@ -13,7 +13,8 @@ from typing import Callable
 import numpy as np
 
 from lander_guidance.evaluation.closed_loop import LoopSettings, fly
-from lander_guidance.problems import Problem
+from lander_guidance.evaluation.metrics import evaluate_landing
+from lander_guidance.problems import AREA_LEVELS, Problem
 
 
 def _pyplot():
@@ -131,8 +132,6 @@ class AreaFlight:
 def area_flights(*, problem: Problem, policy: Callable[[np.ndarray], np.ndarray],
                  states_by_area: dict[str, np.ndarray]) -> list[AreaFlight]:
     """Fly ``policy`` from each state of each area (with the area's episode limits)."""
-    from lander_guidance.commands.evaluate import AREA_LEVELS
-
     model = problem.model
     x, z = model.state_names.index('x'), model.state_names.index('z')
     flights = []
@@ -140,16 +139,14 @@ def area_flights(*, problem: Problem, policy: Callable[[np.ndarray], np.ndarray]
         settings = LoopSettings(limits=problem.extended_limits(AREA_LEVELS[area]))
         for state in states:
             run = fly(problem=problem, policy=policy, initial_state=state, settings=settings)
-            entered = np.all(problem.target_distances(run.states) <= problem.tolerance_vector, axis=-1)
-            flights.append(AreaFlight(area=area, path=run.states[:, [x, z]], success=bool(entered.any())))
+            evaluation = evaluate_landing(problem=problem, times=run.times, states=run.states, controls=run.controls)
+            flights.append(AreaFlight(area=area, path=run.states[:, [x, z]], success=evaluation.success))
     return flights
 
 
 def plot_area_flights(*, path: str | Path, problem: Problem, flights: list[AreaFlight]) -> Path:
     """PNG: one panel per area, the (x, z) paths, successes in blue and failures in red, the area's box (the view
     is the area and the target: a path that flies off leaves it)."""
-    from lander_guidance.commands.evaluate import AREA_LEVELS
-
     plt = _pyplot()
     areas = list(dict.fromkeys(flight.area for flight in flights))
     model = problem.model
