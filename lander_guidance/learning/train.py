@@ -154,8 +154,7 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
     for index, name in enumerate(model.control_names):
         if interrupted:
             net = new_control_network(problem=prob, data=data, index=index, layers=layers, units=units,
-                                      hidden=hidden, output=outputs[name],
-                                      generator=torch.Generator().manual_seed(seed * 1000 + index))
+                                      hidden=hidden, output=outputs[name], generator=_generator(seed, index))
             histories[name], times[name], epochs[name] = _empty_history(), 0.0, 0
             runs[name] = {'best_epoch': 0, 'batch': None}
         else:
@@ -209,16 +208,21 @@ def new_control_network(*, problem: Problem, data: dict, index: int, layers: int
     return net
 
 
+def _generator(seed: int, index: int) -> torch.Generator:
+    """The random stream of control ``index``'s network: its initial weights, then its shuffles."""
+    return torch.Generator().manual_seed(seed * 1000 + index)
+
+
 def fit_control(*, problem: Problem, data: dict, index: int, layers: int, units: int, hidden: str, output: str,
                 settings: Preset, epoch_cap: int, time_limit_s: float | None, seed: int,
                 progress: bool) -> tuple[ControlNetwork, dict]:
     """Train the network of control ``index`` on ``data`` (the arrays of :func:`load_training_data`).
 
-    One generator, seeded ``seed * 1000 + index``, draws the initial weights and then the shuffles.
+    One generator (``_generator(seed, index)``) draws the initial weights and then the shuffles.
     Returns the network (best held-out weights) and its record: history, time_s, epochs, best_epoch,
     batch, interrupted; the history's per-epoch validation MAE is taken on ``data['val_x']``.
     """
-    generator = torch.Generator().manual_seed(seed * 1000 + index)
+    generator = _generator(seed, index)
     net = new_control_network(problem=problem, data=data, index=index, layers=layers, units=units, hidden=hidden,
                               output=output, generator=generator)
     record = _fit(net, data, index, settings, epoch_cap=epoch_cap, time_limit_s=time_limit_s, generator=generator,
