@@ -427,3 +427,64 @@ def test_tvr_thrust_uses_the_gimbal_limited_direction(alpha, angle_deg):
         assert u[0] == pytest.approx(0.5, abs=1e-12)
     else:
         assert u[0] == 0.0 and u1_wrong == 1.0
+
+
+# --- 8. TVR: the singular-arc law (σ, σ̇ and the singular thrust) against autograd of H -----------------------------
+
+def _tvr_flow(y_t, u1, u2):
+    """(∂H/∂λ, -∂H/∂x) of the torch H at a fixed control, differentiable in y."""
+    h = _h_tvr(y_t, u1, u2, 1.0)
+    (grad,) = torch.autograd.grad(h, y_t, create_graph=True)
+    return torch.cat((grad[7:], -grad[:7]))
+
+
+def _tvr_sigma(y_t, u2):
+    """σ = (c2/c1) ∂H/∂u1 at α = 1 (H is linear in u1), from the torch H."""
+    u1 = torch.tensor(0.5, dtype=torch.float64, requires_grad=True)
+    (dh,) = torch.autograd.grad(_h_tvr(y_t, u1, u2, 1.0), u1, create_graph=True)
+    return tvr.C2 / tvr.C1 * dh
+
+
+def _saturated_points(count):
+    """Points (model units) whose unconstrained thrust direction lies outside the gimbal cone, so that the
+    gimbal sits at a limit and stays there along a short stretch of the flow (as on a singular arc)."""
+    model = get_model('tvr')
+    points = []
+    rng = np.random.default_rng(21)
+    while len(points) < count:
+        y = _random_points(model, rng, 1)[0]
+        y[5] = rng.uniform(-0.05, 0.05)  # a visible angular rate: the singular thrust is proportional to it
+        if abs(tvr.gimbal_offset(y)) > 2.0 * tvr.GIMBAL_MAX:
+            points.append(y)
+    return points
+
+
+def test_tvr_singular_law_is_the_derivative_chain_of_h():
+    """σ, dσ/dt (for any thrust: it must not depend on u1) and σ̈ = 0 at the singular thrust, each against
+    autograd of H along its own flow, with u2 held at its gimbal limit."""
+    law = get_model('tvr').singular_arc
+    for y in _saturated_points(20):
+        u2 = min(max(tvr.gimbal_offset(y), -tvr.GIMBAL_MAX), tvr.GIMBAL_MAX)
+        assert abs(u2) == tvr.GIMBAL_MAX
+        u2_t = _tensor(u2)
+        y_t = _tensor(y, grad=True)
+        sigma = _tvr_sigma(y_t, u2_t)
+        assert law.switching(y, 1.0) == pytest.approx(sigma.item(), rel=1e-10, abs=1e-12)
+        (grad_sigma,) = torch.autograd.grad(sigma, y_t, create_graph=True)
+        rates = [torch.dot(grad_sigma, _tvr_flow(y_t, _tensor(u1), u2_t)) for u1 in (0.0, 0.3, 1.0)]
+        for rate in rates:
+            assert law.switching_rate(y, 1.0) == pytest.approx(rates[0].item(), rel=1e-9, abs=1e-12)
+            assert rate.item() == pytest.approx(rates[0].item(), rel=1e-9, abs=1e-12)
+        (grad_rate,) = torch.autograd.grad(rates[0], y_t, create_graph=True)
+        accelerations = [torch.dot(grad_rate, _tvr_flow(y_t, _tensor(u1), u2_t)).item() for u1 in (0.0, 1.0)]
+        singular = -accelerations[0] / (accelerations[1] - accelerations[0])  # σ̈ is affine in u1
+        u = np.empty(2)
+        law.control(y, 1.0, u)
+        assert u[0] == pytest.approx(singular, rel=1e-8, abs=1e-12)
+        assert u[1] == u2
+        # Kelley's slope ∂σ̈/∂u1 = (c1/m²)(Ṡ - 2 c2 P sin u2/R) (the law's docstring), Ṡ = (m/c2) σ̇
+        psi = y[4] + u2
+        along = y[9] * math.cos(psi) - y[10] * math.sin(psi)
+        slope = tvr.C1 / y[6] ** 2 * (y[6] / tvr.C2 * rates[0].item() - 2.0 * tvr.C2 * along * math.sin(u2)
+                                      / tvr.LEVER_ARM)
+        assert accelerations[1] - accelerations[0] == pytest.approx(slope, rel=1e-8)

@@ -70,7 +70,7 @@ def run_and_evaluate(*, problem_name: str, initial_state: np.ndarray, out_dir: P
     solver = IndirectSolver(problem=problem)
     optimal = solver.solve(initial_state=initial_state)
     accepted = solver.criteria.rejects(optimal) is None
-    dense = solver.shooting.dense_trajectory(optimal) if accepted else None
+    dense = solver.dense_trajectory(optimal) if accepted else None
     evaluation = evaluate_recording(problem=problem, record=record, optimal=optimal if accepted else None,
                                     optimal_dense=dense).as_dict()
     end_reason = record.episode.get('reason', 'unknown')

@@ -83,7 +83,7 @@ def dnn_against_optimal(*, problem: Problem, policy: Callable[[np.ndarray], np.n
     optimal = solver.solve(initial_state=initial_state)
     if solver.criteria.rejects(optimal) is not None:
         return None
-    times, rows, _ = solver.shooting.dense_trajectory(optimal)
+    times, rows, _ = solver.dense_trajectory(optimal)
     n = problem.model.n_state
     states = rows[:, :n]
     run = fly(problem=problem, policy=policy, initial_state=initial_state, settings=settings)

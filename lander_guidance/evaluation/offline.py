@@ -68,7 +68,7 @@ def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = No
               settings=settings or _worker.get('settings'))
     optimal = solver.solve(initial_state=initial_state)
     accepted = solver.criteria.rejects(optimal) is None
-    dense = solver.shooting.dense_trajectory(optimal) if accepted else None
+    dense = solver.dense_trajectory(optimal) if accepted else None
     evaluation = evaluate_landing(problem=problem, times=run.times, states=run.states, controls=run.controls,
                                   optimal=optimal if accepted else None, optimal_dense=dense)
     record = evaluation.as_dict()

@@ -38,6 +38,7 @@ class OptimalSolution:
     transversality_error: float = 0.0  # max |λ_i(t_f)| over the free final states
     solve_time_s: float = float('nan')
     jacobian: np.ndarray | None = field(default=None, repr=False, compare=False)  # the last Newton Jacobian
+    arcs: tuple | None = None  # an extremal with a singular arc: its arcs (``singular.Arc``), in time order
 
     @property
     def costate0(self) -> np.ndarray:
@@ -63,4 +64,5 @@ class OptimalSolution:
             'iterations': int(self.iterations),
             'jacobian_evaluations': int(self.jacobian_evaluations),
             'solve_time_s': float(self.solve_time_s),
+            **({'arcs': [arc.as_dict() for arc in self.arcs]} if self.arcs else {}),
         }

@@ -44,13 +44,16 @@ class IndirectSolver:
     """Solves ``problem`` from any initial state: multiple shooting, cold- or warm-started.
 
     Order of attempts: warm (from ``previous``), then cold at the problem's α, then (α > 0) the
-    quadratic problem cold and the homotopy in α from its extremal. ``last_path`` names the one that
+    quadratic problem cold and the homotopy in α from its extremal, then (α = 1, a model with a
+    singular-arc law, ``arc_structures``) single shooting over the arc structures that a finer direct
+    solution shows (``singular``: a bang-bang control with singular arcs). ``last_path`` names the one that
     produced the latest solution.
     """
 
     def __init__(self, *, problem: Problem, config: ShootingConfig | None = None,
                  criteria: AcceptanceCriteria | None = None, direct_intervals: int = 60,
-                 homotopy: HomotopySettings | None = None) -> None:
+                 homotopy: HomotopySettings | None = None, arc_structures: bool = True,
+                 arc_direct_intervals: int = 300, arc_attempts: int = 8) -> None:
         self.problem = problem
         self.config = config or ShootingConfig(segments=problem.shooting_segments,
                                                  steps_per_segment=problem.shooting_steps_per_segment)
@@ -58,6 +61,10 @@ class IndirectSolver:
         self.criteria = criteria or AcceptanceCriteria()
         self.direct_intervals = direct_intervals
         self.homotopy = homotopy or HomotopySettings()
+        self.arc_structures = (arc_structures and problem.alpha == 1.0
+                               and problem.model.singular_arc is not None)
+        self.arc_direct_intervals = arc_direct_intervals
+        self.arc_attempts = arc_attempts
         self.last_path = ''
         self.last_homotopy = None
 
@@ -129,13 +136,77 @@ class IndirectSolver:
             return failed
         return result.solution
 
+    def solve_by_arcs(self, initial_state: np.ndarray) -> OptimalSolution | None:
+        """A direct solution on ``arc_direct_intervals`` intervals, then single shooting over each arc structure
+        read off it (``singular.guesses_from_direct``) until one passes; a structure that is shot but breaks the
+        minimum principle is mended first (``ArcShooting.repaired``); at most ``arc_attempts`` structures. None
+        when the direct solve fails."""
+        from lander_guidance.optimal.direct import default_final_time, solve_direct_tries
+        from lander_guidance.optimal.singular import guesses_from_direct
+
+        x0 = np.asarray(initial_state, dtype=float)
+        typical = default_final_time(problem=self.problem, initial_state=x0)
+        direct = solve_direct_tries(final_time_guesses=(None, 2.0 * typical, 3.0 * typical, 0.6 * typical),
+                                    problem=self.problem, initial_state=x0, intervals=self.arc_direct_intervals)
+        if not direct.success:
+            return None
+        return self._shoot_structures(x0, guesses_from_direct(problem=self.problem, times_s=direct.times,
+                                                              controls=direct.controls, costates=direct.costates))
+
+    def warm_arcs(self, previous: OptimalSolution, initial_state: np.ndarray) -> OptimalSolution:
+        """From a neighbouring extremal with arcs: its λ0 and arc durations as the guess, its structure first,
+        then simpler ones (``singular.structure_variants``: where an arc vanishes between the two states),
+        each mended where it breaks the minimum principle, as in ``solve_by_arcs``."""
+        from lander_guidance.optimal.singular import SINGULAR, SingularArcGuess, structure_variants
+
+        model = self.problem.model
+        costate = np.asarray(previous.nodes[0, model.n_state:], dtype=float)
+        arcs = [(arc.mode, (arc.end_s - arc.start_s) / model.time_scale_s) for arc in previous.arcs]
+        final_time = previous.final_time / model.time_scale_s
+        queue = [(tuple(mode for mode, _ in variant),
+                  SingularArcGuess(costate=costate, durations=np.array([d for _, d in variant])))
+                 for variant in structure_variants(arcs, final_time=final_time) if variant[0][0] != SINGULAR]
+        return self._shoot_structures(np.asarray(initial_state, dtype=float), queue)
+
+    def _shoot_structures(self, x0: np.ndarray, queue: list) -> OptimalSolution | None:
+        """Shoot each (structure, guess) of ``queue`` in turn until one passes, mending violations first."""
+        from lander_guidance.optimal.singular import ArcShooting
+
+        tried, last = set(), None
+        while queue and len(tried) < self.arc_attempts:
+            structure, guess = queue.pop(0)
+            if structure in tried:
+                continue
+            tried.add(structure)
+            shooting = ArcShooting(problem=self.problem, structure=structure)
+            last = shooting.solve(initial_state=x0, guess=guess)
+            if self.criteria.rejects(last) is None:
+                break
+            if last.arcs:  # shot, but against the minimum principle somewhere: mend that stretch next
+                queue = shooting.repaired(last) + queue
+        return last
+
+    def dense_trajectory(self, solution: OptimalSolution) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Times [s], rows of (x [SI], λ) and ∫_0^t L dt of an accepted extremal, on a fine grid, whichever
+        path solved it (``MultipleShooting.dense_trajectory``, ``ArcShooting.dense_trajectory``)."""
+        if solution.arcs:
+            from lander_guidance.optimal.singular import ArcShooting
+
+            return ArcShooting.for_solution(problem=self.problem, solution=solution).dense_trajectory(solution)
+        return self.shooting.dense_trajectory(solution)
+
     def solve(self, *, initial_state: np.ndarray, previous: OptimalSolution | None = None,
               fallback: bool = True, homotopy: bool = True) -> OptimalSolution:
-        """Warm start from ``previous`` when given, falling back (unless ``fallback`` is False) to a cold
-        start and then (unless ``homotopy`` is False) the continuation in α; the result is checked."""
+        """Warm start from ``previous`` when given (over its arcs first, when it has them), falling back
+        (unless ``fallback`` is False) to a cold start and then (unless ``homotopy`` is False) the
+        continuation in α and the arc structures; the result is checked."""
         x0 = np.asarray(initial_state, dtype=float)
         self.last_homotopy = None
         solution = None
+        if previous is not None and previous.arcs and self.arc_structures:
+            solution = self.warm_arcs(previous, x0)
+            if solution is not None and self.criteria.rejects(solution) is None:
+                return self._checked(solution, 'warm')
         if previous is not None:
             solution = self.shooting.solve(initial_state=x0, guess=self.warm_guess(previous, x0))
             if self.criteria.rejects(solution) is None or not fallback:
@@ -145,10 +216,17 @@ class IndirectSolver:
             solution = self.shooting.solve(initial_state=x0, guess=guess)
             if self.criteria.rejects(solution) is None or self.problem.alpha == 0.0:
                 return self._checked(solution, 'cold')
+        continued = None
         if self.problem.alpha > 0.0 and homotopy:
             continued = self.solve_by_homotopy(x0)
-            if continued is not None:
+            if continued is not None and self.criteria.rejects(continued) is None:
                 return self._checked(continued, 'homotopy')
+        if self.arc_structures and homotopy:
+            shot = self.solve_by_arcs(x0)
+            if shot is not None and self.criteria.rejects(shot) is None:
+                return self._checked(shot, 'arcs')
+        if continued is not None:
+            return self._checked(continued, 'homotopy')
         if solution is not None:
             return self._checked(solution, 'cold')
         self.last_path = 'cold'

@@ -24,7 +24,10 @@ class ReferenceCheck:
 def reference_check(*, problem: Problem, solution: OptimalSolution, rtol: float = 1e-12,
                     atol: float = 1e-12, points_per_segment: int = 5) -> ReferenceCheck:
     """Integrate every shooting segment from its node with DOP853 (tight tolerances, plain-Python
-    right-hand side, no event handling) and measure the defects, the terminal miss and |H|."""
+    right-hand side, no event handling) and measure the defects, the terminal miss and |H|; an extremal
+    with arcs (``solution.arcs``) is integrated arc by arc from t = 0 (``arc_reference_check``)."""
+    if solution.arcs:
+        return arc_reference_check(problem=problem, solution=solution, rtol=rtol, atol=atol)
     model = problem.model
     alpha = problem.alpha if solution.alpha != solution.alpha else solution.alpha
     n = model.n_state
@@ -58,3 +61,46 @@ def reference_check(*, problem: Problem, solution: OptimalSolution, rtol: float 
         max_relative_costate_defect=float(np.abs(defects[:, n:]).max(initial=0.0)) / scale,
         max_abs_hamiltonian=float(np.abs(hamiltonians).max()),
     )
+
+
+def arc_reference_check(*, problem: Problem, solution: OptimalSolution, rtol: float = 1e-12, atol: float = 1e-12,
+                        points_per_arc: int = 20) -> ReferenceCheck:
+    """Integrate an extremal with arcs from (x, λ)(0), each arc under its own control (its bound, or the
+    model's singular law), with DOP853 and plain-Python model functions, and measure the terminal miss
+    and |H| (no inner nodes: no defects)."""
+    from lander_guidance.optimal.singular import LOWER, SINGULAR
+
+    model = problem.model
+    law = model.singular_arc
+    index = law.control_index
+    n = model.n_state
+
+    def control(y, mode):
+        u = np.empty(model.n_control)
+        if mode == SINGULAR:
+            law.control(y, 1.0, u)
+        else:
+            model.optimal_control(y, 1.0, u)
+            u[index] = model.control_lower[index] if mode == LOWER else model.control_upper[index]
+        return u
+
+    y = np.asarray(solution.nodes[0], dtype=float)
+    hamiltonians = []
+    for arc in solution.arcs:
+        duration = (arc.end_s - arc.start_s) / model.time_scale_s
+
+        def rhs(_t, state, mode=arc.mode):
+            out = np.empty_like(state)
+            model.rhs_with_control(state, control(state, mode), 1.0, out)
+            return out
+
+        result = solve_ivp(rhs, (0.0, duration), y, method='DOP853', rtol=rtol, atol=atol,
+                           t_eval=np.linspace(0.0, duration, points_per_arc + 1))
+        hamiltonians += [model.hamiltonian(row, control(row, arc.mode), 1.0) for row in result.y.T]
+        y = result.y[:, -1]
+    fixed, free = list(model.fixed_final_indices), list(model.free_final_indices)
+    target = np.asarray(model.target, dtype=float)[fixed] / model.scales[fixed]
+    return ReferenceCheck(final_state_error=float(np.abs(y[fixed] - target).max()),
+                          transversality_error=float(np.abs(y[[n + i for i in free]]).max(initial=0.0)),
+                          max_state_defect=0.0, max_relative_costate_defect=0.0,
+                          max_abs_hamiltonian=float(np.abs(hamiltonians).max()))

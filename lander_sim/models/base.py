@@ -14,6 +14,25 @@ except ImportError:  # pragma: no cover - numba is a core dependency of the solv
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
+class SingularArcLaw:
+    """The control on a singular arc of a bang-bang control (α = 1), where its switching function σ ≡ 0.
+
+    On such an arc H is linear in the control and the minimum principle leaves it undetermined; keeping
+    σ = σ̇ = 0 (σ̈ = 0) determines it. Functions (``y`` the state followed by the costate, model units):
+
+    - ``switching(y, alpha)``: σ, whose sign gives the bang-bang control (σ < 0: upper bound, σ > 0: lower).
+    - ``switching_rate(y, alpha)``: dσ/dt along the extremal, where it does not depend on the control.
+    - ``control(y, alpha, out)``: writes the whole control on the arc (the singular value of
+      ``control_index`` from σ̈ = 0, the others by their own laws).
+    """
+
+    control_index: int
+    switching: Callable
+    switching_rate: Callable
+    control: Callable
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
 class LandingModel:
     """A 2-D landing model: state and control layout, bounds, target, and the Pontryagin pieces.
 
@@ -70,6 +89,7 @@ class LandingModel:
     time_scale_s: float = 1.0  # seconds per model unit of time
     control_guess: tuple[float, ...] | None = None  # a feasible constant control for cold starts (hover)
     bang_bang_controls: tuple[int, ...] = ()  # controls that are bang-bang at α = 1 (piecewise constant)
+    singular_arc: SingularArcLaw | None = None  # the control law where a bang-bang control is singular
 
     def __post_init__(self) -> None:
         n = len(self.state_names)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 from lander_sim.models._thrust import propellant_cost, thrust_fraction
-from lander_sim.models.base import LandingModel, jitable
+from lander_sim.models.base import LandingModel, SingularArcLaw, jitable
 from lander_sim.models.moon import (C1, C2, GRAVITY, LANDER_PARAMETERS, LENGTH_M, MASS_KG, SPEED_M_S,
                                      TIME_S)
 
@@ -154,6 +154,52 @@ def augmented_rhs(y, alpha, out):
     rhs_with_control(y, u, alpha, out)
 
 
+@jitable
+def singular_switching(y, alpha):
+    """σ at the gimbal law's u2 (``thrust_switching``): u1 = 1 where σ < 0, 0 where σ > 0 (α = 1)."""
+    return thrust_switching(y, min(max(gimbal_offset(y), -GIMBAL_MAX), GIMBAL_MAX), alpha)
+
+
+@jitable
+def singular_switching_rate(y, alpha):
+    """dσ/dt with the gimbal at a limit (u2 constant): (c2/m) dS/dt, the ṁ and λ̇m terms cancelling.
+
+    dS/dt = -λx sin ψ - λz cos ψ + ω P + (λθ/R) sin u2, ψ = θ + u2, P = λvx cos ψ - λvz sin ψ: no u1.
+    """
+    u2 = min(max(gimbal_offset(y), -GIMBAL_MAX), GIMBAL_MAX)
+    direction = y[4] + u2
+    sin_direction = math.sin(direction)
+    cos_direction = math.cos(direction)
+    along = y[9] * cos_direction - y[10] * sin_direction
+    rate = -y[7] * sin_direction - y[8] * cos_direction + y[5] * along + y[11] * math.sin(u2) / LEVER_ARM
+    return C2 * rate / y[6]
+
+
+@jitable
+def singular_control(y, alpha, out):
+    """u on a singular thrust arc (σ ≡ 0, gimbal at a limit): u1 from σ̈ = 0 (α = 1), with
+
+    σ̇ = (c2/m) Ṡ and σ̈ = (c2/m) S̈ + (c1 u1/m²) Ṡ, where
+    S̈ = D - 2 (c1 u1/(m R)) P sin u2,  D = 2ω(λz sin ψ - λx cos ψ) - ω² Q,  Q = λvx sin ψ + λvz cos ψ,
+    so u1 = m R D / (c1 (2 P sin u2 - R Ṡ/c2)); NaN where that denominator vanishes. On the arc Ṡ = 0, and
+    Kelley's condition for a minimum, ∂σ̈/∂u1 = (c1/m²)(Ṡ - 2 c2 P sin u2/R) ≤ 0, is P sin u2 ≥ 0. Off the
+    arc the same u1 keeps σ̇ constant, so an integrated arc holds σ̇ at its value at the junction.
+    """
+    u2 = min(max(gimbal_offset(y), -GIMBAL_MAX), GIMBAL_MAX)
+    direction = y[4] + u2
+    sin_direction = math.sin(direction)
+    cos_direction = math.cos(direction)
+    sin_u2 = math.sin(u2)
+    along = y[9] * cos_direction - y[10] * sin_direction
+    across = y[9] * sin_direction + y[10] * cos_direction
+    omega = y[5]
+    rate = -y[7] * sin_direction - y[8] * cos_direction + omega * along + y[11] * sin_u2 / LEVER_ARM  # Ṡ
+    drift = 2.0 * omega * (y[8] * sin_direction - y[7] * cos_direction) - omega * omega * across
+    gain = C1 * (2.0 * along * sin_u2 - LEVER_ARM * rate / C2)
+    out[0] = y[6] * LEVER_ARM * drift / gain if gain != 0.0 else math.nan
+    out[1] = u2
+
+
 TVR = LandingModel(
     name='tvr',
     state_names=('x', 'z', 'vx', 'vz', 'theta', 'omega', 'm'),
@@ -183,5 +229,8 @@ TVR = LandingModel(
     state_scales=(LENGTH_M, LENGTH_M, SPEED_M_S, SPEED_M_S, 1.0, 1.0 / TIME_S, MASS_KG),
     time_scale_s=TIME_S,
     bang_bang_controls=(0,),  # u1: thrust on or off in the mass-optimal problem
+    # near a vertical descent the mass-optimal thrust has a singular arc: a long low thrust with the gimbal at a limit
+    singular_arc=SingularArcLaw(control_index=0, switching=singular_switching,
+                                switching_rate=singular_switching_rate, control=singular_control),
     control_guess=(GRAVITY / C1, 0.0),  # hover at m = 1 (10 t), upright, gimbal centred
 )

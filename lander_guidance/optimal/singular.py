@@ -1,0 +1,537 @@
+"""Extremals whose bang-bang control has a singular arc: single shooting over a given arc structure.
+
+Near a vertical descent the mass-optimal TVR landing burns briefly, then flies a long arc of low thrust with
+the gimbal at a limit (thrust spent on torque, to tilt the vehicle before the final burn), then burns at
+full thrust. On the middle arc the switching function σ vanishes identically, H is linear in the thrust, and
+the bang-bang law leaves the thrust undetermined; the model's ``SingularArcLaw`` gives the value that keeps
+σ̈ = 0. A bang-bang shooting cannot represent that arc, and the continuation in α folds before α = 1.
+
+Unknowns: λ(0) and the arc durations (model units). Conditions: the fixed final states, λ_i(t_f) = 0 for
+the free ones, H(t_f) = 0 (free final time), σ = σ̇ = 0 where the singular arc begins, and σ = 0 where two
+bang arcs meet. A first-order singular arc may end with a jump of the control, so its exit is free. Each arc
+is integrated by fixed-step RK4 whose step counts stay fixed during a solve (the residual is then smooth in
+the unknowns); the Jacobian comes from central differences; Levenberg-Marquardt from the guess, then Newton
+with backtracking (both on the durations' absolute values, so a step may take a short arc through zero).
+
+An extremal is checked against the minimum principle along every arc before it counts as converged: on a
+bang arc σ has the sign of its bound, on the singular arc |σ| and |σ̇| stay below a tolerance, the singular
+control lies within its bounds, and Kelley's condition ∂σ̈/∂u ≤ 0 (for a minimum) holds.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numba
+import numpy as np
+from scipy.optimize import root
+
+from lander_guidance.optimal.solution import OptimalSolution
+from lander_guidance.problems import Problem
+
+UPPER, LOWER, SINGULAR = 'upper', 'lower', 'singular'
+MODES = (UPPER, LOWER, SINGULAR)
+BANG_SINGULAR_BANG = (UPPER, SINGULAR, UPPER)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Arc:
+    """One arc of an extremal: the mode of the bang-bang control on it, and its start and end [s]."""
+
+    mode: str
+    start_s: float
+    end_s: float
+
+    def as_dict(self) -> dict:
+        return {'mode': self.mode, 'start_s': self.start_s, 'end_s': self.end_s}
+
+
+@dataclass(frozen=True, kw_only=True)
+class SingularArcGuess:
+    """λ(0) (model units) and the arc durations (model time), in the order of the structure."""
+
+    costate: np.ndarray
+    durations: np.ndarray
+
+
+@dataclass(frozen=True, kw_only=True)
+class Violation:
+    """Where an arc breaks the minimum principle: its index, why, the modes that would obey it there, and
+    the stretch of failing grid points (model time)."""
+
+    arc: int
+    message: str
+    better_modes: tuple[str, ...]
+    start: float
+    end: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class SingularArcSettings:
+    steps_per_unit: int = 2000  # RK4 steps per model time unit
+    tolerance: float = 1e-11  # max |residual| of a converged solve
+    max_iterations: int = 30  # Newton iterations after the Levenberg-Marquardt start
+    difference_step: float = 1e-7  # relative step of the central differences
+    singular_tolerance: float = 1e-6  # max |σ|, |σ̇| on the singular arc
+    sign_tolerance: float = 1e-9  # how far σ may cross to the wrong side of 0 on a bang arc
+    samples: int = 100  # stored samples, uniform in time
+
+
+@lru_cache(maxsize=None)
+def _arc_propagator(model):
+    """Compiled RK4 along one arc: (y (2n+1: x, λ, J), duration, steps, mode 0/1/2, alpha) -> y at its end."""
+    law = model.singular_arc
+    rhs_at = numba.njit(model.rhs_with_control)
+    control_law = numba.njit(model.optimal_control)
+    singular_control = numba.njit(law.control)
+    cost_rate = numba.njit(model.running_cost)
+    index = law.control_index
+    upper, lower = model.control_upper[index], model.control_lower[index]
+    dim = 2 * model.n_state
+    n_control = model.n_control
+
+    @numba.njit
+    def arc_control(y, mode, alpha, u):
+        if mode == 2:
+            singular_control(y, alpha, u)
+        else:
+            control_law(y, alpha, u)
+            u[index] = upper if mode == 0 else lower
+
+    @numba.njit
+    def rate(y, mode, alpha, out, u):
+        arc_control(y[:dim], mode, alpha, u)
+        rhs_at(y[:dim], u, alpha, out[:dim])
+        out[dim] = cost_rate(u, alpha)
+
+    @numba.njit
+    def propagate(y0, duration, steps, mode, alpha):
+        y = y0.copy()
+        dt = duration / steps
+        k1 = np.empty(dim + 1)
+        k2 = np.empty(dim + 1)
+        k3 = np.empty(dim + 1)
+        k4 = np.empty(dim + 1)
+        tmp = np.empty(dim + 1)
+        u = np.empty(n_control)
+        for _ in range(steps):
+            rate(y, mode, alpha, k1, u)
+            tmp[:] = y + 0.5 * dt * k1
+            rate(tmp, mode, alpha, k2, u)
+            tmp[:] = y + 0.5 * dt * k2
+            rate(tmp, mode, alpha, k3, u)
+            tmp[:] = y + dt * k3
+            rate(tmp, mode, alpha, k4, u)
+            y += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return y
+
+    @numba.njit
+    def control(y, mode, alpha):
+        u = np.empty(n_control)
+        arc_control(y[:dim], mode, alpha, u)
+        return u
+
+    return propagate, control
+
+
+class ArcShooting:
+    """Solves ``problem`` (α = 1, a model with a ``singular_arc`` law) with the arcs of ``structure``: a sequence
+    of ``MODES``, singular arcs anywhere but first (a bang arc has to lead onto the singular surface)."""
+
+    def __init__(self, *, problem: Problem, structure: tuple[str, ...] = BANG_SINGULAR_BANG,
+                 settings: SingularArcSettings | None = None) -> None:
+        model = problem.model
+        if model.singular_arc is None:
+            raise ValueError(f'{model.name} has no singular-arc law')
+        if problem.alpha != 1.0:
+            raise ValueError(f'singular arcs belong to the bang-bang problem (alpha = 1), not alpha = {problem.alpha}')
+        unknown = [mode for mode in structure if mode not in MODES]
+        repeated = any(a == b for a, b in zip(structure, structure[1:]))
+        if not structure or unknown or repeated or structure[0] == SINGULAR:
+            raise ValueError(f'structure {structure}: modes from {MODES}, no two alike in a row, not singular first')
+        self.problem = problem
+        self.model = model
+        self.structure = tuple(structure)
+        self.settings = settings or SingularArcSettings()
+        self.law = model.singular_arc
+        self.n = model.n_state
+        self.alpha = 1.0
+        self._propagate, self._control = _arc_propagator(model)
+        self._modes = [MODES.index(mode) for mode in self.structure]
+        self.fixed = list(model.fixed_final_indices)
+        self.free = list(model.free_final_indices)
+        self.target = np.asarray(model.target, dtype=float)[self.fixed] / model.scales[self.fixed]
+
+    @classmethod
+    def for_solution(cls, *, problem: Problem, solution: OptimalSolution) -> 'ArcShooting':
+        """The shooting of an extremal's own arc structure (``solution.arcs``)."""
+        if not solution.arcs:
+            raise ValueError('the solution has no arcs: it comes from the bang-bang shooting')
+        return cls(problem=problem, structure=tuple(arc.mode for arc in solution.arcs))
+
+    def _start_and_durations(self, solution: OptimalSolution) -> tuple[np.ndarray, np.ndarray]:
+        """(x, λ)(0) and the arc durations of ``solution`` in model units."""
+        durations = np.array([arc.end_s - arc.start_s for arc in solution.arcs]) / self.model.time_scale_s
+        return np.asarray(solution.nodes[0], dtype=float), durations
+
+    def dense_trajectory(self, solution: OptimalSolution, points: int = 2000
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Times [s], rows of (x [SI], λ) and ∫_0^t L dt at ``points`` + 1 times uniform over [0, t_f] and at the
+        arc junctions (as ``MultipleShooting.dense_trajectory`` returns them)."""
+        y0, durations = self._start_and_durations(solution)
+        times = np.union1d(np.linspace(0.0, durations.sum(), points + 1), np.cumsum(durations)[:-1])
+        rows, _ = self._integrate_to(y0, durations, times)
+        n, scale = self.n, self.model.time_scale_s
+        states = np.hstack((self.model.to_si(rows[:, :n]), rows[:, n:2 * n]))
+        return times * scale, states, rows[:, 2 * n] * scale
+
+    def junctions(self, solution: OptimalSolution) -> list[tuple[float, float, float]]:
+        """(time [s], value before, value after) of the bang-bang control where each two arcs meet."""
+        y0, durations = self._start_and_durations(solution)
+        ends = np.cumsum(durations)[:-1]
+        rows, _ = self._integrate_to(y0, durations, ends)
+        index = self.law.control_index
+        return [(float(t * self.model.time_scale_s),
+                 float(self._control(row[:2 * self.n], self._modes[k], self.alpha)[index]),
+                 float(self._control(row[:2 * self.n], self._modes[k + 1], self.alpha)[index]))
+                for k, (t, row) in enumerate(zip(ends, rows))]
+
+    # --- the shooting map ------------------------------------------------------------------------------
+    def _steps(self, durations: np.ndarray) -> list[int]:
+        return [max(20, math.ceil(abs(d) * self.settings.steps_per_unit)) for d in durations]
+
+    def _junctions(self, y0: np.ndarray, durations: np.ndarray, steps: list[int]) -> list[np.ndarray]:
+        """(x, λ, J) at t = 0 and at the end of every arc."""
+        y = np.concatenate((y0, [0.0]))
+        ends = [y]
+        for mode, duration, count in zip(self._modes, durations, steps):
+            y = self._propagate(y, float(duration), count, mode, self.alpha)
+            ends.append(y)
+        return ends
+
+    def residual(self, z: np.ndarray, x0: np.ndarray, steps: list[int]) -> np.ndarray:
+        n, alpha = self.n, self.alpha
+        durations = z[n:]
+        ends = self._junctions(np.concatenate((x0, z[:n])), durations, steps)
+        final = ends[-1][:2 * n]
+        u_final = self._control(final, self._modes[-1], alpha)
+        parts = [final[self.fixed] - self.target, final[[n + i for i in self.free]],
+                 [self.model.hamiltonian(final, u_final, alpha)]]
+        for k in range(1, len(self.structure)):
+            y = ends[k][:2 * n]
+            if self.structure[k] == SINGULAR:
+                parts.append([self.law.switching(y, alpha), self.law.switching_rate(y, alpha)])
+            elif self.structure[k - 1] != SINGULAR:
+                parts.append([self.law.switching(y, alpha)])
+        return np.concatenate([np.asarray(p, dtype=float) for p in parts])
+
+    def _reflected_residual(self, z: np.ndarray, x0: np.ndarray, steps: list[int]) -> np.ndarray:
+        """``residual`` at the durations' absolute values: a trial step may take an arc's duration through
+        zero and back, which a short first arc needs on the way from a direct solution's guess."""
+        return self.residual(np.concatenate((z[:self.n], np.abs(z[self.n:]))), x0, steps)
+
+    def _jacobian(self, z: np.ndarray, x0: np.ndarray, steps: list[int]) -> np.ndarray:
+        columns = []
+        for k in range(z.shape[0]):
+            h = self.settings.difference_step * max(1.0, abs(z[k]))
+            dz = np.zeros_like(z)
+            dz[k] = h
+            columns.append((self._reflected_residual(z + dz, x0, steps)
+                            - self._reflected_residual(z - dz, x0, steps)) / (2.0 * h))
+        return np.column_stack(columns)
+
+    # --- solve -----------------------------------------------------------------------------------------
+    def solve(self, *, initial_state: np.ndarray, guess: SingularArcGuess) -> OptimalSolution:
+        """Solve from ``guess``; the returned solution is sampled, measured and checked (``converged``)."""
+        started = time.perf_counter()
+        x_si = np.asarray(initial_state, dtype=float)
+        x0 = self.model.to_model_units(x_si)
+        z = np.concatenate((np.asarray(guess.costate, dtype=float), np.asarray(guess.durations, dtype=float)))
+        if z.shape[0] != self.n + len(self.structure):
+            raise ValueError(f'a guess needs {self.n} costates and {len(self.structure)} durations')
+        if np.any(z[self.n:] <= 0.0):
+            raise ValueError('arc durations must be positive')
+        steps = self._steps(z[self.n:])
+        fit = root(self._reflected_residual, z, args=(x0, steps), method='lm',
+                   options={'xtol': 1e-14, 'ftol': 1e-14, 'maxiter': 100 * z.shape[0]})
+        z = fit.x if np.all(np.isfinite(fit.x)) else z
+        r = self._reflected_residual(z, x0, steps)
+        iterations, message = fit.nfev, 'maximum iterations reached'
+        for _ in range(self.settings.max_iterations):
+            norm = float(np.abs(r).max())
+            if not np.isfinite(norm):
+                message = 'non-finite residual'
+                break
+            if norm < self.settings.tolerance:
+                message = 'converged'
+                break
+            jacobian = self._jacobian(z, x0, steps)
+            if not np.all(np.isfinite(jacobian)):
+                message = 'non-finite Jacobian'
+                break
+            dz = -np.linalg.lstsq(jacobian, r, rcond=None)[0]
+            for damping in (1.0, 0.5, 0.25, 0.1, 0.05, 0.02):
+                trial = z + damping * dz
+                r_trial = self._reflected_residual(trial, x0, steps)
+                if np.abs(r_trial).max() < norm:
+                    break
+            else:
+                message = 'line search failed'
+                break
+            z, r = trial, r_trial
+            iterations += 1
+        else:
+            if float(np.abs(r).max()) < self.settings.tolerance:
+                message = 'converged'
+        z = np.concatenate((z[:self.n], np.abs(z[self.n:])))
+        durations = z[self.n:]
+        converged = message == 'converged'
+        solution = OptimalSolution(problem=self.problem.name, converged=converged,
+                                   message=f'{"-".join(self.structure)}: {message}', initial_state=x_si,
+                                   final_time=float(durations.sum()) * self.model.time_scale_s,
+                                   nodes=np.full((self.problem.shooting_segments, 2 * self.n), np.nan),
+                                   iterations=iterations, alpha=self.alpha)
+        if converged:
+            self._fill(solution, np.concatenate((x0, z[:self.n])), durations)
+            reason = self.minimum_principle_violation(solution, np.concatenate((x0, z[:self.n])), durations)
+            if reason is not None:
+                solution.converged = False
+                solution.message = f'{"-".join(self.structure)}: {reason}'
+        solution.solve_time_s = time.perf_counter() - started
+        return solution
+
+    # --- the stored trajectory --------------------------------------------------------------------------
+    def _integrate_to(self, y0: np.ndarray, durations: np.ndarray, times: np.ndarray):
+        """(x, λ, J) rows at the model ``times`` (sorted, within [0, t_f]) and the arc index of each row."""
+        n_steps = self.settings.steps_per_unit
+        rows, arcs = [], []
+        y = np.concatenate((y0, [0.0]))
+        k = 0
+        ends = np.cumsum(durations)
+        t = 0.0
+        for target in times:
+            while k < len(ends) - 1 and target >= ends[k]:
+                span = ends[k] - t
+                if span > 0.0:
+                    y = self._propagate(y, span, max(1, math.ceil(span * n_steps)), self._modes[k], self.alpha)
+                t, k = ends[k], k + 1
+            span = target - t
+            if span > 0.0:
+                y = self._propagate(y, span, max(1, math.ceil(span * n_steps)), self._modes[k], self.alpha)
+                t = target
+            rows.append(y.copy())
+            arcs.append(k)
+        return np.array(rows), np.array(arcs)
+
+    def _fill(self, solution: OptimalSolution, y0: np.ndarray, durations: np.ndarray) -> None:
+        n, alpha, model = self.n, self.alpha, self.model
+        tf = float(durations.sum())
+        samples = self.settings.samples
+        sample_times = np.arange(samples) * (tf / samples)
+        rows, arcs = self._integrate_to(y0, durations, np.append(sample_times, tf))
+        segments = self.problem.shooting_segments
+        node_rows, _ = self._integrate_to(y0, durations, np.arange(segments) * (tf / segments))
+        solution.nodes = node_rows[:, :2 * n]
+        final = rows[-1]
+        solution.times = sample_times * model.time_scale_s
+        solution.states = model.to_si(rows[:-1, :n])
+        solution.costates = rows[:-1, n:2 * n]
+        solution.controls = np.array([self._control(row[:2 * n], self._modes[k], alpha)
+                                      for row, k in zip(rows[:-1], arcs[:-1])])
+        solution.cost = float(final[2 * n]) * model.time_scale_s
+        solution.final_state_error = float(np.abs(final[self.fixed] - self.target).max())
+        solution.transversality_error = float(np.abs(final[[n + i for i in self.free]]).max(initial=0.0))
+        solution.max_state_defect = 0.0  # single shooting: no nodes to join
+        solution.max_costate_defect = 0.0
+        hamiltonians = [model.hamiltonian(row[:2 * n], self._control(row[:2 * n], self._modes[k], alpha), alpha)
+                        for row, k in zip(rows, arcs)]
+        solution.max_abs_hamiltonian = float(np.abs(hamiltonians).max())
+        bounds = np.concatenate(([0.0], np.cumsum(durations))) * model.time_scale_s
+        solution.arcs = tuple(Arc(mode=mode, start_s=float(bounds[k]), end_s=float(bounds[k + 1]))
+                              for k, mode in enumerate(self.structure))
+
+    # --- the minimum principle along the arcs -----------------------------------------------------------
+    def minimum_principle_violation(self, solution: OptimalSolution, y0: np.ndarray,
+                                    durations: np.ndarray, per_arc: int = 200) -> str | None:
+        """None when every arc obeys the minimum principle on a fine grid, else what fails first."""
+        violation = self.first_violation(y0, durations, per_arc=per_arc)
+        return None if violation is None else violation.message
+
+    def first_violation(self, y0: np.ndarray, durations: np.ndarray, per_arc: int = 200) -> 'Violation | None':
+        """The first arc, in time order, where the minimum principle fails on a grid of ``per_arc`` points, and
+        the stretch of consecutive failing points there (model time)."""
+        n, alpha, law, settings = self.n, self.alpha, self.law, self.settings
+        index = law.control_index
+        lower, upper = self.model.control_lower[index], self.model.control_upper[index]
+        bounds = np.concatenate(([0.0], np.cumsum(durations)))
+        for k, mode in enumerate(self.structure):
+            times = np.linspace(bounds[k], bounds[k + 1], per_arc + 1)[1:-1]
+            rows, _ = self._integrate_to(y0, durations, times)
+            failing, message, better = [], None, ()
+            for t, row in zip(times, rows[:, :2 * n]):
+                sigma = law.switching(row, alpha)
+                reason, modes = None, ()
+                if mode == UPPER and sigma > settings.sign_tolerance:
+                    reason, modes = f'{mode} arc {k}: sigma {sigma:.3g} > 0', (LOWER, SINGULAR)
+                elif mode == LOWER and sigma < -settings.sign_tolerance:
+                    reason, modes = f'{mode} arc {k}: sigma {sigma:.3g} < 0', (SINGULAR, UPPER)
+                elif mode == SINGULAR:
+                    rate = law.switching_rate(row, alpha)
+                    u = self._control(row, MODES.index(SINGULAR), alpha)[index]
+                    if max(abs(sigma), abs(rate)) > settings.singular_tolerance:
+                        reason = f'singular arc {k}: |sigma| {abs(sigma):.3g}, |sigma rate| {abs(rate):.3g}'
+                    elif not lower <= u <= upper:
+                        reason = f'singular arc {k}: control {u:.3g} outside [{lower}, {upper}]'
+                        modes = (LOWER,) if u < lower else (UPPER,)
+                    elif self.kelley_slope(row) > 0.0:
+                        reason = f'singular arc {k}: Kelley\'s condition fails'
+                if reason is not None and message is None:
+                    message, better = reason, modes
+                if reason is not None:
+                    failing.append(t)
+                elif failing:
+                    break
+            if message is not None:
+                return Violation(arc=k, message=message, better_modes=better, start=failing[0], end=failing[-1])
+        return None
+
+    def repaired(self, solution: OptimalSolution) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
+        """Structures that mend the first violation of a shot extremal (``solution`` converged as a shooting
+        problem but failed the minimum principle): the failing stretch of its arc becomes an arc of a mode
+        the violation asks for (a burn where σ > 0 becomes a coast or a singular arc, a coast where σ < 0 a
+        singular arc or a burn, a negative singular thrust a coast), guessed from the solution itself."""
+        y0, durations = self._start_and_durations(solution)
+        violation = self.first_violation(y0, durations)
+        if violation is None:
+            return []
+        bounds = np.concatenate(([0.0], np.cumsum(durations)))
+        k, mode = violation.arc, self.structure[violation.arc]
+        out = []
+        for new in violation.better_modes:
+            pieces = [(mode, violation.start - bounds[k]), (new, violation.end - violation.start),
+                      (mode, bounds[k + 1] - violation.end)]
+            arcs = _merged([(m, d) for m, d in
+                            list(zip(self.structure[:k], durations[:k])) + pieces
+                            + list(zip(self.structure[k + 1:], durations[k + 1:])) if d > 0.0])
+            if arcs[0][0] == SINGULAR:
+                arcs = [(UPPER, 1e-3)] + [(arcs[0][0], max(arcs[0][1] - 1e-3, 1e-3))] + arcs[1:]
+            structure = tuple(m for m, _ in arcs)
+            if structure != self.structure:
+                out.append((structure, SingularArcGuess(costate=y0[self.n:].copy(),
+                                                        durations=np.array([d for _, d in arcs]))))
+        return out
+
+    def kelley_slope(self, y: np.ndarray, step: float = 1e-6) -> float:
+        """∂σ̈/∂u of the singular control at ``y`` (≤ 0 for a minimum), by differences of σ̇ along the flow
+        at the control's two bounds (σ̈ is affine in it)."""
+        law, alpha, model = self.law, self.alpha, self.model
+        index = law.control_index
+        values = []
+        for mode in (UPPER, LOWER):
+            u = self._control(y, MODES.index(mode), alpha)
+            flow = np.empty_like(y)
+            model.rhs_with_control(y, u, alpha, flow)
+            values.append((law.switching_rate(y + step * flow, alpha)
+                           - law.switching_rate(y - step * flow, alpha)) / (2.0 * step))
+        return (values[0] - values[1]) / (model.control_upper[index] - model.control_lower[index])
+
+
+def _runs(labels: list[str]) -> list[tuple[str, int, int]]:
+    """(label, first index, last index + 1) of each run of equal labels."""
+    runs, start = [], 0
+    for k in range(1, len(labels) + 1):
+        if k == len(labels) or labels[k] != labels[start]:
+            runs.append((labels[start], start, k))
+            start = k
+    return runs
+
+
+def _merged(arcs: list[tuple[str, float]]) -> list[tuple[str, float]]:
+    """Adjacent arcs of one mode joined."""
+    out: list[tuple[str, float]] = []
+    for mode, duration in arcs:
+        if out and out[-1][0] == mode:
+            out[-1] = (mode, out[-1][1] + duration)
+        else:
+            out.append((mode, duration))
+    return out
+
+
+def _without_short_arcs(arcs: list[tuple[str, float]], shortest: float) -> list[tuple[str, float]]:
+    """Arcs shorter than ``shortest`` given to the arc after them (the last one's to the one before)."""
+    out: list[tuple[str, float]] = []
+    carried = 0.0
+    for mode, duration in arcs:
+        if duration < shortest:
+            carried += duration
+            continue
+        out.append((mode, duration + carried))
+        carried = 0.0
+    if out and carried:
+        out[-1] = (out[-1][0], out[-1][1] + carried)
+    return _merged(out) if out else arcs
+
+
+def structure_variants(arcs: list[tuple[str, float]], final_time: float) -> list[list[tuple[str, float]]]:
+    """``arcs`` (mode, duration) as read off a solution, then simpler readings of its low-thrust stretches,
+    each also without its arcs shorter than 1 % of the flight (an arc that is vanishing)."""
+    variants = [arcs]
+    # coasts between singular arcs read as low thrust
+    joined = [(SINGULAR if mode == LOWER and 0 < k < len(arcs) - 1 and arcs[k - 1][0] == SINGULAR
+               and arcs[k + 1][0] == SINGULAR else mode, duration) for k, (mode, duration) in enumerate(arcs)]
+    variants.append(_merged(joined))
+    # singular arcs shorter than 5 % of the flight read as part of the arc before them
+    variants.append(_merged([(arcs[k - 1][0] if mode == SINGULAR and duration < 0.05 * final_time and k > 0
+                              else mode, duration) for k, (mode, duration) in enumerate(arcs)]))
+    # one singular arc up to the final burn
+    if any(mode == SINGULAR for mode, _ in arcs) and len(arcs) > 1 and arcs[-1][0] == UPPER:
+        variants.append([(SINGULAR, sum(d for _, d in arcs[:-1])), arcs[-1]])
+    # bang-bang: every singular arc read as a coast
+    variants.append(_merged([(LOWER if mode == SINGULAR else mode, duration) for mode, duration in arcs]))
+    return [v for variant in variants for v in (variant, _without_short_arcs(variant, 0.01 * final_time))]
+
+
+def guesses_from_direct(*, problem: Problem, times_s: np.ndarray, controls: np.ndarray, costates: np.ndarray,
+                        off_below: float = 5e-4, min_nodes: int = 2) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
+    """Arc structures, with guesses, read off a direct solution (times [s], its controls, model-unit costates):
+    the structure it shows first, then simpler readings (``structure_variants``), each once.
+
+    Each node is labelled by the bang-bang control's fraction of its range: above 1/2 upper, below ``off_below``
+    lower, singular in between; runs shorter than ``min_nodes`` join the run before. A first node above
+    ``off_below`` is the collocation's image of a burn shorter than its interval: a first upper arc as long as
+    that impulse (fraction × interval). A structure that would start singular starts with a short burn.
+    """
+    model = problem.model
+    index = model.singular_arc.control_index
+    lower, upper = model.control_lower[index], model.control_upper[index]
+    fraction = (np.asarray(controls)[:, index] - lower) / (upper - lower)
+    t = np.asarray(times_s, dtype=float) / model.time_scale_s
+    interval = t[1] - t[0]
+    labels = [UPPER if f > 0.5 else LOWER if f < off_below else SINGULAR for f in fraction[1:]]
+    merged: list[list] = []
+    for label, first, last in _runs(labels):
+        if merged and (last - first < min_nodes or merged[-1][0] == label):
+            merged[-1][2] = last
+        else:
+            merged.append([label, first, last])
+    arcs = _merged([(mode, (last - first) * interval) for mode, first, last in merged])
+    impulse = fraction[0] * interval if fraction[0] > off_below else 0.0
+    results, seen = [], set()
+    readings = []
+    for variant in structure_variants(arcs, final_time=t[-1]):
+        if variant[0][0] != UPPER and (impulse > 0.0 or variant[0][0] == SINGULAR):
+            first = impulse if impulse > 0.0 else 1e-3
+            readings.append([(UPPER, first), (variant[0][0], variant[0][1] - first)] + variant[1:])
+        if variant[0][0] != SINGULAR:
+            readings.append(variant)
+    for reading in readings:
+        structure = tuple(mode for mode, _ in reading)
+        durations = np.array([duration for _, duration in reading])
+        if structure in seen or np.any(durations <= 0.0):
+            continue
+        seen.add(structure)
+        results.append((structure, SingularArcGuess(costate=np.asarray(costates[0], dtype=float),
+                                                    durations=durations)))
+    return results
