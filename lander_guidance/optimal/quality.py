@@ -129,6 +129,18 @@ def solver_quality(*, problem: Problem, n: int = 200, direct: int = 10, seed: in
         report['direct_cold_local_optima'] = agreement.guided_better
         if agreement.unregularised_gaps is not None:
             report['unregularised_time_optimal_gaps'] = agreement.unregularised_gaps
+    with_arcs = [s for s in accepted if s.arcs]
+    if with_arcs:  # extremals shot over arc structures (singular arcs): checked the same two ways
+        arc_checks = [reference_check(problem=problem, solution=s) for s in with_arcs[:reference]]
+        report['accepted_with_arcs'] = len(with_arcs)
+        report['arc_structures'] = sorted({'-'.join(arc.mode for arc in s.arcs) for s in with_arcs})
+        report['arcs_reference_max_final_state_error'] = max(c.final_state_error for c in arc_checks)
+        report['arcs_reference_max_abs_hamiltonian'] = max(c.max_abs_hamiltonian for c in arc_checks)
+        if direct:
+            arc_agreement = direct_agreement(problem=problem, solutions=with_arcs[:direct])
+            report['arcs_direct_relative_cost_gaps'] = arc_agreement.gaps
+            report['arcs_direct_max_abs_gap'] = arc_agreement.max_abs_gap
+            report['arcs_direct_failures'] = arc_agreement.direct_failures
     if problem.note:
         report['note'] = problem.note
     return report
