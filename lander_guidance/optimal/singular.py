@@ -70,6 +70,8 @@ class Violation:
 
 @dataclass(frozen=True, kw_only=True)
 class SingularArcSettings:
+    """Discretisation, Newton and minimum-principle settings of ``ArcShooting`` (model units)."""
+
     steps_per_unit: int = 2000  # RK4 steps per model time unit
     tolerance: float = 1e-11  # max |residual| of a converged solve
     max_iterations: int = 30  # Newton iterations after the Levenberg-Marquardt start
@@ -258,7 +260,7 @@ class ArcShooting:
                    options={'xtol': 1e-14, 'ftol': 1e-14, 'maxiter': 100 * z.shape[0]})
         z = fit.x if np.all(np.isfinite(fit.x)) else z
         r = self._reflected_residual(z, x0, steps)
-        iterations, message = fit.nfev, 'maximum iterations reached'
+        iterations, message = fit.nfev, 'maximum iterations reached'  # residual evaluations, then Newton steps
         for _ in range(self.settings.max_iterations):
             norm = float(np.abs(r).max())
             if not np.isfinite(norm):
