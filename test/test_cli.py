@@ -45,10 +45,11 @@ def test_unknown_problem_is_refused():
 
 def test_evaluate_prints_the_trajectory_table_row_as_json():
     result = _lander('evaluate', '--problem', 'quad-qc', '--n', '6', '--seed', '4', '--workers', '2', '--json',
-                     timeout=300)
+                     '--no-arc-structures', timeout=300)
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     assert summary['n'] == 6
+    assert summary['arc_structures'] is False  # recorded with the summary (QUAD has no singular-arc law anyway)
     assert 0.0 <= summary['success_rate'] <= 1.0
     assert summary['success_rate'] >= 5 / 6  # the shipped model lands (RESULTS.md: 1000 landings)
     assert 0.0 <= summary['optimality_error'] < 0.05

@@ -159,3 +159,12 @@ def test_walk_steps_away_solve_warm_from_the_arcs(extremal, solver):
     direct = solve_direct(problem=PROBLEM, initial_state=NEAR_VERTICAL + step, intervals=300)
     assert direct.success and float(direct.controls[1:-1, 0].min()) < 1e-3
     assert far.cost == pytest.approx(direct.cost, rel=1e-4)
+
+
+@pytest.mark.parametrize('setting', [True, False])
+def test_evaluation_workers_solve_with_the_arc_setting(setting):
+    from lander_guidance.evaluation import offline
+    from lander_guidance.learning.policy import default_model_dir
+
+    offline._init('tvr-moc', str(default_model_dir('tvr-moc')), 0, setting)
+    assert offline._worker['solver'].arc_structures is setting

@@ -28,6 +28,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--model', default=None, help='model directory (default: the shipped model)')
     parser.add_argument('--out', default='runs/campaign', help='folder for the MCAP, the logs and the JSON')
     parser.add_argument('--workers', type=positive_int, default=None, help='processes of the evaluation')
+    parser.add_argument('--no-arc-structures', dest='arc_structures', action='store_false',
+                        help='leave the arc-structure shooting (singular arcs) out of the optimal solves: much faster where many of them fail (TVR-MOC from A), fewer of them solved')
     parser.add_argument('--timeout', type=float, default=None, metavar='S',
                         help='wall-time limit of the node run [s] (default: 60 s + 10 s per landing)')
     parser.set_defaults(handler=run)
@@ -83,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
                                         controls=landing.controls), landing.episode.get('reason', ''))
                 for landing in landings]
     records = evaluate_states(problem=args.problem, model_dir=model_dir, states=states, workers=args.workers,
+                              arc_structures=args.arc_structures,
                               recorded=recorded)
     comparison = compare(ros=[r['recorded'] for r in records], offline=records)
     ticks = sum(int(landing.episode['ticks']) for landing in landings)

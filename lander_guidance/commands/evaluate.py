@@ -23,6 +23,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              'walks, as its data were; for TVR, whose walks start from a vertical descent) '
                              'instead of uniform in an area')
     parser.add_argument('--workers', type=positive_int, default=None)
+    parser.add_argument('--no-arc-structures', dest='arc_structures', action='store_false',
+                        help='leave the arc-structure shooting (singular arcs) out of the optimal solves: much faster where many of them fail (TVR-MOC from A), fewer of them solved')
     parser.add_argument('--records', default=None, help='write every landing as JSON lines here')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.set_defaults(handler=run)
@@ -38,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
                                            workers=args.workers, progress=not args.json,
-                                           area_level=AREA_LEVELS[args.area], states_from=args.states_from)
+                                           area_level=AREA_LEVELS[args.area], states_from=args.states_from,
+                                           arc_structures=args.arc_structures)
     except (PolicyLoadError, DatasetError, ValueError) as error:
         print(f'lander evaluate: {error}', file=sys.stderr)
         return 2

@@ -30,6 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--n', type=positive_int, default=1000, help='landings per problem')
     parser.add_argument('--seed', type=int, default=0, help='seed of the initial states')
     parser.add_argument('--workers', type=positive_int, default=None)
+    parser.add_argument('--no-arc-structures', dest='arc_structures', action='store_false',
+                        help='leave the arc-structure shooting (singular arcs) out of the optimal solves: much faster where many of them fail (TVR-MOC from A), fewer of them solved')
     parser.add_argument('--out', default='runs/report', help='folder for the summaries and the tables')
     parser.add_argument('--areas', default='A',
                         help="comma-separated initial areas to evaluate (A, A1, A2; default A): e.g. 'A1,A2' adds "
@@ -87,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
                 continue
         try:
             summary, _ = evaluate_policy(problem=name, model_dir=model_dir, n=args.n, seed=args.seed,
-                                         workers=args.workers, area_level=AREA_LEVELS[area])
+                                         workers=args.workers, area_level=AREA_LEVELS[area],
+                                         arc_structures=args.arc_structures)
         except PolicyLoadError as error:
             print(f'lander report: {name}: {error}', file=sys.stderr)
             return 2

@@ -50,11 +50,12 @@ def walk_initial_states(*, path: str | Path, problem_name: str, n: int, seed: in
     return split.state[first[pick]]
 
 
-def _init(problem_name: str, model_dir: str, area_level: int = 0) -> None:
+def _init(problem_name: str, model_dir: str, area_level: int = 0, arc_structures: bool = True) -> None:
     from lander_guidance.optimal.solve import IndirectSolver
 
     problem = get_problem(problem_name)
-    _worker.update(problem=problem, policy=load_policy(model_dir), solver=IndirectSolver(problem=problem),
+    _worker.update(problem=problem, policy=load_policy(model_dir),
+                   solver=IndirectSolver(problem=problem, arc_structures=arc_structures),
                    settings=LoopSettings(limits=problem.extended_limits(area_level)))
 
 
@@ -117,11 +118,12 @@ def summarise(records: list[dict]) -> dict:
 
 
 def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, workers: int | None = None,
-                    progress: bool = True, area_level: int = 0,
-                    states_from: str | Path | None = None) -> tuple[dict, list[dict]]:
+                    progress: bool = True, area_level: int = 0, states_from: str | Path | None = None,
+                    arc_structures: bool = True) -> tuple[dict, list[dict]]:
     """Evaluate the model on ``n`` landings from A (or from A_level less A_(level-1)), or with ``states_from``
     from the initial states of that dataset's validation walks (``walk_initial_states``); returns (summary,
-    per-landing records)."""
+    per-landing records). ``arc_structures`` False leaves the arc-structure shooting out of the optimal
+    solves (``IndirectSolver``): faster where many of them fail (TVR-MOC from A), fewer of them solved."""
     if states_from is not None and area_level:
         raise ValueError('initial states from a dataset or from an area, not both')
     if states_from is not None:
@@ -131,16 +133,18 @@ def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, w
         states = draw_initial_states(problem_name=problem, n=n, seed=seed, area_level=area_level)
         where = {'area': f'A{area_level}' if area_level else 'A'}
     records = evaluate_states(problem=problem, model_dir=model_dir, states=states, workers=workers,
-                              progress=progress, area_level=area_level)
+                              progress=progress, area_level=area_level, arc_structures=arc_structures)
     summary = summarise(records)
-    summary.update(problem=problem, model=str(model_dir), seed=seed, **where)
+    summary.update(problem=problem, model=str(model_dir), seed=seed, arc_structures=arc_structures, **where)
     return summary, records
 
 
 def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, workers: int | None = None,
                     progress: bool = True, area_level: int = 0,
-                    recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] | None = None) -> list[dict]:
-    """``evaluate_state`` of every initial state in worker processes, in order (``recorded``: one per state)."""
+                    recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] | None = None,
+                    arc_structures: bool = True) -> list[dict]:
+    """``evaluate_state`` of every initial state in worker processes, in order (``recorded``: one per state;
+    ``arc_structures``: as in ``evaluate_policy``)."""
     from tqdm import tqdm
 
     load_policy(model_dir)  # fail early, in this process, on a bad model
@@ -148,7 +152,7 @@ def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, 
     workers = max(1, min(workers or os.cpu_count() or 1, n))
     records = []
     with ProcessPoolExecutor(max_workers=workers, initializer=_init,
-                             initargs=(problem, str(model_dir), area_level)) as pool:
+                             initargs=(problem, str(model_dir), area_level, arc_structures)) as pool:
         iterator = pool.map(evaluate_state, states, [None] * n, recorded or [None] * n,
                             chunksize=max(1, min(16, n // (4 * workers) or 1)))
         for record in tqdm(iterator, total=n, desc=f'{problem} landings', unit='landing', file=sys.stderr,
