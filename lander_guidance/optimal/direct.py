@@ -194,8 +194,7 @@ def _build(problem: Problem, intervals: int, method: str, max_iterations: int) -
         J = h / 2 * ca.sum2(Lk[:, :-1] + Lk[:, 1:])
         g_blocks += [ca.vec(defects)]
     fixed = list(model.fixed_final_indices)
-    target = np.asarray(model.target, dtype=float)[fixed] / model.scales[fixed]
-    g_blocks.append(X[fixed, K] - ca.DM(target))
+    g_blocks.append(X[fixed, K] - ca.DM(model.fixed_target_model_units))
     g = ca.vertcat(*g_blocks)
     g_init = np.arange(n)
     g_defect = n + np.arange(n * K).reshape(K, n)

@@ -99,16 +99,35 @@ def direct_agreement(*, problem: Problem, solutions: list[OptimalSolution], inte
                            guided_better=guided_better)
 
 
+def _independent_checks(*, problem: Problem, solutions: list[OptimalSolution], direct: int, reference: int,
+                        prefix: str = '') -> dict:
+    """The DOP853 re-integration of the first ``reference`` solutions and the direct agreement of the first
+    ``direct`` ones, as report entries named with ``prefix``."""
+    checks = [reference_check(problem=problem, solution=s) for s in solutions[:reference]]
+    report = {
+        f'{prefix}reference_max_final_state_error': max((c.final_state_error for c in checks), default=None),
+        f'{prefix}reference_max_abs_hamiltonian': max((c.max_abs_hamiltonian for c in checks), default=None),
+    }
+    if direct:
+        agreement = direct_agreement(problem=problem, solutions=solutions[:direct])
+        report.update({f'{prefix}direct_relative_cost_gaps': agreement.gaps,
+                       f'{prefix}direct_max_abs_gap': agreement.max_abs_gap,
+                       f'{prefix}direct_failures': agreement.direct_failures,
+                       f'{prefix}direct_cold_local_optima': agreement.guided_better})
+        if agreement.unregularised_gaps is not None:
+            report[f'{prefix}unregularised_time_optimal_gaps'] = agreement.unregularised_gaps
+    return report
+
+
 def solver_quality(*, problem: Problem, n: int = 200, direct: int = 10, seed: int = 2018,
                    reference: int = 10) -> dict:
-    """Figures of merit of ``n`` solve attempts of ``problem`` (JSON-ready)."""
+    """Figures of merit of ``n`` solve attempts of ``problem`` (JSON-ready). Extremals shot over arc
+    structures (singular arcs) are counted and checked the same two ways on their own (``arcs_`` entries)."""
     solver = IndirectSolver(problem=problem)
     rng = np.random.default_rng(seed)
     started = time.perf_counter()
     accepted, rejected = attempt_solves(solver=solver, n=n, rng=rng)
     elapsed = time.perf_counter() - started
-    checks = [reference_check(problem=problem, solution=s) for s in accepted[:reference]]
-    agreement = direct_agreement(problem=problem, solutions=accepted[:direct]) if direct else None
     report = {
         'problem': problem.name, 'alpha': problem.alpha, 'attempts': n, 'accepted': len(accepted),
         'rejected': rejected, 'solved_share': len(accepted) / n, 'seconds_per_attempt': elapsed / n,
@@ -116,31 +135,17 @@ def solver_quality(*, problem: Problem, n: int = 200, direct: int = 10, seed: in
         'max_state_defect': max((s.max_state_defect for s in accepted), default=None),
         'max_abs_hamiltonian': max((s.max_abs_hamiltonian for s in accepted), default=None),
         'max_transversality_error': max((s.transversality_error for s in accepted), default=None),
-        'reference_max_final_state_error': max((c.final_state_error for c in checks), default=None),
-        'reference_max_abs_hamiltonian': max((c.max_abs_hamiltonian for c in checks), default=None),
         'final_time_range_s': ([min(s.final_time for s in accepted), max(s.final_time for s in accepted)]
                                if accepted else None),
         'units': 'errors in model units (LandingModel); times in s',
+        **_independent_checks(problem=problem, solutions=accepted, direct=direct, reference=reference),
     }
-    if agreement is not None:
-        report['direct_relative_cost_gaps'] = agreement.gaps
-        report['direct_max_abs_gap'] = agreement.max_abs_gap
-        report['direct_failures'] = agreement.direct_failures
-        report['direct_cold_local_optima'] = agreement.guided_better
-        if agreement.unregularised_gaps is not None:
-            report['unregularised_time_optimal_gaps'] = agreement.unregularised_gaps
     with_arcs = [s for s in accepted if s.arcs]
-    if with_arcs:  # extremals shot over arc structures (singular arcs): checked the same two ways
-        arc_checks = [reference_check(problem=problem, solution=s) for s in with_arcs[:reference]]
+    if with_arcs:
         report['accepted_with_arcs'] = len(with_arcs)
         report['arc_structures'] = sorted({'-'.join(arc.mode for arc in s.arcs) for s in with_arcs})
-        report['arcs_reference_max_final_state_error'] = max(c.final_state_error for c in arc_checks)
-        report['arcs_reference_max_abs_hamiltonian'] = max(c.max_abs_hamiltonian for c in arc_checks)
-        if direct:
-            arc_agreement = direct_agreement(problem=problem, solutions=with_arcs[:direct])
-            report['arcs_direct_relative_cost_gaps'] = arc_agreement.gaps
-            report['arcs_direct_max_abs_gap'] = arc_agreement.max_abs_gap
-            report['arcs_direct_failures'] = arc_agreement.direct_failures
+        report.update(_independent_checks(problem=problem, solutions=with_arcs, direct=direct, reference=reference,
+                                          prefix='arcs_'))
     if problem.note:
         report['note'] = problem.note
     return report

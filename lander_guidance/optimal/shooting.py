@@ -75,8 +75,7 @@ class MultipleShooting:
         self.free = np.array(self.model.free_final_indices, dtype=int)
         # terminal rows: the fixed states, then the costates of the free ones (indices into (x, λ))
         self.terminal_rows = np.concatenate((self.fixed, self.n + self.free)).astype(int)
-        self.terminal_values = np.concatenate((np.asarray(self.model.target, dtype=float)[self.fixed]
-                                               / self.model.scales[self.fixed], np.zeros(len(self.free))))
+        self.terminal_values = np.concatenate((self.model.fixed_target_model_units, np.zeros(len(self.free))))
         self.time_scale = self.model.time_scale_s
 
     # --- unknowns <-> nodes ------------------------------------------------------------------

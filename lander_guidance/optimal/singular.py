@@ -164,7 +164,7 @@ class ArcShooting:
         self._modes = [MODES.index(mode) for mode in self.structure]
         self.fixed = list(model.fixed_final_indices)
         self.free = list(model.free_final_indices)
-        self.target = np.asarray(model.target, dtype=float)[self.fixed] / model.scales[self.fixed]
+        self.target = model.fixed_target_model_units
 
     @classmethod
     def for_solution(cls, *, problem: Problem, solution: OptimalSolution) -> 'ArcShooting':
@@ -199,6 +199,11 @@ class ArcShooting:
                  float(self._control(row[:2 * self.n], self._modes[k], self.alpha)[index]),
                  float(self._control(row[:2 * self.n], self._modes[k + 1], self.alpha)[index]))
                 for k, (t, row) in enumerate(zip(ends, rows))]
+
+    def control(self, y: np.ndarray, mode: str) -> np.ndarray:
+        """The control at ``y`` (x, λ; model units) on an arc of ``mode``: the bang-bang one at its bound, or
+        the singular law; the other controls by the model's own law."""
+        return self._control(np.asarray(y, dtype=float), MODES.index(mode), self.alpha)
 
     # --- the shooting map ------------------------------------------------------------------------------
     def _steps(self, durations: np.ndarray) -> list[int]:
@@ -297,10 +302,10 @@ class ArcShooting:
                                    iterations=iterations, alpha=self.alpha)
         if converged:
             self._fill(solution, np.concatenate((x0, z[:self.n])), durations)
-            reason = self.minimum_principle_violation(solution, np.concatenate((x0, z[:self.n])), durations)
-            if reason is not None:
+            violation = self.first_violation(np.concatenate((x0, z[:self.n])), durations)
+            if violation is not None:
                 solution.converged = False
-                solution.message = f'{"-".join(self.structure)}: {reason}'
+                solution.message = f'{"-".join(self.structure)}: {violation.message}'
         solution.solve_time_s = time.perf_counter() - started
         return solution
 
@@ -355,12 +360,6 @@ class ArcShooting:
                               for k, mode in enumerate(self.structure))
 
     # --- the minimum principle along the arcs -----------------------------------------------------------
-    def minimum_principle_violation(self, solution: OptimalSolution, y0: np.ndarray,
-                                    durations: np.ndarray, per_arc: int = 200) -> str | None:
-        """None when every arc obeys the minimum principle on a fine grid, else what fails first."""
-        violation = self.first_violation(y0, durations, per_arc=per_arc)
-        return None if violation is None else violation.message
-
     def first_violation(self, y0: np.ndarray, durations: np.ndarray, per_arc: int = 200) -> 'Violation | None':
         """The first arc, in time order, where the minimum principle fails on a grid of ``per_arc`` points, and
         the stretch of consecutive failing points there (model time)."""
@@ -368,11 +367,12 @@ class ArcShooting:
         index = law.control_index
         lower, upper = self.model.control_lower[index], self.model.control_upper[index]
         bounds = np.concatenate(([0.0], np.cumsum(durations)))
-        for k, mode in enumerate(self.structure):
-            times = np.linspace(bounds[k], bounds[k + 1], per_arc + 1)[1:-1]
-            rows, _ = self._integrate_to(y0, durations, times)
+        grids = [np.linspace(bounds[k], bounds[k + 1], per_arc + 1)[1:-1] for k in range(len(self.structure))]
+        rows, _ = self._integrate_to(y0, durations, np.concatenate(grids))  # one pass over the whole extremal
+        for k, (mode, times) in enumerate(zip(self.structure, grids)):
+            arc_rows = rows[k * (per_arc - 1):(k + 1) * (per_arc - 1), :2 * n]
             failing, message, better = [], None, ()
-            for t, row in zip(times, rows[:, :2 * n]):
+            for t, row in zip(times, arc_rows):
                 sigma = law.switching(row, alpha)
                 reason, modes = None, ()
                 if mode == UPPER and sigma > settings.sign_tolerance:

@@ -53,9 +53,8 @@ def reference_check(*, problem: Problem, solution: OptimalSolution, rtol: float 
     defects = ends[:-1] - solution.nodes[1:]
     scale = max(1.0, float(np.abs(solution.nodes[:, n:]).max()))
     fixed, free = list(model.fixed_final_indices), list(model.free_final_indices)
-    target = np.asarray(model.target, dtype=float)[fixed] / model.scales[fixed]
     return ReferenceCheck(
-        final_state_error=float(np.abs(ends[-1, fixed] - target).max()),
+        final_state_error=float(np.abs(ends[-1, fixed] - model.fixed_target_model_units).max()),
         transversality_error=float(np.abs(ends[-1, [n + i for i in free]]).max(initial=0.0)),
         max_state_defect=float(np.abs(defects[:, :n]).max(initial=0.0)),
         max_relative_costate_defect=float(np.abs(defects[:, n:]).max(initial=0.0)) / scale,
@@ -65,25 +64,14 @@ def reference_check(*, problem: Problem, solution: OptimalSolution, rtol: float 
 
 def arc_reference_check(*, problem: Problem, solution: OptimalSolution, rtol: float = 1e-12, atol: float = 1e-12,
                         points_per_arc: int = 20) -> ReferenceCheck:
-    """Integrate an extremal with arcs from (x, λ)(0), each arc under its own control (its bound, or the
-    model's singular law), with DOP853 and plain-Python model functions, and measure the terminal miss
-    and |H| (no inner nodes: no defects)."""
-    from lander_guidance.optimal.singular import LOWER, SINGULAR
+    """Integrate an extremal with arcs from (x, λ)(0), each arc under its own control (``ArcShooting.control``:
+    its bound, or the model's singular law), with DOP853 on the plain-Python ``rhs_with_control`` (not the
+    solver's RK4), and measure the terminal miss and |H| (no inner nodes: no defects)."""
+    from lander_guidance.optimal.singular import ArcShooting
 
     model = problem.model
-    law = model.singular_arc
-    index = law.control_index
+    shooting = ArcShooting.for_solution(problem=problem, solution=solution)
     n = model.n_state
-
-    def control(y, mode):
-        u = np.empty(model.n_control)
-        if mode == SINGULAR:
-            law.control(y, 1.0, u)
-        else:
-            model.optimal_control(y, 1.0, u)
-            u[index] = model.control_lower[index] if mode == LOWER else model.control_upper[index]
-        return u
-
     y = np.asarray(solution.nodes[0], dtype=float)
     hamiltonians = []
     for arc in solution.arcs:
@@ -91,16 +79,15 @@ def arc_reference_check(*, problem: Problem, solution: OptimalSolution, rtol: fl
 
         def rhs(_t, state, mode=arc.mode):
             out = np.empty_like(state)
-            model.rhs_with_control(state, control(state, mode), 1.0, out)
+            model.rhs_with_control(state, shooting.control(state, mode), 1.0, out)
             return out
 
         result = solve_ivp(rhs, (0.0, duration), y, method='DOP853', rtol=rtol, atol=atol,
                            t_eval=np.linspace(0.0, duration, points_per_arc + 1))
-        hamiltonians += [model.hamiltonian(row, control(row, arc.mode), 1.0) for row in result.y.T]
+        hamiltonians += [model.hamiltonian(row, shooting.control(row, arc.mode), 1.0) for row in result.y.T]
         y = result.y[:, -1]
     fixed, free = list(model.fixed_final_indices), list(model.free_final_indices)
-    target = np.asarray(model.target, dtype=float)[fixed] / model.scales[fixed]
-    return ReferenceCheck(final_state_error=float(np.abs(y[fixed] - target).max()),
+    return ReferenceCheck(final_state_error=float(np.abs(y[fixed] - model.fixed_target_model_units).max()),
                           transversality_error=float(np.abs(y[[n + i for i in free]]).max(initial=0.0)),
                           max_state_defect=0.0, max_relative_costate_defect=0.0,
                           max_abs_hamiltonian=float(np.abs(hamiltonians).max()))

@@ -123,6 +123,12 @@ class LandingModel:
     def fixed_final_indices(self) -> tuple[int, ...]:
         return tuple(i for i, value in enumerate(self.target) if value == value)
 
+    @property
+    def fixed_target_model_units(self) -> np.ndarray:
+        """x_i(t_f) of the fixed final states (``fixed_final_indices``), in model units."""
+        fixed = list(self.fixed_final_indices)
+        return np.asarray(self.target, dtype=float)[fixed] / self.scales[fixed]
+
     def to_model_units(self, x: np.ndarray) -> np.ndarray:
         """SI states (…, n_state) -> model units."""
         return np.asarray(x, dtype=float) / self.scales

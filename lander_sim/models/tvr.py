@@ -77,6 +77,12 @@ def gimbal_offset(y):
 
 
 @jitable
+def gimbal_angle(y):
+    """The gimbal law: u2 = clip(gimbal_offset, -φ, φ), the angle nearest to t̂* within the gimbal's range."""
+    return min(max(gimbal_offset(y), -GIMBAL_MAX), GIMBAL_MAX)
+
+
+@jitable
 def thrust_switching(y, u2, alpha):
     """σ = (c2/c1) ∂H/∂u1 at u1 = 0 = α + (c2/m) S - λm, with S = λ_aux·t̂ = λv·i_{θ+u2} - (λω/R) sin u2.
 
@@ -95,7 +101,7 @@ def optimal_control(y, alpha, out):
     at the gimbal angle nearest (in angle) to t̂*: u2 = clip(gimbal_offset, -φ, φ); then u1 by the thrust law with
     that u2 (λ_aux·t̂ of the actual t̂, not -|λ_aux|).
     """
-    u2 = min(max(gimbal_offset(y), -GIMBAL_MAX), GIMBAL_MAX)
+    u2 = gimbal_angle(y)
     out[0] = thrust_fraction(thrust_switching(y, u2, alpha), alpha, C1)
     out[1] = u2
 
@@ -149,7 +155,7 @@ def rhs_with_control(y, u, alpha, out):
 @jitable
 def augmented_rhs(y, alpha, out):
     """d(x, λ)/dt under u = u*(x, λ, α): the gimbal-limited u2, then u1 from λ_aux·t̂ at that u2."""
-    u2 = min(max(gimbal_offset(y), -GIMBAL_MAX), GIMBAL_MAX)
+    u2 = gimbal_angle(y)
     u = (thrust_fraction(thrust_switching(y, u2, alpha), alpha, C1), u2)
     rhs_with_control(y, u, alpha, out)
 
@@ -157,7 +163,7 @@ def augmented_rhs(y, alpha, out):
 @jitable
 def singular_switching(y, alpha):
     """σ at the gimbal law's u2 (``thrust_switching``): u1 = 1 where σ < 0, 0 where σ > 0 (α = 1)."""
-    return thrust_switching(y, min(max(gimbal_offset(y), -GIMBAL_MAX), GIMBAL_MAX), alpha)
+    return thrust_switching(y, gimbal_angle(y), alpha)
 
 
 @jitable
@@ -166,7 +172,7 @@ def singular_switching_rate(y, alpha):
 
     dS/dt = -λx sin ψ - λz cos ψ + ω P + (λθ/R) sin u2, ψ = θ + u2, P = λvx cos ψ - λvz sin ψ: no u1.
     """
-    u2 = min(max(gimbal_offset(y), -GIMBAL_MAX), GIMBAL_MAX)
+    u2 = gimbal_angle(y)
     direction = y[4] + u2
     sin_direction = math.sin(direction)
     cos_direction = math.cos(direction)
@@ -185,7 +191,7 @@ def singular_control(y, alpha, out):
     Kelley's condition for a minimum, ∂σ̈/∂u1 = (c1/m²)(Ṡ - 2 c2 P sin u2/R) ≤ 0, is P sin u2 ≥ 0. Off the
     arc the same u1 keeps σ̇ constant, so an integrated arc holds σ̇ at its value at the junction.
     """
-    u2 = min(max(gimbal_offset(y), -GIMBAL_MAX), GIMBAL_MAX)
+    u2 = gimbal_angle(y)
     direction = y[4] + u2
     sin_direction = math.sin(direction)
     cos_direction = math.cos(direction)
