@@ -30,9 +30,10 @@ class Problem:
 
     ``walk_start_lower``/``upper`` (SI, default the initial area A) bound the first state of each random
     walk; TVR starts its walks from a vertical descent, as the paper does. ``shooting_segments`` is the
-    number of multiple-shooting segments (1: single shooting). ``walk_rescue`` is how a failed warm walk
-    step is retried (``lander_guidance.data.walks.RESCUES``). ``note`` documents choices that depart
-    from the paper (the QUAD-TOC regularisation).
+    number of multiple-shooting segments (1: single shooting), each integrated in
+    ``shooting_steps_per_segment`` fixed steps of ``shooting_integrator`` (``optimal.kernels``).
+    ``walk_rescue`` is how a failed warm walk step is retried (``lander_guidance.data.walks.RESCUES``).
+    ``note`` documents choices that depart from the paper (the QUAD-TOC regularisation).
     """
 
     name: str
@@ -42,6 +43,7 @@ class Problem:
     episode_limits: EpisodeLimits
     shooting_segments: int = 10
     shooting_steps_per_segment: int = 200
+    shooting_integrator: str = 'rk4'
     walk_start_lower: tuple[float, ...] | None = None
     walk_start_upper: tuple[float, ...] | None = None
     walk_rescue: str = 'cold-and-homotopy'
@@ -149,13 +151,16 @@ TVR_TOLERANCES = Tolerances(position_m=10.0, velocity_m_s=0.7, angle_rad=math.ra
                             angular_rate_rad_s=math.radians(0.004))
 # lunar landings from A take 20-100 s; a crash is 100 m (ten position tolerances) below the target
 SPACECRAFT_LIMITS = EpisodeLimits(floor_altitude_m=-100.0, time_limit_s=300.0, after_target_s=10.0)
-# The grids: the fewest RK4 steps at which an independent DOP853 re-integration (optimal/verify.py) of
+# The grids: the fewest steps at which an independent DOP853 re-integration (optimal/verify.py) of
 # solved extremals stays 10x or more below the 1e-6 acceptance limits (measured on 4 states per problem,
-# worst final-state error or defect): QUAD-QC 6e-8 at 100 steps per segment (1e-6 at 50), but at 100 the
-# |H| of about 1 walk step in 500 exceeded 1e-6, hence 150; QUAD-TOC 9e-9 at 100 (1.2e-7 at 50); the spacecraft 4e-9 at 20 (1.5e-8 at 10), their thrust saturating or bang-bang
-# with every switch located. The landers are well conditioned (ERRATA.md); 10 segments still beat single
+# worst final-state error or defect). QUAD-QC: RK4 gave 6e-8 at 100 steps per segment (1e-6 at 50), but at
+# 100 the |H| of about 1 walk step in 500 exceeded 1e-6, and 150 steps still had |H| up to 4.4e-7 on 200
+# states; the 8th-order stepper at 20 steps has |H| at most 3.6e-8 on the same 200 (DOP853: 1e-10 final
+# state, |H| 1e-8), at 2.4x less time per residual (at 10 steps, |H| up to 3.6e-7 on 6 states). QUAD-TOC: RK4, 9e-9
+# at 100 (1.2e-7 at 50). The spacecraft: RK4, 4e-9 at 20 (1.5e-8 at 10), their thrust saturating or
+# bang-bang with every switch located. The landers are well conditioned (ERRATA.md); 10 segments still beat single
 # shooting on the bang-bang extremals (measured: 20 of 20 SSC-MOC solves against 17 of 20).
-QUAD_QC_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 150}
+QUAD_QC_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 20, 'shooting_integrator': 'rk8'}
 QUAD_TOC_SHOOTING = {'shooting_segments': 20, 'shooting_steps_per_segment': 100}
 SPACECRAFT_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 20}
 # QUAD-TOC: u2 has singular arcs at α = 1 (ERRATA.md); the extremal solved is that of α = 1 - ε

@@ -1,9 +1,12 @@
 """The paper's landing evaluation on runs whose answer is known: the optimal trajectory itself, and the same run
 followed by a hover that drifts closer to the target (which must not change its optimality)."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from lander_guidance.evaluation.metrics import evaluate_landing
+from lander_guidance.optimal.shooting import MultipleShooting
 from lander_guidance.optimal.solve import IndirectSolver
 from lander_guidance.problems import get_problem
 
@@ -12,12 +15,16 @@ PROBLEM = get_problem('quad-qc')
 
 @pytest.fixture(scope='module')
 def optimal_run():
+    """The extremal from one state, and its dense trajectory on a grid of 1,500 steps (the solver's nodes,
+    integrated with 150 steps per segment instead of the solver's own grid)."""
     solver = IndirectSolver(problem=PROBLEM)
     optimal = solver.solve(initial_state=np.array([2.0, 10.0, 0.3, -0.5, 0.1]))
     assert solver.criteria.rejects(optimal) is None
-    dense = solver.shooting.dense_trajectory(optimal)
+    fine = MultipleShooting(problem=PROBLEM, config=replace(solver.config, steps_per_segment=150))
+    dense = fine.dense_trajectory(optimal)
     times, rows, _ = dense
-    controls = solver.shooting.dense_controls(rows)[:-1]
+    assert times.shape == (1501,)
+    controls = fine.dense_controls(rows)[:-1]
     return optimal, dense, times, rows[:, :PROBLEM.model.n_state], controls
 
 

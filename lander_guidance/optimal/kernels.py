@@ -1,15 +1,21 @@
-"""Compiled kernels for the indirect method: RK4 of the state-costate system, stopping at switches.
+"""Compiled kernels for the indirect method: fixed-step Runge-Kutta of the state-costate system that
+stops at switches.
 
 The right-hand side comes from the model (``augmented_rhs``, written once on scalars) and is compiled
 with numba. Integration is on a uniform grid (scaled with the segment length, so that shooting
 residuals are smooth in the unknowns); a step across which a switching function changes sign is
-split at its root (regula falsi), so that the kinks of the saturated control keep RK4 at 4th order
-instead of the 2nd order one gets by stepping over them. At α = 1 the model's bang-bang controls
+split at its root (regula falsi), so that the kinks of the saturated control keep the stepper at its
+order instead of the 2nd order one gets by stepping over them. At α = 1 the model's bang-bang controls
 (``LandingModel.bang_bang_controls``) are held, within each step, at their value on the current arc
 (``rhs_with_control``), and a switch is detected and located on that arc: the arc is continued
 exactly to the switching surface, no Runge-Kutta stage mixes two arcs, and the end state stays a
 smooth function of the initial one (which Newton's method needs).
 The integrated vector is (x, λ, J) with J̇ = L(u*): the running cost comes out of the same integration.
+
+Two steppers (``INTEGRATORS``): classical RK4 ('rk4'), and the 8th-order Runge-Kutta of Dormand and
+Prince ('rk8': the 12 stages of DOP853's 8th-order solution, scipy's coefficients, at a fixed step and
+without the error estimate). A step of 'rk8' costs 3 of 'rk4', but on QUAD-QC 20 of its steps per segment
+are 20 times more accurate in |H| than 150 of RK4's (``problems.py``): a residual costs 2.4 times less.
 """
 from __future__ import annotations
 
@@ -18,8 +24,20 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
+from scipy.integrate._ivp import dop853_coefficients
 
 from lander_sim.models import LandingModel
+
+
+def _dop853_tableau() -> tuple[np.ndarray, np.ndarray]:
+    """(A, b) of the 12-stage 8th-order solution of DOP853 (scipy's coefficients; the system is
+    autonomous, so the nodes c are not needed)."""
+    stages = dop853_coefficients.N_STAGES
+    return (np.ascontiguousarray(dop853_coefficients.A[:stages, :stages], dtype=float),
+            np.ascontiguousarray(dop853_coefficients.B, dtype=float))
+
+
+INTEGRATORS = ('rk4', 'rk8')  # the fixed-step steppers of ``kernels_for``; the order is in the name
 
 
 class Kernels(NamedTuple):
@@ -32,8 +50,11 @@ class Kernels(NamedTuple):
 
 
 @lru_cache(maxsize=None)
-def kernels_for(model: LandingModel) -> Kernels:
-    """Compile (once per process and model) the integration kernels of ``model``."""
+def kernels_for(model: LandingModel, integrator: str = 'rk4') -> Kernels:
+    """Compile (once per process, model and integrator) the integration kernels of ``model``, stepping
+    with ``integrator`` (one of ``INTEGRATORS``)."""
+    if integrator not in INTEGRATORS:
+        raise ValueError(f'unknown integrator {integrator!r}: one of {", ".join(INTEGRATORS)}')
     rhs_at = numba.njit(model.rhs_with_control)
     control_law = numba.njit(model.optimal_control)
     hamiltonian_of = numba.njit(model.hamiltonian)
@@ -74,6 +95,33 @@ def kernels_for(model: LandingModel) -> Kernels:
         for i in range(dim + 1):
             out[i] = y[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
+    tableau_a, tableau_b = _dop853_tableau()
+    stages = tableau_b.shape[0]
+
+    @numba.njit
+    def tableau_step(y, dt, alpha, out, work, frozen, held):
+        """One step of the explicit Runge-Kutta (tableau_a, tableau_b) from y into out; the stage
+        derivatives in work[:stages], the stage point in work[stages], u in work[stages + 1]."""
+        tmp = work[stages]
+        u = work[stages + 1, :n_control]
+        for s in range(stages):
+            for i in range(dim + 1):
+                acc = 0.0
+                for j in range(s):
+                    acc += tableau_a[s, j] * work[j, i]
+                tmp[i] = y[i] + dt * acc
+            full_rhs(tmp, alpha, work[s], u, frozen, held)
+        for i in range(dim + 1):
+            acc = 0.0
+            for s in range(stages):
+                acc += tableau_b[s] * work[s, i]
+            out[i] = y[i] + dt * acc
+
+    if integrator == 'rk8':
+        step, work_rows = tableau_step, stages + 2
+    else:
+        step, work_rows = rk4_step, 6
+
     @numba.njit
     def first_crossing(y, dt, alpha, s0, s1, work, trial, s_trial, frozen, held):
         """Fraction of the step at the earliest sign change of a switching function (regula falsi)."""
@@ -86,9 +134,12 @@ def kernels_for(model: LandingModel) -> Kernels:
             side = 0
             for _ in range(60):
                 frac = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
-                rk4_step(y, frac * dt, alpha, trial, work, frozen, held)
+                step(y, frac * dt, alpha, trial, work, frozen, held)
                 switching(trial[:dim], alpha, s_trial)
                 f = s_trial[j]
+                if f == 0.0:  # on the surface exactly (rounding): the root; moving lo to it would stall
+                    hi = frac
+                    break
                 if (f < 0.0) == (f_lo < 0.0):
                     lo, f_lo = frac, f
                     if side == -1:
@@ -110,7 +161,7 @@ def kernels_for(model: LandingModel) -> Kernels:
     @numba.njit
     def advance(y, dt, steps, alpha):
         """``steps`` steps of length ``dt`` from the extended state y (2n+1), in place."""
-        work = np.empty((6, dim + 1))
+        work = np.empty((work_rows, dim + 1))
         y_next = np.empty(dim + 1)
         trial = np.empty(dim + 1)
         s0 = np.empty(n_switch)
@@ -132,7 +183,7 @@ def kernels_for(model: LandingModel) -> Kernels:
                     switching(y[:dim], alpha, s0)
                 if holds:
                     control_law(y[:dim], alpha, u_before)  # the current arc's bang-bang values
-                rk4_step(y, remaining, alpha, y_next, work, frozen, u_before)
+                step(y, remaining, alpha, y_next, work, frozen, u_before)
                 switching(y_next[:dim], alpha, s1)
                 crossed = False
                 for j in range(n_switch):
@@ -143,17 +194,17 @@ def kernels_for(model: LandingModel) -> Kernels:
                     break
                 frac = first_crossing(y, remaining, alpha, s0, s1, work, trial, s_trial, frozen, u_before)
                 if frac >= 1.0 - 1e-12:  # the root ends the step: take it on the old arc
-                    rk4_step(y, remaining, alpha, y_next, work, frozen, u_before)
+                    step(y, remaining, alpha, y_next, work, frozen, u_before)
                     done = True
                     break
                 # sub-step to just past the root (regula falsi keeps that end), then the rest of the step
-                rk4_step(y, frac * remaining, alpha, y_next, work, frozen, u_before)
+                step(y, frac * remaining, alpha, y_next, work, frozen, u_before)
                 y[:] = y_next
                 remaining = remaining * (1.0 - frac)
             if not done:
                 if holds:
                     control_law(y[:dim], alpha, u_before)
-                rk4_step(y, remaining, alpha, y_next, work, frozen, u_before)
+                step(y, remaining, alpha, y_next, work, frozen, u_before)
                 switching(y_next[:dim], alpha, s1)
             y[:] = y_next
             s0[:] = s1

@@ -8,7 +8,7 @@ y_k(t_{k+1}) - y_{k+1} at the N-1 inner nodes, x_i(t_f) - x_target,i for the fix
 λ_i(t_f) = 0 for the free ones (transversality: the mass), and H(t_f) = 0 (free final time).
 Multiple shooting because the attitude subsystem is a saddle: over a QUAD landing its growth is about
 e^28, so one forward integration from the exact λ0 misses the target by metres (ERRATA.md).
-Each segment is integrated by fixed-step RK4 (``kernels``); the Jacobian is block-sparse and comes
+Each segment is integrated at a fixed step (RK4 or an 8th-order Runge-Kutta, ``kernels``); the Jacobian is block-sparse and comes
 from forward differences of the segment maps, all segments integrated in one compiled batch. Newton
 steps are damped by backtracking on a weighted max-norm of the residual; after a step that cuts the
 residual by ``keep_jacobian_below`` or more, the next step reuses the factorised Jacobian (a chord step).
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from lander_guidance.optimal.kernels import kernels_for
+from lander_guidance.optimal.kernels import INTEGRATORS, kernels_for
 from lander_guidance.optimal.solution import OptimalSolution
 from lander_guidance.problems import Problem
 
@@ -32,6 +32,7 @@ class ShootingConfig:
 
     segments: int = 10
     steps_per_segment: int = 200
+    integrator: str = 'rk4'  # the fixed-step stepper, one of ``kernels.INTEGRATORS``
     samples: int = 100
     max_iterations: int = 30
     tolerance: float = 1e-10
@@ -41,6 +42,8 @@ class ShootingConfig:
     def __post_init__(self) -> None:
         if self.segments < 1 or self.steps_per_segment < 1:
             raise ValueError('segments and steps_per_segment must be positive')
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f'unknown integrator {self.integrator!r}: one of {", ".join(INTEGRATORS)}')
         if self.samples % self.segments or self.steps_per_segment % (self.samples // self.segments):
             raise ValueError('samples must be a multiple of segments, and steps_per_segment a multiple of '
                              'samples / segments, so that samples fall on the integration grid')
@@ -69,7 +72,7 @@ class MultipleShooting:
         self.model = problem.model
         self.config = config or ShootingConfig()
         self.alpha = problem.alpha if alpha is None else float(alpha)
-        self.kernels = kernels_for(problem.model)
+        self.kernels = kernels_for(problem.model, self.config.integrator)
         self.n = problem.model.n_state
         self.fixed = np.array(self.model.fixed_final_indices, dtype=int)
         self.free = np.array(self.model.free_final_indices, dtype=int)

@@ -56,7 +56,8 @@ class IndirectSolver:
                  arc_direct_intervals: int = 300, arc_attempts: int = 8) -> None:
         self.problem = problem
         self.config = config or ShootingConfig(segments=problem.shooting_segments,
-                                                 steps_per_segment=problem.shooting_steps_per_segment)
+                                                 steps_per_segment=problem.shooting_steps_per_segment,
+                                                 integrator=problem.shooting_integrator)
         self.shooting = MultipleShooting(problem=problem, config=self.config)
         self.criteria = criteria or AcceptanceCriteria()
         self.direct_intervals = direct_intervals
