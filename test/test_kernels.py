@@ -12,6 +12,7 @@ from lander_guidance.optimal.shooting import ShootingConfig
 from lander_guidance.problems import get_problem
 
 QUAD = get_problem('quad-qc').model
+SSC = get_problem('ssc-moc').model
 
 # A QUAD-QC state-costate (model units = SI) one step before the end of an extremal, where the
 # unconstrained u2 falls through its lower bound -1 at about 95 % of a step of DT_AT_KINK seconds.
@@ -20,6 +21,12 @@ NEAR_SATURATION = np.array([1.4133443155868116e-05, 0.0008366494469409596, -0.00
                             15.114757693641021, -4.166860802660747, -38.61740162820367,
                             3.0991717672100325])
 DT_AT_KINK = 0.013215557569803485
+# An SSC state-costate (model units) where the mass-optimal (α = 1) thrust switches off: σ falls from
+# 1.1e-3 through 0 at about 0.008 model time units (the state of an extremal's switch, perturbed by 1e-7).
+SSC_NEAR_SWITCH = np.array([-0.021158588688907853, 0.4909362380971722, -0.06727382644989788,
+                            -0.46089527367844196, 1.124274186783495, -0.0136202019820936,
+                            0.013062107292598251, -0.016614028512875956, -0.031449753541968786,
+                            0.033665412864296695])
 
 QUAD_KERNELS = {name: kernels_for(QUAD, name) for name in INTEGRATORS}
 
@@ -59,6 +66,21 @@ def test_a_step_across_a_saturation_is_split_at_the_kink():
         many = kernels.propagate(NEAR_SATURATION, duration, 64, 0.0)
         errors.append(np.abs(one - many).max())
     assert max(errors) < 2e-9, (max(errors), int(np.sum(np.array(errors) >= 2e-9)))
+
+
+def test_a_step_across_a_thrust_switch_ends_its_first_arc_past_the_switch():
+    """α = 1: the thrust is held at its arc's bang-bang value within a step, so the sub-step that reaches a
+    switch must end just past it, where the next arc's value is read. One RK4 step of 200 lengths across the
+    switch against 64 steps: measured at most 9.9e-14. Before, 87 of them missed by more than 1e-11 (up to
+    3.6e-7: the stalled bracket, above); ending on the surface instead of past it missed in 157 (up to 4.6e-3:
+    the old arc's thrust read on the surface and held for the rest of the step)."""
+    kernels = kernels_for(SSC, 'rk4')
+    assert kernels.switching(SSC_NEAR_SWITCH, 1.0)[0] > 0.0
+    assert kernels.switching(kernels.propagate(SSC_NEAR_SWITCH, 0.0105, 64, 1.0), 1.0)[0] < 0.0
+    errors = [np.abs(kernels.propagate(SSC_NEAR_SWITCH, duration, 1, 1.0)
+                     - kernels.propagate(SSC_NEAR_SWITCH, duration, 64, 1.0)).max()
+              for duration in np.linspace(0.0105, 0.0215, 200)]
+    assert max(errors) < 1e-11, (max(errors), int(np.sum(np.array(errors) >= 1e-11)))
 
 
 def test_an_unknown_integrator_is_refused():

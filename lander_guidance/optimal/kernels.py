@@ -127,7 +127,7 @@ def kernels_for(model: LandingModel, integrator: str = 'rk4') -> Kernels:
         """Fraction of the step at the earliest sign change of a switching function (regula falsi)."""
         best = 1.0
         for j in range(n_switch):
-            if (s0[j] < 0.0) == (s1[j] < 0.0):
+            if (s0[j] < 0.0) == (s1[j] < 0.0) or s0[j] == 0.0:  # a step that starts on a surface leaves it
                 continue
             lo, hi = 0.0, 1.0
             f_lo, f_hi = s0[j], s1[j]
@@ -137,8 +137,19 @@ def kernels_for(model: LandingModel, integrator: str = 'rk4') -> Kernels:
                 step(y, frac * dt, alpha, trial, work, frozen, held)
                 switching(trial[:dim], alpha, s_trial)
                 f = s_trial[j]
-                if f == 0.0:  # on the surface exactly (rounding): the root; moving lo to it would stall
-                    hi = frac
+                if f == 0.0:
+                    # on the surface to rounding: the root, where moving lo would stall the bracket. The
+                    # sub-step must still end past it (the next arc's bang-bang value is read there): step
+                    # out from the root until the sign is the far end's, at worst back to hi
+                    past, delta = hi, 4e-16
+                    for _out in range(30):
+                        past = min(frac + delta, hi)
+                        step(y, past * dt, alpha, trial, work, frozen, held)
+                        switching(trial[:dim], alpha, s_trial)
+                        if s_trial[j] != 0.0 and (s_trial[j] < 0.0) == (f_hi < 0.0):
+                            break
+                        delta *= 4.0
+                    hi = past
                     break
                 if (f < 0.0) == (f_lo < 0.0):
                     lo, f_lo = frac, f
