@@ -155,8 +155,8 @@ SPACECRAFT_LIMITS = EpisodeLimits(floor_altitude_m=-100.0, time_limit_s=300.0, a
 # solved extremals stays 10x or more below the 1e-6 acceptance limits (measured on 4 states per problem,
 # worst final-state error or defect). QUAD-QC: RK4 gave 6e-8 at 100 steps per segment (1e-6 at 50), but at
 # 100 the |H| of about 1 walk step in 500 exceeded 1e-6, and 150 steps still had |H| up to 4.4e-7 on 200
-# states; the 8th-order stepper at 20 steps has |H| at most 3.6e-8 on the same 200 (DOP853: 1e-10 final
-# state, |H| 1e-8), at 2.4x less time per residual (at 10 steps, |H| up to 3.6e-7 on 6 states). QUAD-TOC: RK4, 9e-9
+# states; the 8th-order stepper at 20 steps has |H| at most 3.6e-8 on the same 200, and a residual costs
+# 0.43 of RK4's at 150 (at 10 steps 0.23, but |H| up to 3.6e-7; bench/shooting_grids.py, RESULTS.md). QUAD-TOC: RK4, 9e-9
 # at 100 (1.2e-7 at 50). The spacecraft: RK4, 4e-9 at 20 (1.5e-8 at 10), their thrust saturating or
 # bang-bang with every switch located. The landers are well conditioned (ERRATA.md); 10 segments still beat single
 # shooting on the bang-bang extremals (measured: 20 of 20 SSC-MOC solves against 17 of 20).

@@ -15,7 +15,7 @@ The integrated vector is (x, λ, J) with J̇ = L(u*): the running cost comes out
 Two steppers (``INTEGRATORS``): classical RK4 ('rk4'), and the 8th-order Runge-Kutta of Dormand and
 Prince ('rk8': the 12 stages of DOP853's 8th-order solution, scipy's coefficients, at a fixed step and
 without the error estimate). A step of 'rk8' costs 3 of 'rk4', but on QUAD-QC 20 of its steps per segment
-are 20 times more accurate in |H| than 150 of RK4's (``problems.py``): a residual costs 2.4 times less.
+keep |H| lower than 150 of RK4's, for 0.43 of the time per residual (``problems.py``).
 """
 from __future__ import annotations
 
