@@ -8,10 +8,11 @@ y_k(t_{k+1}) - y_{k+1} at the N-1 inner nodes, x_i(t_f) - x_target,i for the fix
 λ_i(t_f) = 0 for the free ones (transversality: the mass), and H(t_f) = 0 (free final time).
 Multiple shooting because the attitude subsystem is a saddle: over a QUAD landing its growth is about
 e^28, so one forward integration from the exact λ0 misses the target by metres (ERRATA.md).
-Each segment is integrated at a fixed step (RK4 or an 8th-order Runge-Kutta, ``kernels``); the Jacobian is block-sparse and comes
-from forward differences of the segment maps, all segments integrated in one compiled batch. Newton
-steps are damped by backtracking on a weighted max-norm of the residual; after a step that cuts the
-residual by ``keep_jacobian_below`` or more, the next step reuses the factorised Jacobian (a chord step).
+Each segment is integrated at a fixed step (RK4 or an 8th-order Runge-Kutta, ``kernels``); the Jacobian
+is block-sparse and comes from forward differences of the segment maps, all segments integrated in one
+compiled batch. Newton steps are damped by backtracking on a weighted max-norm of the residual; after a
+step that cuts the residual by ``keep_jacobian_below`` or more, the next step reuses the factorised
+Jacobian (a chord step).
 """
 from __future__ import annotations
 
