@@ -73,14 +73,7 @@ class IndirectSolver:
                    intervals: int | None = None) -> ShootingGuess | None:
         """Guess (model units) from a direct collocation solve: its states, and costates from its
         multipliers."""
-        # CasADi only where a cold start is needed
-        from lander_guidance.optimal.direct import default_final_time, solve_direct_tries
-
-        x0 = np.asarray(initial_state, dtype=float)
-        typical = default_final_time(problem=self.problem, initial_state=x0)
-        direct = solve_direct_tries(final_time_guesses=(None, 2.0 * typical, 3.0 * typical, 0.6 * typical),
-                                    problem=self.problem, initial_state=x0,
-                                    intervals=intervals or self.direct_intervals, alpha=alpha)
+        direct = self._direct_solution(initial_state, intervals=intervals or self.direct_intervals, alpha=alpha)
         if not direct.success:
             return None
         model = self.problem.model
@@ -90,6 +83,17 @@ class IndirectSolver:
         nodes = np.column_stack([np.interp(node_times, direct.times, columns[:, j])
                                  for j in range(columns.shape[1])])
         return ShootingGuess(final_time=float(direct.final_time) / model.time_scale_s, nodes=nodes)
+
+    def _direct_solution(self, initial_state: np.ndarray, *, intervals: int, alpha: float | None = None):
+        """The direct collocation solve from the SI ``initial_state`` on ``intervals`` intervals, tried from
+        the default final-time guess and then from multiples of the typical one (``direct.solve_direct_tries``)."""
+        # CasADi only where a direct solve is needed
+        from lander_guidance.optimal.direct import default_final_time, solve_direct_tries
+
+        x0 = np.asarray(initial_state, dtype=float)
+        typical = default_final_time(problem=self.problem, initial_state=x0)
+        return solve_direct_tries(final_time_guesses=(None, 2.0 * typical, 3.0 * typical, 0.6 * typical),
+                                  problem=self.problem, initial_state=x0, intervals=intervals, alpha=alpha)
 
     def warm_guess(self, previous: OptimalSolution, initial_state: np.ndarray) -> ShootingGuess:
         """Guess from a neighbouring solution and its last Newton Jacobian: the tangent prediction
@@ -142,13 +146,10 @@ class IndirectSolver:
         read off it (``singular.guesses_from_direct``) until one passes; a structure that is shot but breaks the
         minimum principle is mended first (``ArcShooting.repaired``); at most ``arc_attempts`` structures. None
         when the direct solve fails."""
-        from lander_guidance.optimal.direct import default_final_time, solve_direct_tries
         from lander_guidance.optimal.singular import guesses_from_direct
 
         x0 = np.asarray(initial_state, dtype=float)
-        typical = default_final_time(problem=self.problem, initial_state=x0)
-        direct = solve_direct_tries(final_time_guesses=(None, 2.0 * typical, 3.0 * typical, 0.6 * typical),
-                                    problem=self.problem, initial_state=x0, intervals=self.arc_direct_intervals)
+        direct = self._direct_solution(x0, intervals=self.arc_direct_intervals)
         if not direct.success:
             return None
         return self._shoot_structures(x0, guesses_from_direct(problem=self.problem, times_s=direct.times,
