@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from lander_guidance.commands.common import positive_int
+from lander_guidance.commands.common import add_arc_structures_option, positive_int
 from lander_guidance.files import write_json
 from lander_guidance.problems import PROBLEMS
 
@@ -28,8 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--model', default=None, help='model directory (default: the shipped model)')
     parser.add_argument('--out', default='runs/campaign', help='folder for the MCAP, the logs and the JSON')
     parser.add_argument('--workers', type=positive_int, default=None, help='processes of the evaluation')
-    parser.add_argument('--no-arc-structures', dest='arc_structures', action='store_false',
-                        help='leave the arc-structure shooting (singular arcs) out of the optimal solves: much faster where many of them fail (TVR-MOC from A), fewer of them solved')
+    add_arc_structures_option(parser)
     parser.add_argument('--timeout', type=float, default=None, metavar='S',
                         help='wall-time limit of the node run [s] (default: 60 s + 10 s per landing)')
     parser.set_defaults(handler=run)

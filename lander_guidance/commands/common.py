@@ -35,3 +35,10 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f'must be a positive integer, got {text}')
     return value
+
+
+def add_arc_structures_option(parser: argparse.ArgumentParser) -> None:
+    """``--no-arc-structures`` (dest ``arc_structures``) for the commands that solve optimal references."""
+    parser.add_argument('--no-arc-structures', dest='arc_structures', action='store_false',
+                        help='leave the arc-structure shooting (singular arcs) out of the optimal solves: much '
+                             'faster where many of them fail (TVR-MOC from A), fewer of them solved')

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from lander_guidance.commands.common import positive_int
+from lander_guidance.commands.common import add_arc_structures_option, positive_int
 from lander_guidance.problems import AREA_LEVELS, PROBLEMS
 
 
@@ -23,8 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              'walks, as its data were; for TVR, whose walks start from a vertical descent) '
                              'instead of uniform in an area')
     parser.add_argument('--workers', type=positive_int, default=None)
-    parser.add_argument('--no-arc-structures', dest='arc_structures', action='store_false',
-                        help='leave the arc-structure shooting (singular arcs) out of the optimal solves: much faster where many of them fail (TVR-MOC from A), fewer of them solved')
+    add_arc_structures_option(parser)
     parser.add_argument('--records', default=None, help='write every landing as JSON lines here')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.set_defaults(handler=run)

@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from lander_guidance.commands.common import positive_int
+from lander_guidance.commands.common import add_arc_structures_option, positive_int
 from lander_guidance.files import write_json
 from lander_guidance.problems import AREA_LEVELS, PROBLEMS
 
@@ -30,8 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--n', type=positive_int, default=1000, help='landings per problem')
     parser.add_argument('--seed', type=int, default=0, help='seed of the initial states')
     parser.add_argument('--workers', type=positive_int, default=None)
-    parser.add_argument('--no-arc-structures', dest='arc_structures', action='store_false',
-                        help='leave the arc-structure shooting (singular arcs) out of the optimal solves: much faster where many of them fail (TVR-MOC from A), fewer of them solved')
+    add_arc_structures_option(parser)
     parser.add_argument('--out', default='runs/report', help='folder for the summaries and the tables')
     parser.add_argument('--areas', default='A',
                         help="comma-separated initial areas to evaluate (A, A1, A2; default A): e.g. 'A1,A2' adds "
