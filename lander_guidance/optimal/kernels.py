@@ -40,6 +40,12 @@ def _dop853_tableau() -> tuple[np.ndarray, np.ndarray]:
 INTEGRATORS = ('rk4', 'rk8')  # the fixed-step steppers of ``kernels_for``; the order is in the name
 
 
+def check_integrator(name: str) -> None:
+    """ValueError unless ``name`` is one of ``INTEGRATORS``."""
+    if name not in INTEGRATORS:
+        raise ValueError(f'unknown integrator {name!r}: one of {", ".join(INTEGRATORS)}')
+
+
 class Kernels(NamedTuple):
     propagate: object  # (y0 (2n,), duration, steps, alpha) -> (x, λ, J)(duration)  (2n+1,)
     propagate_batch: object  # (Y0 (B, 2n), durations (B,), steps, alpha) -> (B, 2n+1)
@@ -53,8 +59,7 @@ class Kernels(NamedTuple):
 def kernels_for(model: LandingModel, integrator: str = 'rk4') -> Kernels:
     """Compile (once per process, model and integrator) the integration kernels of ``model``, stepping
     with ``integrator`` (one of ``INTEGRATORS``)."""
-    if integrator not in INTEGRATORS:
-        raise ValueError(f'unknown integrator {integrator!r}: one of {", ".join(INTEGRATORS)}')
+    check_integrator(integrator)
     rhs_at = numba.njit(model.rhs_with_control)
     control_law = numba.njit(model.optimal_control)
     hamiltonian_of = numba.njit(model.hamiltonian)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from lander_guidance.optimal.kernels import INTEGRATORS, kernels_for
+from lander_guidance.optimal.kernels import check_integrator, kernels_for
 from lander_guidance.optimal.solution import OptimalSolution
 from lander_guidance.problems import Problem
 
@@ -43,8 +43,7 @@ class ShootingConfig:
     def __post_init__(self) -> None:
         if self.segments < 1 or self.steps_per_segment < 1:
             raise ValueError('segments and steps_per_segment must be positive')
-        if self.integrator not in INTEGRATORS:
-            raise ValueError(f'unknown integrator {self.integrator!r}: one of {", ".join(INTEGRATORS)}')
+        check_integrator(self.integrator)
         if self.samples % self.segments or self.steps_per_segment % (self.samples // self.segments):
             raise ValueError('samples must be a multiple of segments, and steps_per_segment a multiple of '
                              'samples / segments, so that samples fall on the integration grid')
