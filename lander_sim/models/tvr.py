@@ -167,17 +167,25 @@ def singular_switching(y, alpha):
 
 
 @jitable
-def singular_switching_rate(y, alpha):
-    """dσ/dt with the gimbal at a limit (u2 constant): (c2/m) dS/dt, the ṁ and λ̇m terms cancelling.
-
-    dS/dt = -λx sin ψ - λz cos ψ + ω P + (λθ/R) sin u2, ψ = θ + u2, P = λvx cos ψ - λvz sin ψ: no u1.
-    """
+def _thrust_direction_rates(y):
+    """At the gimbal law's u2, with ψ = θ + u2: (u2, sin ψ, cos ψ, P, Q, Ṡ), where
+    P = λvx cos ψ - λvz sin ψ, Q = λvx sin ψ + λvz cos ψ and, u2 constant, S = λ_aux·t̂ moves at
+    Ṡ = -λx sin ψ - λz cos ψ + ω P + (λθ/R) sin u2."""
     u2 = gimbal_angle(y)
     direction = y[4] + u2
     sin_direction = math.sin(direction)
     cos_direction = math.cos(direction)
     along = y[9] * cos_direction - y[10] * sin_direction
+    across = y[9] * sin_direction + y[10] * cos_direction
     rate = -y[7] * sin_direction - y[8] * cos_direction + y[5] * along + y[11] * math.sin(u2) / LEVER_ARM
+    return u2, sin_direction, cos_direction, along, across, rate
+
+
+@jitable
+def singular_switching_rate(y, alpha):
+    """dσ/dt with the gimbal at a limit (u2 constant): (c2/m) dS/dt, the ṁ and λ̇m terms cancelling; dS/dt
+    (``_thrust_direction_rates``) has no u1."""
+    rate = _thrust_direction_rates(y)[5]
     return C2 * rate / y[6]
 
 
@@ -186,22 +194,16 @@ def singular_control(y, alpha, out):
     """u on a singular thrust arc (σ ≡ 0, gimbal at a limit): u1 from σ̈ = 0 (α = 1), with
 
     σ̇ = (c2/m) Ṡ and σ̈ = (c2/m) S̈ + (c1 u1/m²) Ṡ, where
-    S̈ = D - 2 (c1 u1/(m R)) P sin u2,  D = 2ω(λz sin ψ - λx cos ψ) - ω² Q,  Q = λvx sin ψ + λvz cos ψ,
+    S̈ = D - 2 (c1 u1/(m R)) P sin u2,  D = 2ω(λz sin ψ - λx cos ψ) - ω² Q
+    (P, Q and Ṡ as in ``_thrust_direction_rates``),
     so u1 = m R D / (c1 (2 P sin u2 - R Ṡ/c2)); NaN where that denominator vanishes. On the arc Ṡ = 0, and
     Kelley's condition for a minimum, ∂σ̈/∂u1 = (c1/m²)(Ṡ - 2 c2 P sin u2/R) ≤ 0, is P sin u2 ≥ 0. Off the
     arc the same u1 keeps σ̇ constant, so an integrated arc holds σ̇ at its value at the junction.
     """
-    u2 = gimbal_angle(y)
-    direction = y[4] + u2
-    sin_direction = math.sin(direction)
-    cos_direction = math.cos(direction)
-    sin_u2 = math.sin(u2)
-    along = y[9] * cos_direction - y[10] * sin_direction
-    across = y[9] * sin_direction + y[10] * cos_direction
+    u2, sin_direction, cos_direction, along, across, rate = _thrust_direction_rates(y)
     omega = y[5]
-    rate = -y[7] * sin_direction - y[8] * cos_direction + omega * along + y[11] * sin_u2 / LEVER_ARM  # Ṡ
     drift = 2.0 * omega * (y[8] * sin_direction - y[7] * cos_direction) - omega * omega * across
-    gain = C1 * (2.0 * along * sin_u2 - LEVER_ARM * rate / C2)
+    gain = C1 * (2.0 * along * math.sin(u2) - LEVER_ARM * rate / C2)
     out[0] = y[6] * LEVER_ARM * drift / gain if gain != 0.0 else math.nan
     out[1] = u2
 
