@@ -6,8 +6,8 @@ import importlib
 import sys
 
 # subcommand name -> module under lander_guidance.commands with register(subparsers) and run(args) -> int
-SUBCOMMANDS = ('solve', 'verify', 'generate', 'coverage', 'train', 'study', 'evaluate', 'report', 'run',
-               'campaign')
+SUBCOMMANDS = ('solve', 'verify', 'generate', 'coverage', 'train', 'study', 'evaluate', 'aggregate', 'report',
+               'run', 'campaign')
 
 
 def build_parser() -> argparse.ArgumentParser:

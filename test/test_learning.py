@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from lander_guidance.data.store import Split, write_dataset
+from lander_guidance.data.store import Split, append_group, write_dataset
 from lander_guidance.learning.policy import Policy, PolicyLoadError, default_model_dir, load_policy, save_policy
 from lander_guidance.problems import get_problem
 
@@ -66,7 +66,7 @@ def quad_policy(rng, *, hidden='relu', outputs=('bounded', 'bounded'), **kw) -> 
     return Policy(problem='quad-qc', state_columns=MODEL.state_names, networks=specs, metadata={})
 
 
-@pytest.mark.parametrize('hidden', ['relu', 'tanh'])
+@pytest.mark.parametrize('hidden', ['relu', 'tanh', 'softplus'])
 @pytest.mark.parametrize('output', ['linear', 'bounded', 'tanh'])
 def test_numpy_policy_matches_torch(hidden, output):
     rng = np.random.default_rng(1)
@@ -316,3 +316,42 @@ def test_extra_data_adds_its_train_split_and_keeps_the_validation_of_the_main_fi
     with pytest.raises(ValueError, match='ssc-moc'):
         train_policy(problem='quad-qc', data_path=main_data, out_dir=tmp_path / 'm2', extra_data=(other,),
                      progress=False)
+
+
+def test_training_on_from_a_model_keeps_its_network_and_fits_the_aggregated_groups(tmp_path):
+    """``init_model``: the first epoch starts from the given weights and normalisation; the pairs of the dataset's
+    aggregated groups are fitted, weighted, beside its train split."""
+    data = synthetic_dataset(tmp_path / 'data.h5', n_trajectories=100, per_trajectory=40)
+    first = train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'first', layers=2, units=32,
+                         hidden='softplus', seed=0, max_epochs=25, progress=False, threads=1)
+    rng = np.random.default_rng(5)
+    corner = rng.uniform([-1.0, 15.0, -0.2, 0.5, 0.2], [1.0, 20.0, 0.2, 1.0, 0.3], size=(400, MODEL.n_state))
+    control = synthetic_control(corner)  # u2 within its bounds there (the bounded output passes gradients)
+    control[:, 1] = np.clip(control[:, 1] - 0.6, -1.0, 1.0)  # the aggregated labels disagree in that corner
+    table = {'initial_state': corner[::20], 'costate0': np.zeros((20, 5)), 'final_time': np.ones(20),
+             'cost': np.ones(20), 'walk': np.arange(20), 'step': np.zeros(20, dtype=np.int64)}
+    append_group(data, name='round_001', attrs={'round': 1},
+                 split=Split(state=corner, control=control, time=np.zeros(400),
+                             trajectory=np.repeat(np.arange(20), 20), trajectories=table))
+    on = train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'on', preset='finetune',
+                      init_model=first.out_dir, seed=0, max_epochs=6, progress=False, threads=1,
+                      aggregated_weight=10.0)
+    before, after = load_policy(first.out_dir), load_policy(on.out_dir)
+    meta = after.metadata
+    assert meta['training']['preset'] == 'finetune' and meta['data']['n_aggregated_pairs'] == 400
+    assert list(meta['data']['aggregated_groups']) == ['aggregated/round_001']
+    for a, b in zip(before.networks, after.networks):  # the architecture and normalisation are the given model's
+        assert (a['layer_sizes'], a['hidden'], a['output']) == (b['layer_sizes'], 'softplus', b['output'])
+        np.testing.assert_array_equal(a['input_mean'], b['input_mean'])
+        assert a['output_std'] == b['output_std']
+    # from the given weights: after one epoch the MAE is near the first model's, not a fresh network's
+    fresh = train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'fresh', layers=2, units=32,
+                         hidden='softplus', seed=0, max_epochs=1, progress=False, threads=1)
+    assert on.history['u2']['validation_mae'][0] < 0.5 * fresh.validation_mae['u2']
+    error = lambda policy: np.mean(np.abs(policy(corner)[:, 1] - control[:, 1]))  # noqa: E731
+    assert error(after) < 0.5 * error(before), (error(before), error(after))
+    with pytest.raises(ValueError, match='ssc-moc'):
+        other = tmp_path / 'other'
+        save_policy(other, problem='ssc-moc', state_columns=MODEL.state_names, networks=before.networks,
+                    metadata={})
+        train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'x', init_model=other, progress=False)

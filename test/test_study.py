@@ -55,11 +55,13 @@ def test_parameter_counts_are_the_papers():
 
 def test_cells_of_the_two_tables():
     nonlinearity, depth = study_cells('nonlinearity'), study_cells('depth')
-    assert len(nonlinearity) == 6 * 4 and len(depth) == 9 * 4
+    # the paper's six activation pairs and the three softplus ones, for four controls
+    assert len(nonlinearity) == 9 * 4 and len(depth) == 9 * 4
+    assert sum(cell.hidden == 'softplus' for cell in nonlinearity) == 3 * 4
     # the depth table's 5 × 32 row is the nonlinearity table's ReLU-bounded / ReLU-tanh column
     assert {cell for cell in depth if (cell.hidden_layers, cell.units) == (4, 32)} <= set(nonlinearity)
-    assert len(set(nonlinearity) | set(depth)) == 24 + 36 - 4
-    assert len({cell.name for cell in nonlinearity + depth}) == 56
+    assert len(set(nonlinearity) | set(depth)) == 36 + 36 - 4
+    assert len({cell.name for cell in nonlinearity + depth}) == 68
     with pytest.raises(StudyError, match='unknown table'):
         study_cells('width')
 
@@ -71,7 +73,7 @@ def test_study_trains_resumes_and_writes_the_tables(tmp_path, monkeypatch):
     seen = []
     records = run_study(tables=['nonlinearity'], data_dir=tmp_path / 'data', out_dir=tmp_path / 'study',
                         budget=budget, on_cell=lambda cell, record, done, total: seen.append((done, total)))
-    assert len(records) == 24 and seen[-1] == (24, 24)
+    assert len(records) == 36 and seen[-1] == (36, 36)
     cells = load_cells(tmp_path / 'study', budget=budget)
     assert set(cells) == set(study_cells('nonlinearity'))
     for cell, record in records.items():
@@ -101,6 +103,7 @@ def test_study_trains_resumes_and_writes_the_tables(tmp_path, monkeypatch):
     newtons = rwsc_u1['validation_mae'] * get_problem('rwsc-moc').model.parameters['c1_N']
     assert f'{newtons:.1f}' in table and 'RWSC-MOC u1 [N]' in table  # the paper gives RWSC-MOC u1 in N
     assert '304.8' in table and '0.0321' in table  # the paper's values beside ours
+    assert '| s-t | s-l | s-b |' in table and table.count('| – | – | – |') == 4  # no softplus in the paper
     depth = depth_table(records)
     assert depth.count('| ours |') == 9 and depth.count('| – | – | – | – |') == 8  # only 5 × 32 trained
 

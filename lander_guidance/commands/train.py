@@ -5,11 +5,8 @@ import argparse
 import sys
 
 from lander_guidance.commands.common import positive_int
+from lander_guidance.learning.policy import HIDDEN, OUTPUTS  # numpy only: the parser does not import torch
 from lander_guidance.problems import PROBLEMS
-
-# the activation names, repeated here so that building the parser does not import torch
-HIDDEN = ('relu', 'tanh')
-OUTPUTS = ('linear', 'bounded', 'tanh')
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -22,8 +19,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help='another dataset of the problem whose train split is fitted too (repeatable; '
                              'the validation split stays that of --data)')
     parser.add_argument('--out', required=True, help='model directory to write (replaced atomically)')
-    parser.add_argument('--preset', choices=('default', 'paper'), default='default',
-                        help="'paper': SGD lr 1e-3, momentum 0.9, batch 8; 'default': faster Adam schedule")
+    parser.add_argument('--preset', choices=('default', 'paper', 'finetune'), default='default',
+                        help="'paper': SGD lr 1e-3, momentum 0.9, batch 8; 'default': faster Adam schedule; "
+                             "'finetune': the default from lr 1e-3, at most 10 epochs (with --init-model)")
+    parser.add_argument('--init-model', default=None, metavar='DIR',
+                        help='train on from this model of the problem (its architecture and normalisation)')
+    parser.add_argument('--aggregated-weight', type=float, default=1.0, metavar='W',
+                        help="loss weight of the pairs of the dataset's aggregated groups (lander aggregate)")
     parser.add_argument('--layers', type=positive_int, default=5, help='hidden layers (default 5)')
     parser.add_argument('--units', type=positive_int, default=32, help='units per hidden layer (default 32)')
     parser.add_argument('--hidden', choices=HIDDEN, default='relu', help='hidden activation')
@@ -63,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
                               output=parse_output(args.output), seed=args.seed, max_epochs=args.max_epochs,
                               time_limit_s=args.time_limit, progress=not args.no_progress, threads=args.threads,
                               near_target_weight=args.near_target_weight,
-                              near_target_radius=args.near_target_radius, extra_data=tuple(args.extra_data))
+                              near_target_radius=args.near_target_radius, extra_data=tuple(args.extra_data),
+                              init_model=args.init_model, aggregated_weight=args.aggregated_weight)
     except (DatasetError, ValueError, OSError) as error:
         print(f'lander train: {error}', file=sys.stderr)
         return 2

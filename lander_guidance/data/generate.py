@@ -17,7 +17,6 @@ import shutil
 import sys
 import threading
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict
 from pathlib import Path
 
@@ -26,12 +25,11 @@ import numpy as np
 from lander_guidance.data.store import Split, write_dataset
 from lander_guidance.data.walks import WalkSettings, random_walk
 from lander_guidance.optimal.solve import IndirectSolver
+from lander_guidance.parallel import open_backend
 from lander_guidance.problems import get_problem
 from lander_guidance.version import code_version
 
 SPLITS = {'train': 0, 'validation': 1}
-IN_FLIGHT_PER_WORKER = 2  # walks submitted per worker process (local) or worker thread (Dask)
-CONNECT_TIMEOUT_S = 10.0
 
 _local = threading.local()  # one solver per thread and problem: a Dask worker may run walks in several threads
 
@@ -86,93 +84,6 @@ def _save_part(path: Path, arrays: dict) -> None:
     os.replace(tmp, path)
 
 
-class _LocalBackend:
-    """A process pool on this machine."""
-
-    def __init__(self, workers: int) -> None:
-        self.workers = workers
-        self.pool = ProcessPoolExecutor(max_workers=workers)
-
-    def describe(self) -> dict:
-        return {'kind': 'local processes', 'workers': self.workers}
-
-    def capacity(self) -> int:
-        return IN_FLIGHT_PER_WORKER * self.workers
-
-    def submit(self, **kwargs):
-        return self.pool.submit(run_walk, **kwargs)
-
-    def wait_first(self, pending) -> set:
-        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-        return set(finished)
-
-    def result(self, future) -> dict:
-        return future.result()
-
-    def cancel(self, pending) -> None:
-        for future in pending:  # a walk already running finishes in its process; its result is dropped
-            future.cancel()
-
-    def close(self, *, failed: bool) -> None:
-        self.pool.shutdown(wait=not failed, cancel_futures=True)
-
-
-class _DaskBackend:
-    """The workers of an existing Dask cluster, reached through its scheduler."""
-
-    def __init__(self, address: str) -> None:
-        try:
-            import distributed
-        except ImportError as error:  # distributed is pinned in requirements.txt
-            raise ValueError('--scheduler needs the distributed package (pip install distributed)') from error
-        self.distributed = distributed
-        self.address = address
-        try:
-            self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-        except Exception as error:  # a malformed address, a refused or timed-out connection
-            detail = str(error) or type(error).__name__
-            raise ValueError(f'cannot connect to the Dask scheduler at {address!r} '
-                             f'(within {CONNECT_TIMEOUT_S:g} s): {detail}') from error
-
-    def threads(self) -> int:
-        return sum(self.client.nthreads().values())
-
-    def describe(self) -> dict:
-        return {'kind': 'dask', 'scheduler': self.address, 'threads': self.threads()}
-
-    def capacity(self) -> int:
-        # read each time: workers may join or leave; with none yet, a couple of walks wait for the first one
-        return IN_FLIGHT_PER_WORKER * max(1, self.threads())
-
-    def submit(self, **kwargs):
-        return self.client.submit(run_walk, pure=False, **kwargs)
-
-    def wait_first(self, pending) -> set:
-        with self.client.as_current():  # wait() uses the current client; ours is not the global default
-            done, _ = self.distributed.wait(list(pending), return_when='FIRST_COMPLETED')
-        return set(done)
-
-    def result(self, future) -> dict:
-        try:
-            return future.result()
-        except ModuleNotFoundError as error:  # a worker without our package
-            raise ValueError(f'a worker of the Dask cluster at {self.address!r} cannot import {error.name!r}: '
-                             'every worker needs lander_guidance (the same code) installed') from error
-
-    def cancel(self, pending) -> None:
-        if pending:
-            self.client.cancel(list(pending))
-
-    def close(self, *, failed: bool) -> None:
-        self.client.close()
-
-
-def _open_backend(*, workers: int | None, scheduler: str | None):
-    if scheduler is not None:
-        return _DaskBackend(scheduler)
-    return _LocalBackend(workers or os.cpu_count() or 1)
-
-
 def _part_path(parts: Path, split: str, walk: int) -> Path:
     return parts / f'{split}_walk{walk:06d}.npz'
 
@@ -215,7 +126,7 @@ def _generate_split(*, problem_name: str, split: str, trajectories: int, seed: i
                 if path.exists():
                     lengths[next_walk] = _part_length(path)
                 else:
-                    future = backend.submit(problem_name=problem_name, seed=seed, split_id=split_id,
+                    future = backend.submit(run_walk, problem_name=problem_name, seed=seed, split_id=split_id,
                                             walk=next_walk, settings=settings)
                     pending[future] = next_walk
                 next_walk += 1
@@ -289,7 +200,7 @@ def generate_dataset(*, problem: str, trajectories: int, validation_trajectories
     if manifest.exists() and json.loads(manifest.read_text()) != request:
         raise ValueError(f'{parts} holds walks of another request ({manifest.read_text()}); '
                          'remove it or use the same problem, seed and settings')
-    backend = _open_backend(workers=workers, scheduler=scheduler)  # before any file is written
+    backend = open_backend(workers=workers, scheduler=scheduler)  # before any file is written
     started = time.perf_counter()
     version = code_version()  # of the code the walks run (the checkout may change before the end)
     counts = {'train': trajectories, 'validation': validation_trajectories}

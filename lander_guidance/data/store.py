@@ -14,12 +14,19 @@ Layout (format ``lander_guidance.dataset`` version 1)::
 
 ``<split>`` is ``train`` or ``validation``. Every split carries a SHA-256 of its arrays (attr
 ``sha256``), checked on reading: a truncated or altered file is refused with ``DatasetError``.
+
+On-policy data (``lander aggregate``) go into groups of their own, one per round, with the layout of a split
+and more columns in their table (where each trajectory starts on the flight that was picked from)::
+
+    /aggregated/<round>    attrs: sha256, n_pairs, n_trajectories, round, model, model_sha256, seed, ...
+    /aggregated/<round>/state, control, time, trajectory, trajectories/...   as a split
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +37,7 @@ FORMAT = 'lander_guidance.dataset'
 FORMAT_VERSION = 1
 PAIR_ARRAYS = ('state', 'control', 'time', 'trajectory')
 TRAJECTORY_ARRAYS = ('initial_state', 'costate0', 'final_time', 'cost', 'walk', 'step')
+AGGREGATED = 'aggregated'
 
 
 class DatasetError(ValueError):
@@ -59,10 +67,24 @@ def _digest(split: Split) -> str:
     sha = hashlib.sha256()
     for name in PAIR_ARRAYS:
         sha.update(np.ascontiguousarray(getattr(split, name)).tobytes())
-    for name in TRAJECTORY_ARRAYS:
+    extra = sorted(set(split.trajectories) - set(TRAJECTORY_ARRAYS))  # the aggregated groups' own columns
+    for name in (*TRAJECTORY_ARRAYS, *extra):
         if name in split.trajectories:
             sha.update(np.ascontiguousarray(split.trajectories[name]).tobytes())
     return sha.hexdigest()
+
+
+def _write_split(parent: h5py.Group, name: str, split: Split) -> h5py.Group:
+    group = parent.create_group(name)
+    for array in PAIR_ARRAYS:
+        group.create_dataset(array, data=getattr(split, array), compression='gzip', compression_opts=4)
+    table = group.create_group('trajectories')
+    for column, values in split.trajectories.items():
+        table.create_dataset(column, data=values)
+    group.attrs['sha256'] = _digest(split)
+    group.attrs['n_pairs'] = split.n_pairs
+    group.attrs['n_trajectories'] = split.n_trajectories
+    return group
 
 
 def write_dataset(path: str | Path, *, attrs: dict, splits: dict[str, Split]) -> Path:
@@ -76,15 +98,7 @@ def write_dataset(path: str | Path, *, attrs: dict, splits: dict[str, Split]) ->
         for key, value in attrs.items():
             f.attrs[key] = value if isinstance(value, (str, int, float)) else json.dumps(value)
         for split_name, split in splits.items():
-            group = f.create_group(split_name)
-            for name in PAIR_ARRAYS:
-                group.create_dataset(name, data=getattr(split, name), compression='gzip', compression_opts=4)
-            table = group.create_group('trajectories')
-            for name, values in split.trajectories.items():
-                table.create_dataset(name, data=values)
-            group.attrs['sha256'] = _digest(split)
-            group.attrs['n_pairs'] = split.n_pairs
-            group.attrs['n_trajectories'] = split.n_trajectories
+            _write_split(f, split_name, split)
         f.flush()
     os.replace(tmp, path)
     return path
@@ -97,7 +111,8 @@ def read_attrs(path: str | Path) -> dict:
 
 
 def read_split(path: str | Path, split: str = 'train') -> Split:
-    """Read one split and verify its checksum; ``DatasetError`` if anything is wrong."""
+    """Read one split (or an aggregated group, ``'aggregated/<round>'``) and verify its checksum;
+    ``DatasetError`` if anything is wrong."""
     with _open(path) as f:
         if split not in f:
             raise DatasetError(f'{path}: no split {split!r} (has {", ".join(f.keys())})')
@@ -111,6 +126,33 @@ def read_split(path: str | Path, split: str = 'train') -> Split:
     if expected is None or _digest(loaded) != expected:
         raise DatasetError(f'{path}: checksum of split {split!r} does not match its content (corrupt file)')
     return loaded
+
+
+def aggregated_groups(path: str | Path) -> dict[str, dict]:
+    """The aggregated groups of a dataset, in round order: ``'aggregated/<round>'`` -> its attributes."""
+    with _open(path) as f:
+        if AGGREGATED not in f:
+            return {}
+        return {f'{AGGREGATED}/{name}': _decode_attrs(f[AGGREGATED][name].attrs) for name in sorted(f[AGGREGATED])}
+
+
+def append_group(path: str | Path, *, name: str, split: Split, attrs: dict) -> Path:
+    """Add ``split`` as the aggregated group ``name`` (``aggregated/<name>``) of the dataset at ``path``, with
+    ``attrs`` (JSON where not a plain value) and its checksum; the file is copied, extended and renamed over
+    the original, so a kill leaves either the old file or the new one. ``DatasetError`` if the group exists."""
+    path = Path(path)
+    with _open(path) as f:
+        if AGGREGATED in f and name in f[AGGREGATED]:
+            raise DatasetError(f'{path}: already has the group {AGGREGATED}/{name}')
+    tmp = path.with_name(path.name + '.tmp')
+    shutil.copyfile(path, tmp)
+    with h5py.File(tmp, 'a') as f:
+        group = _write_split(f.require_group(AGGREGATED), name, split)
+        for key, value in attrs.items():
+            group.attrs[key] = value if isinstance(value, (str, int, float)) else json.dumps(value)
+        f.flush()
+    os.replace(tmp, path)
+    return path
 
 
 def _open(path: str | Path) -> h5py.File:

@@ -16,7 +16,8 @@ from lander_guidance.problems import get_problem
 _worker: dict = {}
 
 
-def draw_initial_states(*, problem_name: str, n: int, seed: int, area_level: int = 0) -> np.ndarray:
+def draw_initial_states(*, problem_name: str, n: int, seed: int | np.random.SeedSequence,
+                        area_level: int = 0) -> np.ndarray:
     """``n`` states from ``seed``: uniform in the initialization area A (``area_level`` 0), or uniform in the
     extension A_level less A_(level-1) (``Problem.extended_area``, the paper's generalisation areas)."""
     problem = get_problem(problem_name)

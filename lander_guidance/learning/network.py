@@ -3,7 +3,12 @@
 A :class:`ControlNetwork` maps a state in SI units to one control in its own units::
 
     x_n = (x - input_mean) / input_std                     # normalised input
-    y   = g_out(W_L · g(... g(W_0 · x_n + b_0) ...) + b_L)  # hidden g: relu | tanh
+    y   = g_out(W_L · g(... g(W_0 · x_n + b_0) ...) + b_L)  # hidden g: relu | tanh | softplus
+
+``softplus`` is log(1 + e^z) - log 2, shifted so that g(0) = 0 (the same networks as with the plain softplus,
+the shift being a bias of the next layer, but its units start centred: with all-positive units the output of
+a fresh network moved as one, and a bounded output could leave its bounds for every pair at once and stop
+learning).
     u   = output_mean + output_std * output_scale * y
 
 ``g_out`` and ``output_scale`` depend on the output type:
@@ -28,10 +33,14 @@ import numpy as np
 import torch
 from torch import nn
 
-HIDDEN = ('relu', 'tanh')
-OUTPUTS = ('linear', 'bounded', 'tanh')
-# Xavier/Glorot uniform: a = sqrt(beta / (fan_in + fan_out)); beta 12 for ReLU, 6 for tanh and linear units
-XAVIER_BETA = {'relu': 12.0, 'tanh': 6.0, 'linear': 6.0, 'bounded': 6.0}
+from lander_guidance.learning.policy import HIDDEN, OUTPUTS
+
+# Xavier/Glorot uniform: a = sqrt(beta / (fan_in + fan_out)); beta 12 for ReLU and softplus (a smooth ReLU),
+# 6 for tanh and linear units
+XAVIER_BETA = {'relu': 12.0, 'softplus': 12.0, 'tanh': 6.0, 'linear': 6.0, 'bounded': 6.0}
+_LOG_2 = math.log(2.0)
+_TORCH_ACTIVATIONS = {'relu': torch.relu, 'tanh': torch.tanh,
+                      'softplus': lambda z: torch.nn.functional.softplus(z, threshold=40.0) - _LOG_2}
 
 
 def normalisation(*, states: np.ndarray, control: np.ndarray, output: str,
@@ -104,7 +113,7 @@ class ControlNetwork(nn.Module):
 
     def forward_normalised(self, x_n: torch.Tensor) -> torch.Tensor:
         """y (B,) from normalised inputs (B, n_inputs): the quantity fitted to :meth:`target`."""
-        act = torch.relu if self.hidden == 'relu' else torch.tanh
+        act = _TORCH_ACTIVATIONS[self.hidden]
         h = x_n
         for lin in self.linears[:-1]:
             h = act(lin(h))

@@ -5,7 +5,7 @@ A model is a directory (format ``lander_guidance.policy`` version 1)::
     model.json   {"format": "lander_guidance.policy", "format_version": 1,
                   "problem": "quad-qc", "state_columns": ["x", ...], "controls": ["u1", "u2"],
                   "networks": [{"name": "u1", "layer_sizes": [5, 32, ..., 1],
-                                "hidden": "relu"|"tanh", "output": "linear"|"bounded"|"tanh",
+                                "hidden": "relu"|"tanh"|"softplus", "output": "linear"|"bounded"|"tanh",
                                 "bounds": [lower, upper],              # control units
                                 "input_mean": [...], "input_std": [...], # SI units of the state
                                 "output_mean": m, "output_std": s, "output_scale": k}, ...],
@@ -33,12 +33,19 @@ FORMAT = 'lander_guidance.policy'
 FORMAT_VERSION = 1
 MODEL_FILE = 'model.json'
 WEIGHTS_FILE = 'weights.npz'
-HIDDEN = ('relu', 'tanh')
+_LOG_2 = math.log(2.0)
+HIDDEN = ('relu', 'tanh', 'softplus')  # softplus(z) = log(1 + e^z) - log 2 (0 at 0)
 OUTPUTS = ('linear', 'bounded', 'tanh')
+_ACTIVATIONS = {  # in place on float64 arrays
+    'relu': lambda h: np.maximum(h, 0.0, out=h),
+    'tanh': lambda h: np.tanh(h, out=h),
+    'softplus': lambda h: np.subtract(np.logaddexp(0.0, h, out=h), _LOG_2, out=h),
+}
 _SPEC_KEYS = ('name', 'hidden', 'output', 'bounds', 'input_mean', 'input_std',
               'output_mean', 'output_std', 'output_scale')
-# pre-activation of the constant unit that carries the biases through a hidden layer: g(k) == 1 exactly
-_CONSTANT_PREACTIVATION = {'relu': 1.0, 'tanh': 40.0}
+# pre-activation of the constant unit that carries the biases through a hidden layer; its value g(k) (1 for
+# relu and tanh, 40 - log 2 for softplus) divides the next layer's bias row
+_CONSTANT_PREACTIVATION = {'relu': 1.0, 'tanh': 40.0, 'softplus': 40.0}
 
 
 class PolicyLoadError(ValueError):
@@ -102,7 +109,7 @@ class Policy:
         self._single = len(self._chains) == 1 and self._chains[0][2] == list(range(self.n_control))
         self._xa = np.ones(self.n_state + 1)
         self._buffers = [[np.empty(m.shape[1]) for m in matrices] for _, matrices, _ in self._chains]
-        self._relu = [hidden == 'relu' for hidden, _, _ in self._chains]
+        self._activation = _ACTIVATIONS[self._chains[0][0]] if self._single else None
         self._out = np.empty(self.n_control)
         if self._single:
             matrices = self._chains[0][1]
@@ -121,17 +128,9 @@ class Policy:
         xa = self._xa
         xa[:-1] = state
         if self._single and self._tanh is None:  # the common case, kept lean: one dot + one op per layer
-            dot, h = np.dot, xa
-            if self._relu[0]:
-                maximum = np.maximum
-                for matrix, buf in self._pairs:
-                    dot(h, matrix, out=buf)
-                    h = maximum(buf, 0.0, out=buf)
-            else:
-                tanh = np.tanh
-                for matrix, buf in self._pairs:
-                    dot(h, matrix, out=buf)
-                    h = tanh(buf, out=buf)
+            dot, h, activation = np.dot, xa, self._activation
+            for matrix, buf in self._pairs:
+                h = activation(dot(h, matrix, out=buf))
             u = dot(h, self._last, out=self._out)
             np.minimum(u, self.upper, out=u)
             return np.maximum(u, self.lower)  # a fresh array
@@ -170,7 +169,7 @@ class Policy:
 
 
 def _forward(xa: np.ndarray, matrices: list[np.ndarray], hidden: str) -> np.ndarray:
-    act = (lambda h: np.maximum(h, 0.0, out=h)) if hidden == 'relu' else (lambda h: np.tanh(h, out=h))
+    act = _ACTIVATIONS[hidden]
     h = xa
     for matrix in matrices[:-1]:
         h = act(h @ matrix)
@@ -180,7 +179,7 @@ def _forward(xa: np.ndarray, matrices: list[np.ndarray], hidden: str) -> np.ndar
 def _merge(specs: list[dict], hidden: str) -> list[np.ndarray]:
     """Augmented, block-diagonal layer matrices of networks with equal depth and hidden activation."""
     k = _CONSTANT_PREACTIVATION[hidden]
-    assert (max(k, 0.0) if hidden == 'relu' else math.tanh(k)) == 1.0
+    constant = float(_ACTIVATIONS[hidden](np.array([k]))[0])  # the constant unit's value after a hidden layer
     depth = len(specs[0]['weights'])
     folded = [_fold(spec) for spec in specs]
     matrices = []
@@ -193,13 +192,14 @@ def _merge(specs: list[dict], hidden: str) -> list[np.ndarray]:
         n_out = sum(outs)
         matrix = np.zeros((n_in + 1, n_out + (0 if last else 1)))
         row = col = 0
+        carried = 1.0 if layer == 0 else constant  # the value of the unit that multiplies the bias row
         for (weights, biases), fan_in, fan_out in zip(folded, ins, outs):
             r0 = 0 if shared_input else row
             matrix[r0:r0 + fan_in, col:col + fan_out] = weights[layer]
-            matrix[n_in, col:col + fan_out] = biases[layer]
+            matrix[n_in, col:col + fan_out] = biases[layer] / carried
             row, col = row + fan_in, col + fan_out
         if not last:
-            matrix[n_in, n_out] = k  # the constant unit: g(k · 1) = 1
+            matrix[n_in, n_out] = k / carried  # the constant unit's pre-activation: k again
         matrices.append(np.ascontiguousarray(matrix))
     return matrices
 
@@ -298,14 +298,14 @@ def save_policy(path: str | Path, *, problem: str, state_columns, networks: list
         with open(tmp / WEIGHTS_FILE, 'wb') as f:
             np.savez(f, **arrays)
         os.chmod(tmp, 0o755)
-        _replace_dir(tmp, path)
+        replace_directory(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return path
 
 
-def _replace_dir(src: Path, dst: Path) -> None:
+def replace_directory(src: Path, dst: Path) -> None:
     """Rename ``src`` to ``dst``, replacing an existing directory ``dst`` (old one moved aside, then removed)."""
     if dst.exists() or dst.is_symlink():
         old = Path(tempfile.mkdtemp(prefix=f'.{dst.name}.', suffix='.old', dir=dst.parent))

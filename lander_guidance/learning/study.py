@@ -4,7 +4,8 @@ Two tables of the paper ("Neuron type: non-linearity selection" and "Depth of th
 same four controls: SSC-MOC u2, QUAD-QC u2, RWSC-MOC u1 and RWSC-MOC u2.
 
 - ``nonlinearity``: 5 × 32 networks, hidden/output activations tanh-tanh, tanh-linear, tanh-bounded,
-  ReLU-tanh, ReLU-linear, ReLU-bounded.
+  ReLU-tanh, ReLU-linear, ReLU-bounded, and beyond the paper softplus-tanh, softplus-linear and
+  softplus-bounded (softplus(z) = log(1 + e^z): Tailor & Izzo 2019 found smoother controls with it).
 - ``depth``: ReLU hidden units and the output the paper settles on (bounded for the saturated profiles,
   QUAD-QC u2 and RWSC-MOC u1; tanh for the others), for 2×256, 2×512, 3×16, 3×32, 3×64, 4×16, 4×32,
   5×16 and 5×32. Its 5 × 32 cells are the nonlinearity table's ReLU-bounded and ReLU-tanh cells.
@@ -38,7 +39,9 @@ from lander_guidance.files import write_json
 TABLES = ('nonlinearity', 'depth')
 STUDY_CONTROLS = (('ssc-moc', 'u2'), ('quad-qc', 'u2'), ('rwsc-moc', 'u1'), ('rwsc-moc', 'u2'))
 ACTIVATION_PAIRS = (('tanh', 'tanh'), ('tanh', 'linear'), ('tanh', 'bounded'),
-                    ('relu', 'tanh'), ('relu', 'linear'), ('relu', 'bounded'))
+                    ('relu', 'tanh'), ('relu', 'linear'), ('relu', 'bounded'),
+                    ('softplus', 'tanh'), ('softplus', 'linear'), ('softplus', 'bounded'))
+HIDDEN_LETTERS = {'tanh': 't', 'relu': 'R', 'softplus': 's'}  # the tables' column names: hidden-output
 ARCHITECTURES = ((2, 256), (2, 512), (3, 16), (3, 32), (3, 64), (4, 16), (4, 32), (5, 16), (5, 32))
 DEPTH_OUTPUT = {('ssc-moc', 'u2'): 'tanh', ('quad-qc', 'u2'): 'bounded',
                 ('rwsc-moc', 'u1'): 'bounded', ('rwsc-moc', 'u2'): 'tanh'}
@@ -47,8 +50,9 @@ DEPTH_OUTPUT = {('ssc-moc', 'u2'): 'tanh', ('quad-qc', 'u2'): 'bounded',
 PAPER_UNITS = {('rwsc-moc', 'u1'): ('c1_N', 'N')}
 VALIDATION_HISTORY_PAIRS = 100_000  # the per-epoch MAE of the history on a fixed subsample; the final on all
 
-# The paper's tables (MAE in control units; RWSC-MOC u1 in N). The depth table's "#weights" column is
-# the paper's own count; ours (weights and biases of our layers) is printed beside it.
+# The paper's tables (MAE in control units; RWSC-MOC u1 in N), its six activation pairs (it has no softplus
+# cells). The depth table's "#weights" column is the paper's own count; ours (weights and biases of our
+# layers) is printed beside it.
 PAPER_NONLINEARITY = {
     ('ssc-moc', 'u2'): (0.0257, 0.0339, 0.0382, 0.0227, 0.0260, 0.0259),
     ('quad-qc', 'u2'): (0.0697, 0.0537, 0.0668, 0.0345, 0.0371, 0.0321),
@@ -250,7 +254,7 @@ def _label(problem: str, control: str) -> str:
 
 def nonlinearity_table(records: dict[StudyCell, dict]) -> str:
     """Markdown: one row per control, ours and the paper's MAE per activation pair; best of each row in bold."""
-    head = ' | '.join(f'{"t" if h == "tanh" else "R"}-{o[0]}' for h, o in ACTIVATION_PAIRS)
+    head = ' | '.join(f'{HIDDEN_LETTERS[h]}-{o[0]}' for h, o in ACTIVATION_PAIRS)
     lines = [f'| control | | {head} |', '|' + '---|' * (2 + len(ACTIVATION_PAIRS))]
     for problem, control in STUDY_CONTROLS:
         ours = [records.get(StudyCell(problem=problem, control=control, hidden_layers=4, units=32, hidden=h, output=o))
@@ -259,8 +263,11 @@ def nonlinearity_table(records: dict[StudyCell, dict]) -> str:
                   for record in ours]
         present = [record is not None for record in ours]
         lines.append(f'| {_label(problem, control)} | ours | {_cells(values, present=present)} |')
-        lines.append(f'| | paper | {_cells(list(PAPER_NONLINEARITY[problem, control]))} |')
-    return '\n'.join(lines) + ('\n\nhidden-output: t tanh, R ReLU; l linear, b bounded (clamped to the control bounds). '
+        paper = list(PAPER_NONLINEARITY[problem, control])
+        missing = len(ACTIVATION_PAIRS) - len(paper)  # the pairs the paper did not train
+        lines.append(f'| | paper | {_cells(paper + [None] * missing, present=[True] * len(paper) + [False] * missing)} |')
+    return '\n'.join(lines) + ('\n\nhidden-output: t tanh, R ReLU, s softplus (not in the paper); l linear, b bounded '
+                                '(clamped to the control bounds). '
                                 'RWSC-MOC u2 is our fraction of c3 (0.0698 rad/s); the paper does not give its unit.\n')
 
 

@@ -13,6 +13,11 @@ Presets:
   the fraction of ``max_epochs`` done and the fraction of ``time_limit_s`` spent), batch 1024
   (smaller on small sets so that an epoch has >= 32 steps, never below 32), patience 10, at most
   100 epochs (about 1.5 s per epoch on 1M pairs, 2 CPU threads).
+- ``finetune``: the default preset from a lower learning rate (1e-3) and for at most 10 epochs, for training
+  on from a model's weights (``init_model``; ``lander aggregate`` retrains so after each round).
+
+A dataset's aggregated groups (on-policy data of ``lander aggregate``, ``data.store``) are fitted with its train
+split, weighted ``aggregated_weight`` in the loss.
 
 Per-control output default (``output=None``): ``bounded`` for every control with finite bounds (the
 paper's choice for saturated, bang-bang-like profiles; both quad controls saturate), else ``linear``.
@@ -65,6 +70,8 @@ PRESETS = {
     'paper': Preset(optimizer='sgd', lr=1e-3, momentum=0.9, batch=8, patience=5, max_epochs=None),
     'default': Preset(optimizer='adam', lr=3e-3, batch=1024, patience=10, max_epochs=100,
                       schedule='cosine', final_lr_fraction=0.01, min_steps_per_epoch=32),
+    'finetune': Preset(optimizer='adam', lr=1e-3, batch=1024, patience=10, max_epochs=10,
+                       schedule='cosine', final_lr_fraction=0.01, min_steps_per_epoch=32),
 }
 PAPER_EPOCH_CAP = 10_000
 
@@ -110,7 +117,8 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
                  layers: int = 5, units: int = 32, hidden: str = 'relu', output: str | dict | None = None,
                  seed: int = 0, max_epochs: int | None = None, time_limit_s: float | None = None,
                  progress: bool = True, threads: int | None = None, near_target_weight: float = 1.0,
-                 near_target_radius: float = NEAR_TARGET_RADIUS, extra_data: tuple[str | Path, ...] = ()) -> TrainResult:
+                 near_target_radius: float = NEAR_TARGET_RADIUS, extra_data: tuple[str | Path, ...] = (),
+                 init_model: str | Path | None = None, aggregated_weight: float = 1.0) -> TrainResult:
     """Train the networks of all controls of ``problem`` on ``data_path``; write the model to ``out_dir``.
 
     ``layers`` hidden layers of ``units`` units; ``max_epochs`` and ``time_limit_s`` (seconds, per
@@ -119,6 +127,9 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
     tolerance units of the target (``Problem.tolerance_units_distance``; the others weigh 1). The optimal
     trajectories spend little time there (a few pairs in a thousand), yet that is where the hover or the
     touchdown is decided. ``extra_data``: more datasets of the problem whose train splits are fitted too.
+    ``init_model``: a model directory of the problem to train on from (its architecture, activations and
+    normalisation are kept; ``layers``, ``units``, ``hidden`` and ``output`` are then ignored).
+    ``aggregated_weight``: the loss weight of the pairs of the dataset's aggregated groups.
     """
     if preset not in PRESETS:
         raise TrainingError(f'unknown preset {preset!r}; known: {", ".join(PRESETS)}')
@@ -132,10 +143,17 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
         raise TrainingError('time_limit_s must be > 0')
     if not (math.isfinite(near_target_weight) and near_target_weight > 0 and near_target_radius > 0):
         raise TrainingError('near_target_weight and near_target_radius must be positive and finite')
+    if not (math.isfinite(aggregated_weight) and aggregated_weight > 0):
+        raise TrainingError('aggregated_weight must be positive and finite')
     try:
         prob = get_problem(problem)
     except ValueError as error:
         raise TrainingError(str(error)) from None
+    init_specs = _initial_networks(prob, init_model) if init_model is not None else None
+    if init_specs is not None:
+        layers, units, hidden = len(init_specs[0]['weights']) - 1, init_specs[0]['weights'][0].shape[1], \
+            init_specs[0]['hidden']
+        output = {spec['name']: spec['output'] for spec in init_specs}
     outputs = resolve_outputs(prob, output)
     settings = PRESETS[preset]
     epoch_cap = max_epochs if max_epochs is not None else (settings.max_epochs or PAPER_EPOCH_CAP)
@@ -143,24 +161,29 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
 
     data_path = Path(data_path)
     data = load_training_data(prob, data_path, seed=seed, extra_paths=tuple(Path(p) for p in extra_data))
-    if near_target_weight != 1.0:
+    if near_target_weight != 1.0 or (aggregated_weight != 1.0 and data['fit_aggregated'].any()):
         for part in ('fit', 'hold'):
             near = prob.tolerance_units_distance(data[f'{part}_x']) < near_target_radius
-            data[f'{part}_w'] = np.where(near, near_target_weight, 1.0)
-        data['record']['n_fit_pairs_near_target'] = int(np.sum(data['fit_w'] != 1.0))
+            data[f'{part}_w'] = (np.where(near, near_target_weight, 1.0)
+                                 * np.where(data[f'{part}_aggregated'], aggregated_weight, 1.0))
+        if near_target_weight != 1.0:
+            data['record']['n_fit_pairs_near_target'] = int(np.sum(
+                prob.tolerance_units_distance(data['fit_x']) < near_target_radius))
     model = prob.model
     specs, histories, times, epochs, maes, runs = [], {}, {}, {}, {}, {}
     interrupted = False
     for index, name in enumerate(model.control_names):
+        initial = init_specs[index] if init_specs is not None else None
         if interrupted:
             net = new_control_network(problem=prob, data=data, index=index, layers=layers, units=units,
-                                      hidden=hidden, output=outputs[name], generator=_generator(seed, index))
+                                      hidden=hidden, output=outputs[name], generator=_generator(seed, index),
+                                      initial=initial)
             histories[name], times[name], epochs[name] = _empty_history(), 0.0, 0
             runs[name] = {'best_epoch': 0, 'batch': None}
         else:
             net, record = fit_control(problem=prob, data=data, index=index, layers=layers, units=units,
                                       hidden=hidden, output=outputs[name], settings=settings, epoch_cap=epoch_cap,
-                                      time_limit_s=time_limit_s, seed=seed, progress=progress)
+                                      time_limit_s=time_limit_s, seed=seed, progress=progress, initial=initial)
             interrupted = record['interrupted']
             histories[name], times[name], epochs[name] = record['history'], record['time_s'], record['epochs']
             runs[name] = {'best_epoch': record['best_epoch'], 'batch': record['batch']}
@@ -175,7 +198,8 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
             'hyperparameters': {'layers': layers, 'units': units, 'hidden': hidden, 'output': outputs,
                                 'seed': seed, 'max_epochs': epoch_cap, 'time_limit_s': time_limit_s,
                                 'near_target_weight': near_target_weight, 'near_target_radius': near_target_radius,
-                                'holdout_fraction': HOLDOUT_FRACTION},
+                                'aggregated_weight': aggregated_weight, 'holdout_fraction': HOLDOUT_FRACTION,
+                                'init_model': None if init_model is None else str(init_model)},
             'loss': 'mean squared error of the normalised target' + (
                 '' if near_target_weight == 1.0 else ', weighted near the target'),
             'torch_version': torch.__version__, 'threads': torch.get_num_threads(),
@@ -195,10 +219,30 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
                        interrupted=interrupted, history=histories)
 
 
+def _initial_networks(problem: Problem, path: str | Path) -> list[dict]:
+    """The network entries of the model at ``path``, checked to be one of ``problem`` with its controls in order."""
+    from lander_guidance.learning.policy import load_policy
+
+    try:
+        policy = load_policy(path)
+    except ValueError as error:
+        raise TrainingError(f'initial model: {error}') from None
+    if policy.problem != problem.name or policy.control_names != problem.model.control_names:
+        raise TrainingError(f'{path}: a model of {policy.problem} ({", ".join(policy.control_names)}), '
+                            f'not of {problem.name}')
+    sizes = {tuple(spec['layer_sizes'][1:-1]) for spec in policy.networks}
+    if len(sizes) != 1 or len(set(next(iter(sizes)))) != 1 or len({s['hidden'] for s in policy.networks}) != 1:
+        raise TrainingError(f'{path}: training on needs networks with equal hidden layers and activation')
+    return policy.networks
+
+
 def new_control_network(*, problem: Problem, data: dict, index: int, layers: int, units: int, hidden: str,
-                        output: str, generator: torch.Generator) -> ControlNetwork:
+                        output: str, generator: torch.Generator, initial: dict | None = None) -> ControlNetwork:
     """The untrained network of control ``index``: normalised on ``data['fit_x']``/``data['fit_u']``,
-    Xavier weights drawn from ``generator``."""
+    Xavier weights drawn from ``generator``; with ``initial`` (a policy's network entry) that network, its
+    weights and normalisation."""
+    if initial is not None:
+        return ControlNetwork.from_spec(initial)
     model = problem.model
     bounds = (float(model.control_lower[index]), float(model.control_upper[index]))
     norm = normalisation(states=data['fit_x'], control=data['fit_u'][:, index], output=output, bounds=bounds)
@@ -215,7 +259,7 @@ def _generator(seed: int, index: int) -> torch.Generator:
 
 def fit_control(*, problem: Problem, data: dict, index: int, layers: int, units: int, hidden: str, output: str,
                 settings: Preset, epoch_cap: int, time_limit_s: float | None, seed: int,
-                progress: bool) -> tuple[ControlNetwork, dict]:
+                progress: bool, initial: dict | None = None) -> tuple[ControlNetwork, dict]:
     """Train the network of control ``index`` on ``data`` (the arrays of :func:`load_training_data`).
 
     One generator (``_generator(seed, index)``) draws the initial weights and then the shuffles.
@@ -224,7 +268,7 @@ def fit_control(*, problem: Problem, data: dict, index: int, layers: int, units:
     """
     generator = _generator(seed, index)
     net = new_control_network(problem=problem, data=data, index=index, layers=layers, units=units, hidden=hidden,
-                              output=output, generator=generator)
+                              output=output, generator=generator, initial=initial)
     record = _fit(net, data, index, settings, epoch_cap=epoch_cap, time_limit_s=time_limit_s, generator=generator,
                   progress=progress)
     return net, record
@@ -237,18 +281,29 @@ def load_training_data(problem: Problem, path: Path, *, seed: int, train_traject
     ``train_trajectories``: fit on that many whole trajectories of the train split, drawn at random
     (seeded), instead of all of them. ``extra_paths``: datasets of the same problem whose train splits
     are added to that of ``path`` (e.g. walks from a wider area); the validation split is always that of
-    ``path``, used whole.
+    ``path``, used whole. The aggregated groups of ``path`` (``data.store.aggregated_groups``) are fitted too:
+    ``fit_aggregated``/``hold_aggregated`` mark their pairs.
     """
+    from lander_guidance.data.store import aggregated_groups
+
     train, splits, sha, attrs = _checked_train_split(problem, Path(path))
     extras = {}
+
+    def joined(first: Split, more: Split) -> Split:
+        offset = int(first.trajectory.max()) + 1
+        return Split(state=np.concatenate([first.state, more.state]),
+                     control=np.concatenate([first.control, more.control]),
+                     time=np.concatenate([first.time, more.time]),
+                     trajectory=np.concatenate([first.trajectory, more.trajectory + offset]))
+
     for extra in extra_paths:
         more, _, more_sha, _ = _checked_train_split(problem, Path(extra))
-        offset = int(train.trajectory.max()) + 1
-        train = Split(state=np.concatenate([train.state, more.state]),
-                      control=np.concatenate([train.control, more.control]),
-                      time=np.concatenate([train.time, more.time]),
-                      trajectory=np.concatenate([train.trajectory, more.trajectory + offset]))
+        train = joined(train, more)
         extras[str(extra)] = more_sha.get('train', '')
+    aggregated_from = train.n_pairs  # pairs from here on are on-policy data
+    groups = aggregated_groups(path)
+    for name in groups:
+        train = joined(train, read_split(path, name))
     rng = np.random.default_rng(seed)
     trajectories = np.unique(train.trajectory)
     if train_trajectories is not None:
@@ -258,6 +313,7 @@ def load_training_data(problem: Problem, path: Path, *, seed: int, train_traject
         if train_trajectories < len(trajectories):
             trajectories = np.sort(rng.choice(trajectories, size=train_trajectories, replace=False))
             keep = np.isin(train.trajectory, trajectories)
+            aggregated_from = int(np.sum(keep[:aggregated_from]))
             train = Split(state=train.state[keep], control=train.control[keep], time=train.time[keep],
                           trajectory=train.trajectory[keep])
     if len(trajectories) >= 20:
@@ -268,8 +324,10 @@ def load_training_data(problem: Problem, path: Path, *, seed: int, train_traject
         hold = np.zeros(train.n_pairs, dtype=bool)
         hold[rng.choice(train.n_pairs, size=max(1, round(HOLDOUT_FRACTION * train.n_pairs)), replace=False)] = True
         holdout_by = 'pairs'
+    aggregated = np.arange(train.n_pairs) >= aggregated_from
     out = {'fit_x': train.state[~hold], 'fit_u': train.control[~hold],
-           'hold_x': train.state[hold], 'hold_u': train.control[hold]}
+           'hold_x': train.state[hold], 'hold_u': train.control[hold],
+           'fit_aggregated': aggregated[~hold], 'hold_aggregated': aggregated[hold]}
     if 'validation' in splits:
         validation = read_split(path, 'validation')
         out['val_x'], out['val_u'], source = validation.state, validation.control, 'validation'
@@ -282,6 +340,9 @@ def load_training_data(problem: Problem, path: Path, *, seed: int, train_traject
         'n_validation_pairs': int(len(out['val_x'])), 'validation_source': source,
         'n_train_trajectories': int(len(trajectories)),
         **({'extra_train_data': extras} if extras else {}),
+        **({'aggregated_groups': {name: {'sha256': group.get('sha256'), 'n_pairs': group.get('n_pairs')}
+                                  for name, group in groups.items()},
+            'n_aggregated_pairs': int(aggregated.sum())} if groups else {}),
     }
     return out
 

@@ -1,0 +1,104 @@
+"""Where batch jobs run: a process pool on this machine, or the workers of an existing Dask cluster.
+
+Both backends take a module-level function and keyword arguments (``submit``), hand back finished futures
+(``wait_first``) and their results (``result``). A worker only computes; the submitting process writes
+every file, so remote workers need no shared file system. Used by ``lander generate`` (random walks) and
+``lander aggregate`` (flights and their optimal labels).
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Callable
+
+IN_FLIGHT_PER_WORKER = 2  # tasks submitted per worker process (local) or worker thread (Dask)
+CONNECT_TIMEOUT_S = 10.0
+
+
+class LocalBackend:
+    """A process pool on this machine."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.pool = ProcessPoolExecutor(max_workers=workers)
+
+    def describe(self) -> dict:
+        return {'kind': 'local processes', 'workers': self.workers}
+
+    def capacity(self) -> int:
+        return IN_FLIGHT_PER_WORKER * self.workers
+
+    def submit(self, function: Callable, **kwargs):
+        return self.pool.submit(function, **kwargs)
+
+    def wait_first(self, pending) -> set:
+        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+        return set(finished)
+
+    def result(self, future):
+        return future.result()
+
+    def cancel(self, pending) -> None:
+        for future in pending:  # a task already running finishes in its process; its result is dropped
+            future.cancel()
+
+    def close(self, *, failed: bool) -> None:
+        self.pool.shutdown(wait=not failed, cancel_futures=True)
+
+
+class DaskBackend:
+    """The workers of an existing Dask cluster, reached through its scheduler."""
+
+    def __init__(self, address: str) -> None:
+        try:
+            import distributed
+        except ImportError as error:  # distributed is pinned in requirements.txt
+            raise ValueError('--scheduler needs the distributed package (pip install distributed)') from error
+        self.distributed = distributed
+        self.address = address
+        try:
+            self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+        except Exception as error:  # a malformed address, a refused or timed-out connection
+            detail = str(error) or type(error).__name__
+            raise ValueError(f'cannot connect to the Dask scheduler at {address!r} '
+                             f'(within {CONNECT_TIMEOUT_S:g} s): {detail}') from error
+
+    def threads(self) -> int:
+        return sum(self.client.nthreads().values())
+
+    def describe(self) -> dict:
+        return {'kind': 'dask', 'scheduler': self.address, 'threads': self.threads()}
+
+    def capacity(self) -> int:
+        # read each time: workers may join or leave; with none yet, a couple of tasks wait for the first one
+        return IN_FLIGHT_PER_WORKER * max(1, self.threads())
+
+    def submit(self, function: Callable, **kwargs):
+        return self.client.submit(function, pure=False, **kwargs)
+
+    def wait_first(self, pending) -> set:
+        with self.client.as_current():  # wait() uses the current client; ours is not the global default
+            done, _ = self.distributed.wait(list(pending), return_when='FIRST_COMPLETED')
+        return set(done)
+
+    def result(self, future):
+        try:
+            return future.result()
+        except ModuleNotFoundError as error:  # a worker without our package
+            raise ValueError(f'a worker of the Dask cluster at {self.address!r} cannot import {error.name!r}: '
+                             'every worker needs lander_guidance (the same code) installed') from error
+
+    def cancel(self, pending) -> None:
+        if pending:
+            self.client.cancel(list(pending))
+
+    def close(self, *, failed: bool) -> None:
+        self.client.close()
+
+
+def open_backend(*, workers: int | None, scheduler: str | None) -> LocalBackend | DaskBackend:
+    """The Dask cluster at ``scheduler`` when given, else ``workers`` local processes (default: all cores);
+    ValueError for a scheduler that cannot be reached."""
+    if scheduler is not None:
+        return DaskBackend(scheduler)
+    return LocalBackend(workers or os.cpu_count() or 1)
