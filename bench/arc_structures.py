@@ -18,7 +18,7 @@ import numpy as np
 from lander_guidance.evaluation.offline import draw_initial_states
 from lander_guidance.optimal.singular import ArcShooting
 from lander_guidance.optimal.solve import IndirectSolver
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 
 def compare(*, problem_name: str, n: int, seed: int) -> dict:

@@ -32,7 +32,7 @@ TARGET_TRAJECTORIES = 150_000
 def warm_up(problem_name: str, seed: int) -> float:
     """Compile the kernels of ``problem_name`` in this process (one cold solve); its seconds."""
     from lander_guidance.optimal.solve import IndirectSolver
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     started = time.perf_counter()
     solver = IndirectSolver(problem=get_problem(problem_name))  # compiled kernels are cached per model

@@ -27,7 +27,7 @@ def median_time(function, *, repeat: int, number: int) -> float:
 def run(*, problem_name: str, model_dir: Path | None, seed: int) -> dict:
     from lander_guidance.learning.policy import default_model_dir, load_policy
     from lander_guidance.optimal.solve import IndirectSolver
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     problem = get_problem(problem_name)
     policy = load_policy(model_dir or default_model_dir(problem_name))

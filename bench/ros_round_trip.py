@@ -101,7 +101,7 @@ def main() -> None:
         echo()
         return
     from lander_guidance.nodes.supervisor import reserve_domain_id
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     n_values = get_problem(args.problem).model.n_state
     with reserve_domain_id(None) as domain:

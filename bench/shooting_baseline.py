@@ -130,7 +130,7 @@ def run(*, problem_name: str, steps: int, seed: int, xtol: float | None = None, 
         echo: bool = True) -> dict:
     from lander_guidance.optimal.shooting import ShootingGuess
     from lander_guidance.optimal.solve import IndirectSolver
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     problem = get_problem(problem_name)
     solver = IndirectSolver(problem=problem)

@@ -35,7 +35,7 @@ def residual_seconds(solver, solution, *, repeat: int) -> float:
 def run(*, problem_name: str, states: int, grids: list[tuple[str, int]], seed: int, repeat: int = 200) -> list[dict]:
     from lander_guidance.optimal.solve import IndirectSolver
     from lander_guidance.optimal.verify import reference_check
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     problem = get_problem(problem_name)
     model = problem.model

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from lander_guidance.learning.train import PRESETS, fit_control, load_training_data, resolve_outputs, validation_mae
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 HISTORY_PAIRS = 100_000
 

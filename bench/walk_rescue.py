@@ -17,7 +17,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 from lander_guidance.data.walks import RESCUES
-from lander_guidance.problems import PROBLEMS
+from lander_sim.problems import PROBLEMS
 
 SEED = 2018
 SPLIT_ID = 0  # the train split's streams

@@ -26,7 +26,7 @@ the control u_k is taken, x_{k+1} = hold_and_propagate(x_k, u_k, 1/rate, physics
 ``EpisodeMonitor.update(t_{k+1}, x_{k+1})`` (``update(0, x_0)`` at the start); when it says the run is over, the final
 state and the episode message are published and the node exits with status 0.
 
-The state goes out and the control comes in serialized (``lander_guidance.nodes.joint_state_cdr``): the same
+The state goes out and the control comes in serialized (``lander_sim.joint_state_cdr``): the same
 JointStates on the wire, without building a Python message for each.
 
 Clock modes: 'lockstep' advances only when the control whose stamp equals t_k has arrived (deterministic, faster
@@ -59,11 +59,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from lander_guidance.nodes.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
-from lander_guidance.nodes.spinning import spin_until
-from lander_guidance.problems import get_problem
 from lander_sim.episode import EpisodeMonitor
 from lander_sim.integrator import Propagator
+from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
+from lander_sim.problems import get_problem
+from lander_sim.spinning import spin_until
 
 STATE_TOPIC = '/lander/state'
 CONTROL_TOPIC = '/lander/control'
@@ -93,7 +93,7 @@ class SimNode(Node):
     def __init__(self) -> None:
         super().__init__('sim_node')
         p = ParameterType
-        self.declare_parameter('problem', 'quad-qc', _descriptor('problem name (lander_guidance.problems)', p.PARAMETER_STRING))
+        self.declare_parameter('problem', 'quad-qc', _descriptor('problem name (lander_sim.problems)', p.PARAMETER_STRING))
         self.declare_parameter('initial_state', DEFAULT_INITIAL_STATE, _descriptor(
             'initial state x_0 in SI units, in the order of the model state names (quad: m, m, m/s, m/s, rad); '
             "[NaN]: the problem's fixed default state in A",
@@ -104,7 +104,7 @@ class SimNode(Node):
         self.declare_parameter('control_rate_hz', 100.0, _descriptor('control rate [Hz]; tick k is at t = k / rate', p.PARAMETER_DOUBLE))
         self.declare_parameter('physics_dt_s', 0.001, _descriptor('largest integration step [s] (RK4)', p.PARAMETER_DOUBLE))
         self.declare_parameter('clock_mode', 'lockstep', _descriptor("'lockstep' (wait for each control) or 'realtime' (wall timer)", p.PARAMETER_STRING))
-        nan = float('nan')  # episode limits: NaN = the problem's own (lander_guidance.problems)
+        nan = float('nan')  # episode limits: NaN = the problem's own (lander_sim.problems)
         self.declare_parameter('time_limit_s', nan, _descriptor('run length limit [s] of simulated time (NaN: the problem\'s)', p.PARAMETER_DOUBLE))
         self.declare_parameter('after_target_s', nan, _descriptor('simulated time [s] the run goes on after entering the target region (NaN: the problem\'s)', p.PARAMETER_DOUBLE))
         self.declare_parameter('floor_altitude_m', nan, _descriptor('altitude [m] below which the run ends as a crash (NaN: the problem\'s)', p.PARAMETER_DOUBLE))

@@ -9,7 +9,7 @@ import numpy as np
 
 from lander_guidance.learning.policy import save_policy
 from lander_guidance.nodes.supervisor import node_command
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 HOVER_U1 = 9.81 / 20.0  # thrust fraction that balances gravity (quad: m g / C1)

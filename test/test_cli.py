@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from lander_guidance.problems import PROBLEMS, get_problem
+from lander_sim.problems import PROBLEMS, get_problem
 
 
 def _lander(*args, timeout=120):

@@ -6,7 +6,7 @@ import pytest
 
 from lander_guidance.optimal.direct import (DirectSolution, casadi_dynamics, casadi_running_cost,
                                             solve_direct)
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 PROBLEM = get_problem('quad-qc')
 MODEL = PROBLEM.model

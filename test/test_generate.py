@@ -13,7 +13,7 @@ import pytest
 from lander_guidance.data.generate import generate_dataset
 from lander_guidance.data.store import DatasetError, read_attrs, read_split
 from lander_guidance.data.walks import WalkSettings
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 # long enough (12 walks) that the killed run below cannot finish inside its random kill window
 ARGS = dict(problem='quad-qc', trajectories=40, validation_trajectories=8, seed=3)

@@ -6,7 +6,7 @@ import struct
 import numpy as np
 import pytest
 
-from lander_guidance.nodes.joint_state_cdr import (JointStateLayout, JointStateReader, decode_joint_state,
+from lander_sim.joint_state_cdr import (JointStateLayout, JointStateReader, decode_joint_state,
                                                    encode_joint_state)
 
 CASES = [

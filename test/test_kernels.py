@@ -9,7 +9,7 @@ import pytest
 
 from lander_guidance.optimal.kernels import INTEGRATORS, kernels_for
 from lander_guidance.optimal.shooting import ShootingConfig
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 QUAD = get_problem('quad-qc').model
 SSC = get_problem('ssc-moc').model

@@ -12,7 +12,7 @@ from lander_guidance.evaluation.metrics import evaluate_landing
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_guidance.nodes.supervisor import reserve_domain_id
 from lander_guidance.optimal.solve import IndirectSolver
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 from ros_helpers import ros_env
 
 PROBLEM = get_problem('quad-qc')

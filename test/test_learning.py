@@ -12,7 +12,7 @@ import torch
 
 from lander_guidance.data.store import Split, write_dataset
 from lander_guidance.learning.policy import Policy, PolicyLoadError, default_model_dir, load_policy, save_policy
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 from lander_guidance.learning.network import ControlNetwork, normalisation
 from lander_guidance.learning.train import train_policy

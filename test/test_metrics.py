@@ -8,7 +8,7 @@ import pytest
 from lander_guidance.evaluation.metrics import evaluate_landing
 from lander_guidance.optimal.shooting import MultipleShooting
 from lander_guidance.optimal.solve import IndirectSolver
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 PROBLEM = get_problem('quad-qc')
 

@@ -14,7 +14,7 @@ from lander_guidance.evaluation.closed_loop import fly
 from lander_guidance.learning.policy import load_policy
 from lander_guidance.nodes.run_record import read_run
 from lander_guidance.nodes.supervisor import reserve_domain_id, run_landing
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 from ros_helpers import ROOT, ros_env, start_module, write_pd_model, write_random_model
 
 X0 = [2.0, 10.0, 0.0, 0.0, 0.0]

@@ -34,8 +34,8 @@ from lander_guidance.optimal.solution import OptimalSolution
 from lander_guidance.optimal.solve import IndirectSolver
 from lander_guidance.optimal.switches import switching_times
 from lander_guidance.optimal.verify import reference_check
-from lander_guidance.problems import PROBLEMS, Problem, get_problem
 from lander_sim.integrator import hold_and_propagate
+from lander_sim.problems import PROBLEMS, Problem, get_problem
 
 NAMES = tuple(PROBLEMS)
 MOC = ('ssc-moc', 'rwsc-moc', 'tvr-moc')

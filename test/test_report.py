@@ -10,7 +10,7 @@ from lander_guidance.evaluation.figures import control_profiles, dnn_against_opt
 from lander_guidance.evaluation.report import PAPER_TRAJECTORY_TABLE, trajectory_table
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_guidance.optimal.solve import IndirectSolver
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 
 def test_the_table_puts_each_evaluated_problem_above_the_paper_row():
@@ -78,7 +78,7 @@ def test_after_the_target_the_shipped_quad_model_hovers_at_its_weight():
     c1 u1 / (m g) = 1 (quad: m = 1 kg, c1 = 20 N); the run is observed for the whole hold."""
     from lander_guidance.evaluation.after_target import fly_and_hold, measure_after_target, thrust_to_weight
     from lander_guidance.learning.policy import default_model_dir, load_policy
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     problem = get_problem('quad-qc')
     run = fly_and_hold(problem=problem, policy=load_policy(default_model_dir('quad-qc')),
@@ -97,7 +97,7 @@ def test_held_time_ends_when_the_state_first_leaves_the_tolerances():
 
     from lander_guidance.evaluation.after_target import measure_after_target
     from lander_guidance.evaluation.closed_loop import LoopRun
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     problem = get_problem('quad-qc')
     x = np.array([0.0, 0.05, 0.0, 0.0, 0.0])  # 5 cm above the target: inside

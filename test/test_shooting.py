@@ -10,7 +10,7 @@ import pytest
 from lander_guidance.optimal.direct import solve_direct
 from lander_guidance.optimal.solve import IndirectSolver
 from lander_guidance.optimal.verify import reference_check
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 PROBLEM = get_problem('quad-qc')
 LOWER = np.array(PROBLEM.model.initial_area_lower)

@@ -15,8 +15,8 @@ from lander_guidance.optimal.singular import (LOWER, SINGULAR, UPPER, ArcShootin
                                               guesses_from_direct)
 from lander_guidance.optimal.solve import IndirectSolver
 from lander_guidance.optimal.verify import reference_check
-from lander_guidance.problems import get_problem
 from lander_sim.models import tvr
+from lander_sim.problems import get_problem
 
 PROBLEM = get_problem('tvr-moc')
 NEAR_VERTICAL = np.array([0.060846167134747886, 528.225728418002, -0.01905171195212072, -6.92536122624738,

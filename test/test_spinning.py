@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import pytest
 
-from lander_guidance.nodes.spinning import EXECUTOR_ENV, executor_kind, spin_until
 from lander_guidance.nodes.supervisor import reserve_domain_id
+from lander_sim.spinning import EXECUTOR_ENV, executor_kind, spin_until
 
 
 def test_the_executor_kind_comes_from_the_environment(monkeypatch):

@@ -12,7 +12,7 @@ from lander_guidance.learning import study
 from lander_guidance.learning.study import (ARCHITECTURES, PAPER_DEPTH, StudyBudget, StudyCell, StudyError,
                                             dataset_path, depth_table, load_cells, nonlinearity_table,
                                             parameter_count, run_study, study_cells)
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 STUDY_PROBLEMS = ('quad-qc', 'ssc-moc', 'rwsc-moc')
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from lander_guidance.commands.common import add_arc_structures_option, positive_int
 from lander_guidance.files import write_json
-from lander_guidance.problems import PROBLEMS
+from lander_sim.problems import PROBLEMS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

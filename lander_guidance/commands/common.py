@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from lander_guidance.problems import Problem
+from lander_sim.problems import Problem
 
 
 def parse_state(text: str, *, problem: Problem, require_in_area: bool = True) -> np.ndarray:

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from lander_guidance.commands.common import add_arc_structures_option, positive_int
-from lander_guidance.problems import AREA_LEVELS, PROBLEMS
+from lander_sim.problems import AREA_LEVELS, PROBLEMS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

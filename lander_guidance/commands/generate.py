@@ -5,7 +5,7 @@ import argparse
 import sys
 
 from lander_guidance.data.walks import RESCUES, WalkSettings
-from lander_guidance.problems import AREA_LEVELS, PROBLEMS, get_problem
+from lander_sim.problems import AREA_LEVELS, PROBLEMS, get_problem
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from lander_guidance.commands.common import add_arc_structures_option, positive_int
 from lander_guidance.files import write_json
-from lander_guidance.problems import AREA_LEVELS, PROBLEMS
+from lander_sim.problems import AREA_LEVELS, PROBLEMS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from lander_guidance.evaluation.offline import evaluate_policy
     from lander_guidance.evaluation.report import GENERALISATION_PROBLEMS, generalisation_table, trajectory_table
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     names = [name.strip() for name in args.problems.split(',') if name.strip()]
     unknown = [name for name in names if name not in PROBLEMS]
@@ -138,7 +138,7 @@ def _figures(*, names: list[str], models: str | None, data_dir: Path, out: Path,
     from lander_guidance.evaluation.report import GENERALISATION_PROBLEMS
     from lander_guidance.learning.policy import default_model_dir, load_policy
     from lander_guidance.optimal.solve import IndirectSolver
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     for name in names:
         problem = get_problem(name)
@@ -175,7 +175,7 @@ def _after_target(*, names: list[str], models: str | None, hold_s: float, out: P
     from lander_guidance.evaluation.after_target import fly_and_hold, measure_after_target, plot_after_target
     from lander_guidance.evaluation.report import after_target_table
     from lander_guidance.learning.policy import default_model_dir, load_policy
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     (out / 'after_target').mkdir(parents=True, exist_ok=True)
     figures = {}

@@ -9,7 +9,7 @@ import numpy as np
 
 from lander_guidance.commands.common import parse_state
 from lander_guidance.files import write_json
-from lander_guidance.problems import PROBLEMS, get_problem
+from lander_sim.problems import PROBLEMS, get_problem
 
 
 

@@ -6,7 +6,7 @@ import json
 import sys
 
 from lander_guidance.commands.common import parse_state
-from lander_guidance.problems import PROBLEMS, get_problem
+from lander_sim.problems import PROBLEMS, get_problem
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -5,7 +5,7 @@ import argparse
 import sys
 
 from lander_guidance.commands.common import positive_int
-from lander_guidance.problems import PROBLEMS
+from lander_sim.problems import PROBLEMS
 
 # the activation names, repeated here so that building the parser does not import torch
 HIDDEN = ('relu', 'tanh')

@@ -5,7 +5,7 @@ import argparse
 import json
 
 from lander_guidance.commands.common import positive_int
-from lander_guidance.problems import PROBLEMS, get_problem
+from lander_sim.problems import PROBLEMS, get_problem
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

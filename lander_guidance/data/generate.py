@@ -26,8 +26,8 @@ import numpy as np
 from lander_guidance.data.store import Split, write_dataset
 from lander_guidance.data.walks import WalkSettings, random_walk
 from lander_guidance.optimal.solve import IndirectSolver
-from lander_guidance.problems import get_problem
 from lander_guidance.version import code_version
+from lander_sim.problems import get_problem
 
 SPLITS = {'train': 0, 'validation': 1}
 IN_FLIGHT_PER_WORKER = 2  # walks submitted per worker process (local) or worker thread (Dask)

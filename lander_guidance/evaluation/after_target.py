@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from lander_guidance.evaluation.closed_loop import LoopRun, LoopSettings, fly
-from lander_guidance.problems import Problem
+from lander_sim.problems import Problem
 
 
 @dataclass(kw_only=True)

@@ -11,9 +11,9 @@ from typing import Callable
 
 import numpy as np
 
-from lander_guidance.problems import Problem
 from lander_sim.episode import EpisodeLimits, EpisodeMonitor
 from lander_sim.integrator import Propagator
+from lander_sim.problems import Problem
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -14,7 +14,7 @@ import numpy as np
 
 from lander_guidance.evaluation.closed_loop import LoopSettings, fly
 from lander_guidance.evaluation.metrics import evaluate_landing
-from lander_guidance.problems import AREA_LEVELS, Problem
+from lander_sim.problems import AREA_LEVELS, Problem
 
 
 def _pyplot():

@@ -11,7 +11,7 @@ import numpy as np
 from lander_guidance.evaluation.closed_loop import LoopSettings, fly
 from lander_guidance.evaluation.metrics import evaluate_landing
 from lander_guidance.learning.policy import load_policy
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 _worker: dict = {}
 

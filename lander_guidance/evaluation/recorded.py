@@ -5,7 +5,7 @@ import numpy as np
 
 from lander_guidance.evaluation.metrics import LandingEvaluation, evaluate_landing
 from lander_guidance.optimal.solution import OptimalSolution
-from lander_guidance.problems import Problem
+from lander_sim.problems import Problem
 
 
 def controls_on_state_grid(*, state_times: np.ndarray, control_times: np.ndarray, controls: np.ndarray,

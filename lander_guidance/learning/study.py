@@ -120,7 +120,7 @@ def parameter_count(*, n_inputs: int, hidden_layers: int, units: int) -> int:
 
 def dataset_path(data_dir: str | Path, problem: str) -> Path:
     """The paper-scale dataset of ``problem`` in ``data_dir``: ``<slug>.h5`` (e.g. ``quad_qc.h5``)."""
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     return Path(data_dir) / f'{get_problem(problem).slug}.h5'
 
@@ -131,7 +131,7 @@ _DATA_CACHE: dict[tuple, dict] = {}
 def _cell_data(*, path: Path, problem: str, budget: StudyBudget) -> dict:
     """The fit/held-out/validation arrays of ``problem`` under ``budget``, loaded once per process."""
     from lander_guidance.learning.train import load_training_data
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     key = (str(path), problem, budget.train_trajectories, budget.seed)
     if key not in _DATA_CACHE:
@@ -150,7 +150,7 @@ def train_cell(*, cell: StudyCell, data_path: str | Path, budget: StudyBudget, t
     import torch
 
     from lander_guidance.learning.train import PRESETS, fit_control, validation_mae
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     torch.set_num_threads(threads)
     problem = get_problem(cell.problem)
@@ -237,7 +237,7 @@ def in_paper_units(*, problem: str, control: str, mae: float | None) -> float | 
     for the others)."""
     if mae is None or (problem, control) not in PAPER_UNITS:
         return mae
-    from lander_guidance.problems import get_problem
+    from lander_sim.problems import get_problem
 
     parameter, _ = PAPER_UNITS[problem, control]
     return mae * float(get_problem(problem).model.parameters[parameter])

@@ -39,7 +39,7 @@ from tqdm import tqdm
 from lander_guidance.data.store import Split, read_attrs, read_split
 from lander_guidance.learning.network import HIDDEN, OUTPUTS, ControlNetwork, normalisation
 from lander_guidance.learning.policy import save_policy
-from lander_guidance.problems import Problem, get_problem
+from lander_sim.problems import Problem, get_problem
 
 HOLDOUT_FRACTION = 0.05
 NEAR_TARGET_RADIUS = 5.0  # tolerance units

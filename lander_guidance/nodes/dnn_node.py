@@ -10,7 +10,7 @@ Topics (reliable):
 Triggers: 'state' answers every valid state at once (lockstep simulation); 'timer' publishes at ``rate_hz`` from
 the latest valid state.
 
-Messages are taken and sent serialized (``lander_guidance.nodes.joint_state_cdr``): the same JointStates on the
+Messages are taken and sent serialized (``lander_sim.joint_state_cdr``): the same JointStates on the
 wire, without building a Python message for each.
 
 Input checks: a message that is not a readable JointState, a state of the wrong size, with names that differ
@@ -42,9 +42,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
-from lander_guidance.nodes.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
-from lander_guidance.nodes.spinning import spin_until
-from lander_guidance.problems import Problem, get_problem
+from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
+from lander_sim.problems import Problem, get_problem
+from lander_sim.spinning import spin_until
 
 STATE_TOPIC = '/lander/state'
 CONTROL_TOPIC = '/lander/control'

@@ -23,7 +23,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from lander_guidance.nodes.recorder import (CLOCK_TOPIC, CONTROL_TOPIC, EPISODE_TOPIC, STATE_TOPIC, McapRecorder,
                                             ros2msg_schema, schema_starts_with_stamp, stamp_ns_from_cdr)
-from lander_guidance.nodes.spinning import spin_until
+from lander_sim.spinning import spin_until
 
 KNOWN_TYPES = {
     STATE_TOPIC: 'sensor_msgs/msg/JointState',

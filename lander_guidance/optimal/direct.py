@@ -39,7 +39,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from lander_guidance.problems import Problem
+from lander_sim.problems import Problem
 
 METHODS = ('hermite-simpson', 'trapezoidal')
 

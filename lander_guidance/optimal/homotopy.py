@@ -18,7 +18,7 @@ import numpy as np
 
 from lander_guidance.optimal.shooting import MultipleShooting, ShootingConfig, ShootingGuess
 from lander_guidance.optimal.solution import OptimalSolution
-from lander_guidance.problems import Problem
+from lander_sim.problems import Problem
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -16,7 +16,7 @@ from lander_guidance.data.walks import WalkSettings, random_walk
 from lander_guidance.optimal.solution import OptimalSolution
 from lander_guidance.optimal.solve import IndirectSolver
 from lander_guidance.optimal.verify import reference_check
-from lander_guidance.problems import Problem
+from lander_sim.problems import Problem
 
 
 def _starts_are_area(problem: Problem) -> bool:

@@ -24,7 +24,7 @@ import scipy.linalg
 
 from lander_guidance.optimal.kernels import check_integrator, kernels_for
 from lander_guidance.optimal.solution import OptimalSolution
-from lander_guidance.problems import Problem
+from lander_sim.problems import Problem
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -29,7 +29,7 @@ import numpy as np
 from scipy.optimize import root
 
 from lander_guidance.optimal.solution import OptimalSolution
-from lander_guidance.problems import Problem
+from lander_sim.problems import Problem
 
 UPPER, LOWER, SINGULAR = 'upper', 'lower', 'singular'
 MODES = (UPPER, LOWER, SINGULAR)

@@ -7,7 +7,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from lander_guidance.optimal.solution import OptimalSolution
-from lander_guidance.problems import Problem
+from lander_sim.problems import Problem
 
 
 @dataclass(frozen=True, kw_only=True)
