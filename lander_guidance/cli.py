@@ -5,6 +5,8 @@ import argparse
 import importlib
 import sys
 
+from lander_guidance.commands.common import attach_negative_values
+
 # subcommand name -> module under lander_guidance.commands with register(subparsers) and run(args) -> int
 SUBCOMMANDS = ('solve', 'verify', 'generate', 'coverage', 'train', 'study', 'evaluate', 'report', 'run',
                'campaign')
@@ -19,9 +21,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
+    """The parsed command line (default ``sys.argv[1:]``); a value may begin with a minus: ``--x0 -3,10,...``."""
+    return build_parser().parse_args(attach_negative_values(sys.argv[1:] if argv is None else argv))
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parse_arguments(argv)
     try:
         return int(args.handler(args) or 0)
     except KeyboardInterrupt:

@@ -46,13 +46,14 @@ def test_lander_run_lands_and_matches_the_offline_evaluation(tmp_path):
 
 
 def test_the_recording_reads_with_two_independent_readers(tmp_path):
-    """The MCAP written by the recorder node during `lander run` decodes with mcap-ros2-support and rosbags."""
+    """The MCAP written by the recorder node during `lander run` decodes with mcap-ros2-support and rosbags
+    (the start, x < 0, given the plain way: `--x0 -2,...`)."""
     from mcap_ros2.reader import read_ros2_messages
     from rosbags.highlevel import AnyReader
 
     with reserve_domain_id(None) as domain:
         result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'run', '--problem', 'quad-qc',
-                                 '--x0=-2,6,0.2,-0.4,-0.1', '--out', str(tmp_path)], env=ros_env(domain),
+                                 '--x0', '-2,6,0.2,-0.4,-0.1', '--out', str(tmp_path)], env=ros_env(domain),
                                 capture_output=True, text=True, timeout=240)
     assert result.returncode == 0, result.stdout + result.stderr
     path = tmp_path / 'landing.mcap'

@@ -3,10 +3,38 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
+from typing import Sequence
 
 import numpy as np
 
 from lander_sim.problems import Problem
+
+
+_NEGATIVE_VALUE = re.compile(r'-\.?\d')  # '-3,10,0.5', '-0.5', '-.5', '-1e-3': a value, never an option
+
+
+def attach_negative_values(argv: Sequence[str]) -> list[str]:
+    """``argv`` with every value that begins with a minus attached to its option: ``--x0 -3,10,0.5`` becomes
+    ``--x0=-3,10,0.5``. argparse takes a value such as ``-3,10,0.5`` or ``-1e-3`` for an option and refuses
+    ``--x0`` ("expected one argument"). Every long option of ``lander`` takes at most one value and no option
+    name begins with a digit, so such a token after ``--name`` is that option's value (after a flag, argparse
+    then refuses the value instead). Tokens after ``--`` are left as they are."""
+    result: list[str] = []
+    tokens = list(argv)
+    i = 0
+    while i < len(tokens):
+        token = tokens[i]
+        if token == '--':
+            return result + tokens[i:]
+        following = tokens[i + 1] if i + 1 < len(tokens) else ''
+        if token.startswith('--') and '=' not in token and _NEGATIVE_VALUE.match(following):
+            result.append(f'{token}={following}')
+            i += 2
+        else:
+            result.append(token)
+            i += 1
+    return result
 
 
 def parse_state(text: str, *, problem: Problem, require_in_area: bool = True) -> np.ndarray:

@@ -18,7 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
     parser.add_argument('--x0', default=None, help='initial state, comma-separated, SI units '
                         '(default: the problem\'s fixed state in A, Problem.default_initial_state; quad: '
-                        '3,12,0.5,-0.5,0.1); write --x0=-1,... when the first value is negative')
+                        '3,12,0.5,-0.5,0.1)')
     parser.add_argument('--out', default='runs/latest', help='folder for the MCAP, the JSON and the PNG')
     parser.add_argument('--model', default=None, help='model directory (default: the shipped model)')
     parser.add_argument('--clock', choices=('lockstep', 'realtime'), default='lockstep')

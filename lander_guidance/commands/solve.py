@@ -15,7 +15,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--x0', required=True,
                         help='initial state, comma-separated, SI units, in the order of the model\'s state '
                              '(quad: X,Z,VX,VZ,THETA; ssc: X,Z,VX,VZ,M; rwsc: X,Z,VX,VZ,THETA,M; '
-                             'tvr: X,Z,VX,VZ,THETA,OMEGA,M); write --x0=-1,... when the first value is negative')
+                             'tvr: X,Z,VX,VZ,THETA,OMEGA,M)')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.set_defaults(handler=run)
 
