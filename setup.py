@@ -22,6 +22,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),  # parameter files of the nodes
+        (f'share/{PACKAGE}/launch', sorted(glob('launch/*.launch.py'))),
         *_model_files(),
     ],
     install_requires=['setuptools'],

@@ -52,19 +52,32 @@ def test_shipped_model_and_index_entry_are_installed(install):
     assert (share / 'lander_guidance' / 'models' / 'quad_qc' / 'model.json').is_file()
 
 
+def test_parameter_and_launch_files_are_installed_in_the_share_directory(install):
+    share = install / 'lander_guidance' / 'share' / 'lander_guidance'
+    for folder, pattern in (('config', '*.yaml'), ('launch', '*.launch.py')):
+        sources = sorted(p.name for p in (ROOT / folder).glob(pattern))
+        assert sources, folder
+        assert sorted(p.name for p in (share / folder).glob(pattern)) == sources
+        for name in sources:
+            assert (share / folder / name).read_bytes() == (ROOT / folder / name).read_bytes()
+
+
 @pytest.mark.parametrize('executable, parameters', [
     ('dnn_node', []),
     ('sim_node', ['-p', 'startup_timeout_s:=30.0']),
     ('recorder_node', ['-p', 'output:={tmp}/run.mcap']),
 ])
 def test_executables_are_found_and_start(install, tmp_path, executable, parameters):
+    """As `ros2 run lander_guidance EXE --ros-args --params-file <share>/config/quad_qc.yaml -p ...` would."""
     from lander_guidance.nodes.supervisor import reserve_domain_id
 
+    parameter_file = install / 'lander_guidance' / 'share' / 'lander_guidance' / 'config' / 'quad_qc.yaml'
     with reserve_domain_id(None) as domain:
         env = _env(install, domain)
         path = _ros2_run_path(install, executable, env)
         assert path.is_file() and os.access(path, os.X_OK)
-        command = [str(path), '--ros-args', *[p.format(tmp=tmp_path) for p in parameters]]
+        command = [str(path), '--ros-args', '--params-file', str(parameter_file),
+                   *[p.format(tmp=tmp_path) for p in parameters]]
         process = subprocess.Popen(command, env=env, cwd=tmp_path, stdout=subprocess.PIPE,
                                    stderr=subprocess.STDOUT, text=True)
         time.sleep(4.0)

@@ -62,6 +62,8 @@ def test_the_recording_reads_with_two_independent_readers(tmp_path):
         counts[item.channel.topic] = counts.get(item.channel.topic, 0) + 1
     assert counts['/lander/state'] > 100 and counts['/lander/control'] >= counts['/lander/state'] - 1
     assert counts['/lander/episode'] == 1
+    # publish_clock: false is set by config/quad_qc.yaml alone (sim_node's default is true): the file was read
+    assert '/clock' not in counts
     with AnyReader([path]) as reader:
         states = [reader.deserialize(raw, conn.msgtype) for conn, _, raw in reader.messages()
                   if conn.topic == '/lander/state']

@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lander_guidance.share import shared_path
+
 FORMAT = 'lander_guidance.policy'
 FORMAT_VERSION = 1
 MODEL_FILE = 'model.json'
@@ -47,15 +49,7 @@ class PolicyLoadError(ValueError):
 
 def default_model_dir(problem: str) -> Path:
     """The shipped model of ``problem``: the installed share directory if present, else ``<repo>/models/<slug>``."""
-    slug = problem.replace('-', '_')
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        share = Path(get_package_share_directory('lander_guidance')) / 'models' / slug
-        if share.is_dir():
-            return share
-    except Exception:  # not installed, or no ament index on this machine
-        pass
-    return Path(__file__).resolve().parents[2] / 'models' / slug
+    return shared_path(f"models/{problem.replace('-', '_')}")
 
 
 class Policy:

@@ -1,7 +1,9 @@
 """Start the recorder, the policy and the simulator as processes, run one landing, return the recording.
 
-Each node is ``python -m <module> --ros-args -p name:=value ...`` with ``ROS_DOMAIN_ID`` (a free one is chosen
-and held with a lock file when none is given) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``. The simulator
+Each node is ``python -m <module> --ros-args --params-file config/<problem>.yaml -p name:=value ...``: the
+problem's parameter file holds the set-up of the three nodes, the ``-p`` after it the run's own values (initial
+state, clock mode, model, output). Each runs with ``ROS_DOMAIN_ID`` (a free one is chosen and held with a lock
+file when none is given) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``. The simulator
 waits (matched subscription counts) until the policy and the recorder are connected, runs the landing and exits;
 the others are then stopped with SIGINT. Each process writes its log to ``out_dir/<node>.log``.
 """
@@ -18,11 +20,12 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator, Sequence
 
+from lander_guidance.share import SOURCE_ROOT, params_file  # SOURCE_ROOT: the children import from it
+
 DOMAIN_RANGE = range(1, 102)  # ROS_DOMAIN_ID values used for automatic choices
 STOP_TIMEOUT_S = 10.0  # wall time [s] a node gets to exit after SIGINT before it is killed
 LOG_TAIL_CHARS = 3000
 RECORDING_NAME = 'landing.mcap'
-SOURCE_ROOT = Path(__file__).resolve().parents[2]  # holds lander_guidance/ and lander_sim/ (children import them)
 _LOCK_DIR = Path(tempfile.gettempdir()) / 'lander_guidance_domains'
 
 
@@ -63,9 +66,12 @@ def _ros_value(value) -> str:
     return str(value)
 
 
-def node_command(module: str, parameters: dict) -> list[str]:
-    """``[python, -m, module, --ros-args, -p, k:=v, ...]``."""
+def node_command(module: str, parameters: dict, *, parameter_file: Path | None = None) -> list[str]:
+    """``[python, -m, module, --ros-args, --params-file, FILE, -p, k:=v, ...]``: a ``-p`` after the file
+    overrides the file's value (the last assignment wins)."""
     command = [sys.executable, '-m', module, '--ros-args']
+    if parameter_file is not None:
+        command += ['--params-file', str(parameter_file)]
     for key, value in parameters.items():
         command += ['-p', f'{key}:={_ros_value(value)}']
     return command
@@ -103,19 +109,22 @@ def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, 
     :param clock_mode: 'lockstep' or 'realtime'.
     :param timeout_s: wall-time limit [s] of the whole run.
     :param sim_parameters: extra sim_node parameters (e.g. {'time_limit_s': 10.0}).
+    :raises ValueError: ``problem`` has no parameter file (``config/<problem>.yaml``).
     :raises RuntimeError: a node died or failed, or the run took longer than ``timeout_s`` (with log tails).
     """
+    parameter_file = params_file(problem)
+    if not parameter_file.is_file():
+        raise ValueError(f'no parameter file for problem {problem!r}: {parameter_file}')
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     recording = out_dir / RECORDING_NAME
     recording.unlink(missing_ok=True)
-    # the controller takes states only once the simulator and the recorder read its controls
-    dnn_parameters = {'problem': problem, 'trigger': 'state' if clock_mode == 'lockstep' else 'timer',
-                      'min_control_subscribers': 2}
+    # the file connects the three nodes (the controller takes states once the simulator and the recorder read
+    # its controls; the simulator starts once both read its states); these are the run's own values
+    dnn_parameters = {'trigger': 'state' if clock_mode == 'lockstep' else 'timer'}
     if model_dir is not None:
         dnn_parameters['model_dir'] = str(Path(model_dir).resolve())
-    sim = {'problem': problem, 'initial_state': [float(v) for v in initial_state], 'clock_mode': clock_mode,
-           'min_state_subscribers': 2, 'min_episode_subscribers': 1, 'publish_clock': False,
+    sim = {'initial_state': [float(v) for v in initial_state], 'clock_mode': clock_mode,
            'startup_timeout_s': max(1.0, min(30.0, timeout_s)), **(sim_parameters or {})}
     nodes = {
         'recorder_node': ('lander_guidance.nodes.recorder_node', {'output': str(recording.resolve())}),
@@ -130,8 +139,8 @@ def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, 
         try:
             for name, (module, parameters) in nodes.items():
                 with open(logs[name], 'wb') as log:
-                    processes[name] = subprocess.Popen(node_command(module, parameters), stdout=log,
-                                                       stderr=subprocess.STDOUT, env=env)
+                    command = node_command(module, parameters, parameter_file=parameter_file)
+                    processes[name] = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
             deadline = time.monotonic() + timeout_s
             while processes['sim_node'].poll() is None:
                 for name in ('recorder_node', 'dnn_node'):

@@ -1,0 +1,117 @@
+"""The ROS 2 files: config/<problem>.yaml sets parameters that the nodes declare, with the declared types, under
+the names the nodes give themselves; launch/landing.launch.py names the installed executables and parameter
+files that exist. Both read as text (ast, yaml): `launch` is not installed here and is never imported."""
+import ast
+from pathlib import Path
+
+import pytest
+import yaml
+
+from lander_guidance.nodes.supervisor import node_command
+from lander_guidance.share import params_file
+from lander_sim.problems import PROBLEMS
+
+ROOT = Path(__file__).resolve().parents[1]
+NODES = ('sim_node', 'dnn_node', 'recorder_node')
+LAUNCH_FILE = ROOT / 'launch' / 'landing.launch.py'
+# rcl_interfaces/ParameterType of a YAML value (bool before int: a bool is an int in Python)
+_YAML_TYPES = ((bool, 'PARAMETER_BOOL'), (int, 'PARAMETER_INTEGER'), (float, 'PARAMETER_DOUBLE'),
+               (str, 'PARAMETER_STRING'))
+
+
+def _console_scripts() -> dict[str, str]:
+    """console_scripts of setup.py: executable -> 'module:function'."""
+    tree = ast.parse((ROOT / 'setup.py').read_text())
+    call = next(node for node in ast.walk(tree)
+                if isinstance(node, ast.Call) and getattr(node.func, 'id', '') == 'setup')
+    entry_points = ast.literal_eval(next(k.value for k in call.keywords if k.arg == 'entry_points'))
+    return dict(line.replace(' ', '').split('=') for line in entry_points['console_scripts'])
+
+
+def _declared(executable: str) -> tuple[str, dict[str, str]]:
+    """(the node's own name, {parameter: 'PARAMETER_<TYPE>'}) read from the source of its module."""
+    module = _console_scripts()[executable].split(':')[0]
+    tree = ast.parse((ROOT / (module.replace('.', '/') + '.py')).read_text())
+    name, parameters = None, {}
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call) or not isinstance(node.func, ast.Attribute):
+            continue
+        if node.func.attr == '__init__' and node.args and isinstance(node.args[0], ast.Constant):
+            name = node.args[0].value
+        elif node.func.attr == 'declare_parameter':
+            kinds = [n.attr for n in ast.walk(node)
+                     if isinstance(n, ast.Attribute) and n.attr.startswith('PARAMETER_')]
+            assert len(kinds) == 1, ast.dump(node)
+            parameters[ast.literal_eval(node.args[0])] = kinds[0]
+    return name, parameters
+
+
+def _yaml_type(value) -> str:
+    if isinstance(value, list):
+        assert value and len({type(v) for v in value}) == 1, value
+        return _yaml_type(value[0]) + '_ARRAY'
+    return next(kind for python_type, kind in _YAML_TYPES if isinstance(value, python_type))
+
+
+def _slug(problem: str) -> str:
+    return problem.replace('-', '_')
+
+
+def test_every_problem_has_a_parameter_file_and_only_they():
+    assert sorted(p.name for p in (ROOT / 'config').iterdir()) == sorted(f'{_slug(p)}.yaml' for p in PROBLEMS)
+    for problem in PROBLEMS:
+        assert params_file(problem) == ROOT / 'config' / f'{_slug(problem)}.yaml'
+
+
+@pytest.mark.parametrize('problem', list(PROBLEMS))
+def test_parameter_file_sets_declared_parameters_with_their_types(problem):
+    content = yaml.safe_load(params_file(problem).read_text())
+    assert sorted(content) == sorted(NODES)
+    for executable in NODES:
+        node_name, declared = _declared(executable)
+        assert node_name == executable  # the file's key is the node's name
+        assert list(content[executable]) == ['ros__parameters']
+        parameters = content[executable]['ros__parameters']
+        assert parameters, executable
+        for key, value in parameters.items():
+            assert key in declared, f'{executable} declares no parameter {key!r}'
+            # a DOUBLE written as 100 (an INTEGER in YAML) would be refused by the node at start
+            assert _yaml_type(value) == declared[key], (executable, key, value)
+    assert content['sim_node']['ros__parameters']['problem'] == problem
+    assert content['dnn_node']['ros__parameters']['problem'] == problem
+
+
+def test_node_command_puts_the_run_values_after_the_parameter_file():
+    """rcl applies the assignments in order, the last one winning: -p after the file overrides it."""
+    command = node_command('lander_sim.sim_node', {'clock_mode': 'realtime'}, parameter_file=Path('p.yaml'))
+    ros_args = command[command.index('--ros-args') + 1:]
+    assert ros_args == ['--params-file', 'p.yaml', '-p', 'clock_mode:=realtime']
+
+
+def _launch_constants() -> dict:
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    return {target.id: ast.literal_eval(node.value) for node in tree.body if isinstance(node, ast.Assign)
+            for target in node.targets if isinstance(target, ast.Name)}
+
+
+def test_launch_file_names_the_installed_executables():
+    constants = _launch_constants()
+    assert constants['PACKAGE'] == 'lander_guidance'
+    assert set(constants['EXECUTABLES']) == set(NODES) and set(NODES) <= set(_console_scripts())
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    nodes = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, 'id', '') == 'Node']
+    assert len(nodes) == 1  # one Node(...) per executable, in a comprehension over EXECUTABLES
+    keywords = {k.arg: k.value for k in nodes[0].keywords}
+    assert {'package', 'executable', 'name', 'parameters'} <= set(keywords)
+    assert isinstance(keywords['executable'], ast.Name) and isinstance(keywords['name'], ast.Name)
+
+
+def test_launch_file_reads_parameter_files_that_exist():
+    constants = _launch_constants()
+    config = ROOT / constants['CONFIG_DIR']
+    assert sorted(constants['PROBLEMS']) == sorted(p.stem for p in config.glob('*.yaml'))
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    argument = next(n for n in ast.walk(tree) if isinstance(n, ast.Call)
+                    and getattr(n.func, 'id', '') == 'DeclareLaunchArgument')
+    default = next(ast.literal_eval(k.value) for k in argument.keywords if k.arg == 'default_value')
+    assert (config / f'{default}.yaml').is_file()
