@@ -23,7 +23,7 @@ from lander_guidance.data.store import DatasetError, Split, aggregated_groups, a
 from lander_guidance.evaluation.closed_loop import LoopSettings, fly
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_guidance.optimal.solve import IndirectSolver
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 
 PROBLEM = get_problem('quad-qc')
 MODEL = PROBLEM.model

@@ -12,7 +12,7 @@ from lander_guidance.evaluation.metrics import evaluate_landing
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_guidance.nodes.supervisor import reserve_domain_id
 from lander_guidance.optimal.solve import IndirectSolver
-from lander_guidance.problems import get_problem
+from lander_sim.problems import get_problem
 from ros_helpers import ros_env
 
 PROBLEM = get_problem('quad-qc')
@@ -46,13 +46,14 @@ def test_lander_run_lands_and_matches_the_offline_evaluation(tmp_path):
 
 
 def test_the_recording_reads_with_two_independent_readers(tmp_path):
-    """The MCAP written by the recorder node during `lander run` decodes with mcap-ros2-support and rosbags."""
+    """The MCAP written by the recorder node during `lander run` decodes with mcap-ros2-support and rosbags
+    (the start, x < 0, given the plain way: `--x0 -2,...`)."""
     from mcap_ros2.reader import read_ros2_messages
     from rosbags.highlevel import AnyReader
 
     with reserve_domain_id(None) as domain:
         result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'run', '--problem', 'quad-qc',
-                                 '--x0=-2,6,0.2,-0.4,-0.1', '--out', str(tmp_path)], env=ros_env(domain),
+                                 '--x0', '-2,6,0.2,-0.4,-0.1', '--out', str(tmp_path)], env=ros_env(domain),
                                 capture_output=True, text=True, timeout=240)
     assert result.returncode == 0, result.stdout + result.stderr
     path = tmp_path / 'landing.mcap'
@@ -61,6 +62,8 @@ def test_the_recording_reads_with_two_independent_readers(tmp_path):
         counts[item.channel.topic] = counts.get(item.channel.topic, 0) + 1
     assert counts['/lander/state'] > 100 and counts['/lander/control'] >= counts['/lander/state'] - 1
     assert counts['/lander/episode'] == 1
+    # publish_clock: false is set by config/quad_qc.yaml alone (sim_node's default is true): the file was read
+    assert '/clock' not in counts
     with AnyReader([path]) as reader:
         states = [reader.deserialize(raw, conn.msgtype) for conn, _, raw in reader.messages()
                   if conn.topic == '/lander/state']

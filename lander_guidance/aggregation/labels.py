@@ -27,7 +27,7 @@ from lander_guidance.evaluation.closed_loop import LoopSettings, fly
 from lander_guidance.evaluation.metrics import evaluate_landing
 from lander_guidance.optimal.solution import OptimalSolution
 from lander_guidance.optimal.solve import IndirectSolver
-from lander_guidance.problems import Problem, get_problem
+from lander_sim.problems import Problem, get_problem
 
 PAIRS_PER_TRAJECTORY = 100  # as the random walks store them: t_i = i t_f / 100, i = 0..99
 SHORTEST_TAIL = 0.02  # a tail guess keeps at least this fraction of the extremal's t_f

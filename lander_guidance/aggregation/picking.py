@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lander_guidance.problems import Problem
+from lander_sim.problems import Problem
 
 NEAR_TARGET, DEPARTURE, BEFORE_FAILURE, UNIFORM, HOVER = 'near-target', 'departure', 'before-failure', 'uniform', 'hover'
 REASONS = (NEAR_TARGET, DEPARTURE, BEFORE_FAILURE, UNIFORM, HOVER)  # stored as their index

@@ -34,7 +34,7 @@ import numpy as np
 from lander_guidance.aggregation.labels import run_flight
 from lander_guidance.aggregation.picking import REASONS, PickSettings
 from lander_guidance.files import write_json
-from lander_guidance.problems import AREA_LEVELS, get_problem
+from lander_sim.problems import AREA_LEVELS, get_problem
 
 GENERALISATION_PROBLEMS = ('quad-qc', 'ssc-moc', 'rwsc-moc')  # the paper's table beyond A
 TABLE_COLUMNS = ('initial_state', 'costate0', 'final_time', 'cost', 'walk', 'step', 'tick', 'reason')

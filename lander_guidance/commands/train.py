@@ -6,7 +6,7 @@ import sys
 
 from lander_guidance.commands.common import positive_int
 from lander_guidance.learning.policy import HIDDEN, OUTPUTS  # numpy only: the parser does not import torch
-from lander_guidance.problems import PROBLEMS
+from lander_sim.problems import PROBLEMS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

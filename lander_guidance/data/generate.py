@@ -26,8 +26,8 @@ from lander_guidance.data.store import Split, write_dataset
 from lander_guidance.data.walks import WalkSettings, random_walk
 from lander_guidance.optimal.solve import IndirectSolver
 from lander_guidance.parallel import open_backend
-from lander_guidance.problems import get_problem
 from lander_guidance.version import code_version
+from lander_sim.problems import get_problem
 
 SPLITS = {'train': 0, 'validation': 1}
 
