@@ -47,12 +47,17 @@ def run(*, problem_name: str, model_dir: Path | None, seed: int) -> dict:
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def step_arguments(description: str) -> argparse.Namespace:
+    """--problem, --model and --seed of the guidance-step benches."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument('--problem', default='quad-qc')
     parser.add_argument('--model', type=Path, default=None)
     parser.add_argument('--seed', type=int, default=0)
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def main() -> None:
+    args = step_arguments(__doc__.splitlines()[0])
     result = run(problem_name=args.problem, model_dir=args.model, seed=args.seed)
     print(f"guidance step (numpy, 2 networks, 1 state): {result['guidance_step_us']:.2f} us median")
     print(f"optimal solve, cold (direct guess + shooting): {result['cold_solve_ms']:.1f} ms  "
