@@ -1,7 +1,9 @@
 """Guidance step of the exported C policy (gcc -O3 -march=native) beside the numpy step, on the same states.
 
 The C step is timed in a C loop: each call's state waits on the previous call's control (x0 + 0·u), so the
-calls do not overlap, as in a control loop. Prints the median times and their ratio, side by side in one run:
+calls do not overlap, as in a control loop. Prints the median times and their ratio, side by side in one run,
+and how far the C and the ONNX (onnxruntime) controls lie from the numpy policy's on those 10,000 states in A
+(|Δu| / max(|u|, the control's range)):
     .venv/bin/python bench/export_step.py [--problem quad-qc] [--model DIR]
 """
 from __future__ import annotations
@@ -38,6 +40,14 @@ int main(int argc, char **argv)
     if (!f || fread(states, sizeof(double) * LANDER_POLICY_N_STATE, n_states, f) != (size_t)n_states)
         return 1;
     fclose(f);
+    FILE *out = fopen(argv[5], "wb"); /* the controls of every state, once */
+    for (int k = 0; k < n_states; ++k) {
+        double control[LANDER_POLICY_N_CONTROL];
+        lander_policy(states + LANDER_POLICY_N_STATE * k, control);
+        if (!out || fwrite(control, sizeof(double), LANDER_POLICY_N_CONTROL, out) != LANDER_POLICY_N_CONTROL)
+            return 1;
+    }
+    fclose(out);
     double x[LANDER_POLICY_N_STATE], u[LANDER_POLICY_N_CONTROL] = {0.0}, sum = 0.0;
     for (int r = 0; r < rounds; ++r) {
         struct timespec t0, t1;
@@ -60,8 +70,9 @@ int main(int argc, char **argv)
 '''
 
 
-def c_step_ns(*, policy, states: np.ndarray, work: Path, rounds: int, calls: int) -> float:
-    """Median over ``rounds`` of the mean time [ns] of ``calls`` chained calls of the exported C policy."""
+def run_c(*, policy, states: np.ndarray, work: Path, rounds: int, calls: int) -> tuple[float, np.ndarray]:
+    """(median over ``rounds`` of the mean time [ns] of ``calls`` chained calls, the controls of ``states``)
+    of the exported C policy."""
     from lander_guidance.learning.export import C_SOURCE, write_c
 
     write_c(policy, directory=work)
@@ -70,9 +81,16 @@ def c_step_ns(*, policy, states: np.ndarray, work: Path, rounds: int, calls: int
     binary = work / 'driver'
     subprocess.run(['gcc', *CFLAGS, '-o', str(binary), str(work / 'driver.c'), str(work / C_SOURCE), '-lm'],
                    check=True)
-    output = subprocess.run([str(binary), str(work / 'states.bin'), str(len(states)), str(rounds), str(calls)],
-                            check=True, capture_output=True, text=True).stdout.split()
-    return float(output[0])
+    output = subprocess.run([str(binary), str(work / 'states.bin'), str(len(states)), str(rounds), str(calls),
+                             str(work / 'controls.bin')], check=True, capture_output=True, text=True).stdout.split()
+    controls = np.fromfile(work / 'controls.bin', dtype=np.float64).reshape(len(states), policy.n_control)
+    return float(output[0]), controls
+
+
+def largest_difference(got: np.ndarray, *, policy, states: np.ndarray) -> float:
+    """max |got - u| / max(|u|, upper - lower) against the numpy policy's controls u."""
+    expected = policy(states)
+    return float(np.max(np.abs(got - expected) / np.maximum(np.abs(expected), policy.upper - policy.lower)))
 
 
 def run(*, problem_name: str, model_dir: Path | None, seed: int) -> dict:
@@ -81,18 +99,27 @@ def run(*, problem_name: str, model_dir: Path | None, seed: int) -> dict:
 
     problem = get_problem(problem_name)
     policy = load_policy(model_dir or default_model_dir(problem_name))
+    import onnxruntime
+
+    from lander_guidance.learning.export import ONNX_INPUT, write_onnx
+
     rng = np.random.default_rng(seed)
     states = rng.uniform(problem.model.initial_area_lower, problem.model.initial_area_upper,
-                         size=(1000, problem.model.n_state))
+                         size=(10_000, problem.model.n_state))
     with tempfile.TemporaryDirectory() as tmp:
-        c_ns = c_step_ns(policy=policy, states=states, work=Path(tmp), rounds=21, calls=200_000)
-    cycle = iter(np.tile(states, (50, 1)))
+        c_ns, c_controls = run_c(policy=policy, states=states, work=Path(tmp), rounds=21, calls=200_000)
+        session = onnxruntime.InferenceSession(str(write_onnx(policy, path=Path(tmp) / 'policy.onnx')))
+        onnx_controls = session.run(None, {ONNX_INPUT: states})[0]
+    cycle = iter(np.tile(states, (5, 1)))
     policy(states[0])
     numpy_s = median_time(lambda: policy(next(cycle)), repeat=21, number=2000)
     compiler = subprocess.run(['gcc', '--version'], capture_output=True, text=True).stdout.splitlines()[0]
     return {'problem': problem_name, 'layer_sizes': [s['layer_sizes'] for s in policy.networks],
             'c_step_us': c_ns * 1e-3, 'numpy_step_us': numpy_s * 1e6, 'numpy_over_c': numpy_s * 1e9 / c_ns,
-            'compiler': compiler, 'cflags': ' '.join(CFLAGS)}
+            'compiler': compiler, 'cflags': ' '.join(CFLAGS), 'states': len(states),
+            'c_difference': largest_difference(c_controls, policy=policy, states=states),
+            'onnx_difference': largest_difference(onnx_controls, policy=policy, states=states),
+            'onnxruntime': onnxruntime.__version__}
 
 
 def main() -> None:
@@ -101,6 +128,8 @@ def main() -> None:
     print(f"guidance step, exported C ({result['cflags']}): {result['c_step_us']:.3f} us median (goal <= 1 us)")
     print(f"guidance step, numpy:                  {result['numpy_step_us']:.2f} us median  "
           f"-> {result['numpy_over_c']:.3g} x the C step")
+    print(f"against the numpy policy on {result['states']} states in A: C {result['c_difference']:.2g}, "
+          f"ONNX (onnxruntime {result['onnxruntime']}) {result['onnx_difference']:.2g} of max(|u|, range)")
     print(json.dumps(result))
 
 
