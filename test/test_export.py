@@ -22,7 +22,7 @@ N_STATES = 10_000
 C_RTOL = 1e-12
 ONNX_RTOL = 1e-9
 CFLAGS = ['-std=c99', '-pedantic', '-Wall', '-Wextra', '-Werror', '-O2']
-LIBM = {'tanh'}  # the only library function the generated C may call
+LIBM = {'tanh', 'exp', 'log1p'}  # the only library functions the generated C may call (softplus: exp, log1p)
 
 
 def _states(policy: Policy) -> np.ndarray:
@@ -41,7 +41,7 @@ def _assert_agrees(got: np.ndarray, policy: Policy, states: np.ndarray, *, rtol:
 
 
 def _every_kind_of_network(tmp_path: Path) -> Policy:
-    """Three controls of different depths: relu/bounded, tanh/tanh, tanh/linear (random weights)."""
+    """Four controls of different depths: relu/bounded, tanh/tanh, tanh/linear, softplus/bounded (random weights)."""
     rng = np.random.default_rng(1)
     n_state = 4
 
@@ -54,7 +54,8 @@ def _every_kind_of_network(tmp_path: Path) -> Policy:
 
     networks = [network('thrust', [n_state, 16, 16, 1], 'relu', 'bounded', [0.0, 1.0]),
                 network('rate', [n_state, 8, 1], 'tanh', 'tanh', [-0.5, 0.9]),
-                network('gimbal', [n_state, 12, 12, 12, 1], 'tanh', 'linear', [-1.0, 1.5])]
+                network('gimbal', [n_state, 12, 12, 12, 1], 'tanh', 'linear', [-1.0, 1.5]),
+                network('lift', [n_state, 10, 10, 1], 'softplus', 'bounded', [-2.0, 2.0])]
     path = save_policy(tmp_path / 'synthetic', problem='synthetic', state_columns=['a', 'b', 'c', 'd'],
                        networks=networks, metadata={})
     return load_policy(path)

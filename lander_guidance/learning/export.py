@@ -1,7 +1,8 @@
 """A policy as an ONNX graph or as C99 source, for use outside Python (a flight computer, an inference runtime).
 
 Both compute what :class:`~lander_guidance.learning.policy.Policy` computes, network by network, in float64:
-``x_n = (x - input_mean) / input_std``; hidden layers ``h = g(h·W + b)`` (``g`` relu or tanh); ``z = h·W_L + b_L``;
+``x_n = (x - input_mean) / input_std``; hidden layers ``h = g(h·W + b)`` (``g`` relu, tanh, or softplus
+log(1 + e^z) - log 2); ``z = h·W_L + b_L``;
 ``u = output_mean + output_std·output_scale·g_out(z)`` (``g_out`` tanh for a 'tanh' output, else the identity);
 then ``u`` clipped to the control's bounds. The state is in SI units in the order of ``policy.state_columns``,
 the control in the order of ``policy.control_names``.
@@ -54,7 +55,12 @@ def onnx_model(policy: Policy, *, source: str = ''):
         for i, (w, b) in enumerate(zip(spec['weights'], spec['biases'])):
             h = node('MatMul', [h, constant(f'{c}/W{i}', w)], f'{c}/matmul{i}')
             h = node('Add', [h, constant(f'{c}/b{i}', b)], f'{c}/z{i}')
-            if i < depth - 1:
+            if i < depth - 1 and spec['hidden'] == 'softplus':  # max(z, 0) + log(1 + e^-|z|) - log 2, in float64
+                tail = node('Exp', [node('Neg', [node('Abs', [h], f'{c}/abs{i}')], f'{c}/neg{i}')], f'{c}/exp{i}')
+                tail = node('Log', [node('Add', [tail, constant(f'{c}/one{i}', [1.0])], f'{c}/onep{i}')], f'{c}/log{i}')
+                h = node('Add', [node('Relu', [h], f'{c}/relu{i}'), tail], f'{c}/softplus{i}')
+                h = node('Sub', [h, constant(f'{c}/log2_{i}', [np.log(2.0)])], f'{c}/h{i}')
+            elif i < depth - 1:
                 h = node('Relu' if spec['hidden'] == 'relu' else 'Tanh', [h], f'{c}/h{i}')
         if spec['output'] == 'tanh':
             h = node('Tanh', [h], f'{c}/tanh')
@@ -110,7 +116,7 @@ def _c_network(spec: dict, index: int) -> tuple[str, str]:
     for i, (w, b) in enumerate(zip(spec['weights'], spec['biases'])):
         constants += [_c_array(f'{p}_w{i}', w), _c_array(f'{p}_b{i}', b)]
     sizes = spec['layer_sizes']
-    activation = 'relu' if spec['hidden'] == 'relu' else 'tanh_all'
+    activation = {'relu': 'relu', 'tanh': 'tanh_all', 'softplus': 'softplus_all'}[spec['hidden']]
     lines = [f'static double control_{index}(const double *state)', '{',
              f'    double a[{max(sizes)}], b[{max(sizes)}];',
              f'    for (int i = 0; i < {sizes[0]}; ++i)',
@@ -148,6 +154,13 @@ static inline void tanh_all(int n, double *h)
 {
     for (int j = 0; j < n; ++j)
         h[j] = tanh(h[j]);
+}
+
+/* log(1 + e^z) - log 2, without overflow: max(z, 0) + log1p(e^-|z|) - log 2 */
+static inline void softplus_all(int n, double *h)
+{
+    for (int j = 0; j < n; ++j)
+        h[j] = (h[j] > 0.0 ? h[j] : 0.0) + log1p(exp(-fabs(h[j]))) - 0.69314718055994531;
 }
 '''
 
