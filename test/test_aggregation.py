@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from lander_guidance.aggregation.labels import hover_control
-from lander_guidance.aggregation.picking import (BEFORE_FAILURE, DEPARTURE, HOVER, NEAR_TARGET, REASONS,
+from lander_guidance.aggregation.picking import (BEFORE_FAILURE, DEPARTURE, HOVER, NEAR_TARGET, REASONS, START,
                                                  PickSettings, pick_states)
 from lander_guidance.aggregation.rounds import AggregateSettings, aggregate, round_starts
 from lander_guidance.data.store import DatasetError, Split, aggregated_groups, append_group, read_split, write_dataset
@@ -141,6 +141,8 @@ def test_a_round_labels_flown_states_with_the_optimal_control_and_trains_on_them
     policy = load_policy(default_model_dir('quad-qc'))
     starts = round_starts(problem='quad-qc', areas=('A',), flights=4, seed=0, round_index=1)
     table = group.trajectories
+    starts_rows = table['reason'] == REASONS.index(START)
+    assert np.array_equal(starts_rows, table['tick'] == 0) and starts_rows.sum() == 4  # each flight's start once
     solver = IndirectSolver(problem=PROBLEM)
     checked = 0
     for k, (x0, level) in enumerate(starts):

@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 from scipy.linalg import LinAlgWarning
 
-from lander_guidance.aggregation.picking import HOVER, REASONS, PickSettings, pick_states
+from lander_guidance.aggregation.picking import HOVER, REASONS, START, PickSettings, pick_states
 from lander_guidance.evaluation.closed_loop import LoopSettings, fly
 from lander_guidance.evaluation.metrics import evaluate_landing
 from lander_guidance.optimal.solution import OptimalSolution
@@ -147,7 +147,7 @@ def run_flight(*, problem_name: str, model_dir: str, initial_state: np.ndarray, 
         bank = [(optimal, dense)] if accepted else []
         labelled: list[tuple[OptimalSolution, int, str]] = []
         if accepted and label:
-            labelled.append((optimal, 0, 'uniform'))  # the start itself, as a walk would store it
+            labelled.append((optimal, 0, START))  # the start itself, as a walk would store it
         rejected = 0
         for pick in (p for p in picks if p.reason != HOVER):
             x = run.states[pick.tick]
@@ -168,9 +168,9 @@ def run_flight(*, problem_name: str, model_dir: str, initial_state: np.ndarray, 
                                          cost=0.0, times=run.times[hover_ticks] - run.times[hover_ticks[0]],
                                          states=states, controls=np.array([hover_control(model, x) for x in states])),
                          hover_ticks[0], HOVER))
-    counts = {reason: sum(1 for p in picks if p.reason == reason) for reason in REASONS if reason != HOVER}
+    counts = {reason: sum(1 for p in picks if p.reason == reason) for reason in REASONS if reason not in (HOVER, START)}
     record = evaluation.as_dict()
-    solved = sum(1 for _, tick, reason in labelled if reason != HOVER and tick > 0)
+    solved = sum(1 for _, _, reason in labelled if reason not in (HOVER, START))
     record.update(initial_state=[float(v) for v in x0], area_level=area_level, end_reason=run.end_reason,
                   optimal_solved=bool(accepted), picked=counts, solved=solved, rejected=rejected,
                   hover_pairs=len(hover_ticks), seconds=time.perf_counter() - started)

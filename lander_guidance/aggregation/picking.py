@@ -10,7 +10,8 @@ import numpy as np
 from lander_sim.problems import Problem
 
 NEAR_TARGET, DEPARTURE, BEFORE_FAILURE, UNIFORM, HOVER = 'near-target', 'departure', 'before-failure', 'uniform', 'hover'
-REASONS = (NEAR_TARGET, DEPARTURE, BEFORE_FAILURE, UNIFORM, HOVER)  # stored as their index
+START = 'start'  # the flight's own start, whose optimal landing is stored with the picks
+REASONS = (NEAR_TARGET, DEPARTURE, BEFORE_FAILURE, UNIFORM, HOVER, START)  # stored as their index
 
 
 @dataclass(frozen=True, kw_only=True)

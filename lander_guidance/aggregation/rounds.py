@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from lander_guidance.aggregation.labels import run_flight
-from lander_guidance.aggregation.picking import REASONS, PickSettings
+from lander_guidance.aggregation.picking import HOVER, REASONS, START, PickSettings
 from lander_guidance.files import write_json
 from lander_sim.problems import AREA_LEVELS, get_problem
 
@@ -108,7 +108,8 @@ def flight_stats(summaries: list[dict]) -> dict:
 
     levels = sorted({r['area_level'] for r in summaries})
     names = {level: name for name, level in AREA_LEVELS.items()}
-    picked = {reason: sum(r['picked'].get(reason, 0) for r in summaries) for reason in REASONS[:-1]}
+    picked = {reason: sum(r['picked'].get(reason, 0) for r in summaries) for reason in REASONS
+              if reason not in (HOVER, START)}
     return {**stats(summaries), 'areas': {names[level]: stats([r for r in summaries if r['area_level'] == level])
                                           for level in levels},
             'picked': picked, 'solved': sum(r['solved'] for r in summaries),
