@@ -210,8 +210,12 @@ def _better(a: dict, b: dict | None) -> bool:
     """Whether flights ``a`` beat ``b``: a higher success rate, then a smaller largest optimality error."""
     if b is None:
         return True
-    worst = lambda s: s['optimality_error_max'] if s['optimality_error_max'] is not None else float('inf')  # noqa: E731
-    return (a['success_rate'], -worst(a)) > (b['success_rate'], -worst(b))
+
+    def rank(stats: dict) -> tuple[float, float]:
+        worst = stats['optimality_error_max']
+        return stats['success_rate'], -(worst if worst is not None else float('inf'))
+
+    return rank(a) > rank(b)
 
 
 def _copy_model(source: Path, destination: Path) -> None:
