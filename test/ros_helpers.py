@@ -1,8 +1,11 @@
-"""Helpers of the node tests: small model directories and child-process environments (no ROS graph here)."""
+"""Helpers of the node tests: small model directories, child-process environments, and a probe node in the test
+process that publishes states to a dnn_node and collects its controls."""
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -75,3 +78,40 @@ def start_module(module: str, params: dict, *, domain_id: int, log: Path) -> sub
     with open(log, 'wb') as out:
         return subprocess.Popen(node_command(module, params), stdout=out, stderr=subprocess.STDOUT,
                                 env=ros_env(domain_id), cwd=ROOT)
+
+
+@contextlib.contextmanager
+def policy_probe(*, domain_id: int, name: str):
+    """A node in the test process that publishes states and collects (arrival time, control) pairs, matched
+    with the dnn_node under test before it is handed over."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = rclpy.create_node(name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+        arrivals = []
+        node.create_subscription(JointState, '/lander/control', lambda m: arrivals.append((time.monotonic(), m)), qos)
+        publisher = node.create_publisher(JointState, '/lander/state', qos)
+        executor.add_node(node)
+        deadline = time.monotonic() + 15.0
+        while (publisher.get_subscription_count() < 1 or node.count_publishers('/lander/control') < 1) \
+                and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        time.sleep(0.3)
+        yield publisher, executor, arrivals
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def spin_for(executor, seconds: float, until=lambda: False) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and not until():
+        executor.spin_once(timeout_sec=0.01)

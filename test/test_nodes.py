@@ -1,7 +1,6 @@
 """The three nodes as processes: a lockstep landing, bad input to the policy node, a missing model, realtime."""
 from __future__ import annotations
 
-import contextlib
 import math
 import subprocess
 import sys
@@ -15,7 +14,7 @@ from lander_guidance.learning.policy import load_policy
 from lander_guidance.nodes.run_record import read_run
 from lander_guidance.nodes.supervisor import reserve_domain_id, run_landing
 from lander_sim.problems import get_problem
-from ros_helpers import ROOT, ros_env, start_module, write_pd_model, write_random_model
+from ros_helpers import ROOT, policy_probe, ros_env, spin_for, start_module, write_pd_model, write_random_model
 
 X0 = [2.0, 10.0, 0.0, 0.0, 0.0]
 
@@ -56,43 +55,6 @@ def _state_message(values, stamp_s: float):
     return msg
 
 
-@contextlib.contextmanager
-def _policy_probe(*, domain_id: int, name: str):
-    """A node in the test process that publishes states and collects (arrival time, control) pairs, matched
-    with the dnn_node under test before it is handed over."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = rclpy.create_node(name, context=context)
-    executor = SingleThreadedExecutor(context=context)
-    try:
-        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
-        arrivals = []
-        node.create_subscription(JointState, '/lander/control', lambda m: arrivals.append((time.monotonic(), m)), qos)
-        publisher = node.create_publisher(JointState, '/lander/state', qos)
-        executor.add_node(node)
-        deadline = time.monotonic() + 15.0
-        while (publisher.get_subscription_count() < 1 or node.count_publishers('/lander/control') < 1) \
-                and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        time.sleep(0.3)
-        yield publisher, executor, arrivals
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-
-
-def _spin_for(executor, seconds: float, until=lambda: False) -> None:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end and not until():
-        executor.spin_once(timeout_sec=0.01)
-
-
 def test_dnn_node_survives_bad_states(tmp_path, domain_id, monkeypatch):
     model_dir = write_random_model(tmp_path / 'model')
     log = tmp_path / 'dnn_node.log'
@@ -100,7 +62,7 @@ def test_dnn_node_survives_bad_states(tmp_path, domain_id, monkeypatch):
     dnn = start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir), 'trigger': 'state'},
                        domain_id=domain_id, log=log)
     try:
-        with _policy_probe(domain_id=domain_id, name='bad_state_probe') as (pub, executor, arrivals):
+        with policy_probe(domain_id=domain_id, name='bad_state_probe') as (pub, executor, arrivals):
             assert dnn.poll() is None, log.read_text()
             bad = [[math.nan, 10, 0, 0, 0], [math.inf, 1, 0, 0, 0], [1.0, 2.0, 3.0]]
             for i, values in enumerate(bad):
@@ -111,7 +73,7 @@ def test_dnn_node_survives_bad_states(tmp_path, domain_id, monkeypatch):
             pub.publish(b'\x00\x01\x00\x00' + bytes(range(40)))  # not a readable JointState
             pub.publish(_state_message([100.0, 500.0, 50.0, 0.0, 3.0], 6.0))  # outside the envelope
             pub.publish(_state_message(X0, 7.0))
-            _spin_for(executor, 5.0, until=lambda: len(arrivals) >= 2)
+            spin_for(executor, 5.0, until=lambda: len(arrivals) >= 2)
             assert dnn.poll() is None, log.read_text()
     finally:
         dnn.send_signal(2)
@@ -133,15 +95,16 @@ def test_dnn_node_timer_publishes_at_its_rate_and_rides_out_a_nan_state(tmp_path
     model_dir = write_random_model(tmp_path / 'model')
     log = tmp_path / 'dnn_node.log'
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    dnn = start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir), 'rate_hz': 50.0},
+    # state_timeout_s above the 2 s of the test: the one valid state is answered throughout (past it, nothing is)
+    dnn = start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir), 'rate_hz': 50.0, 'state_timeout_s': 5.0},
                        domain_id=domain_id, log=log)
     try:
-        with _policy_probe(domain_id=domain_id, name='timer_probe') as (pub, executor, arrivals):
+        with policy_probe(domain_id=domain_id, name='timer_probe') as (pub, executor, arrivals):
             pub.publish(_state_message(X0, 1.0))
             start = time.monotonic()
-            _spin_for(executor, 1.0)
+            spin_for(executor, 1.0)
             pub.publish(_state_message([math.nan, 10, 0, 0, 0], 2.0))  # rejected: the last valid state stays
-            _spin_for(executor, 1.0)
+            spin_for(executor, 1.0)
             assert dnn.poll() is None, log.read_text()
     finally:
         dnn.send_signal(2)

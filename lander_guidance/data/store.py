@@ -27,8 +27,10 @@ import hashlib
 import json
 import os
 import shutil
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 import h5py
 import numpy as np
@@ -106,31 +108,35 @@ def write_dataset(path: str | Path, *, attrs: dict, splits: dict[str, Split]) ->
 
 def read_attrs(path: str | Path) -> dict:
     """The file attributes, JSON values decoded."""
-    with _open(path) as f:
+    with _reading(path) as f:
         return _decode_attrs(f.attrs)
 
 
 def read_split(path: str | Path, split: str = 'train') -> Split:
     """Read one split (or an aggregated group, ``'aggregated/<round>'``) and verify its checksum;
     ``DatasetError`` if anything is wrong."""
-    with _open(path) as f:
+    with _reading(path) as f:
         if split not in f:
             raise DatasetError(f'{path}: no split {split!r} (has {", ".join(f.keys())})')
         group = f[split]
         try:
             loaded = Split(**{name: group[name][()] for name in PAIR_ARRAYS},
                            trajectories={k: v[()] for k, v in group['trajectories'].items()})
-        except (KeyError, OSError) as error:
+        except _H5_ERRORS as error:
             raise DatasetError(f'{path}: split {split!r} is incomplete or unreadable: {error}') from error
         expected = group.attrs.get('sha256')
-    if expected is None or _digest(loaded) != expected:
+    try:
+        matches = expected is not None and _digest(loaded) == expected
+    except (TypeError, ValueError) as error:  # arrays of a type the digest cannot take
+        raise DatasetError(f'{path}: split {split!r} has arrays of a wrong type: {error}') from error
+    if not matches:
         raise DatasetError(f'{path}: checksum of split {split!r} does not match its content (corrupt file)')
     return loaded
 
 
 def aggregated_groups(path: str | Path) -> dict[str, dict]:
     """The aggregated groups of a dataset, in round order: ``'aggregated/<round>'`` -> its attributes."""
-    with _open(path) as f:
+    with _reading(path) as f:
         if AGGREGATED not in f:
             return {}
         return {f'{AGGREGATED}/{name}': _decode_attrs(f[AGGREGATED][name].attrs) for name in sorted(f[AGGREGATED])}
@@ -141,7 +147,7 @@ def append_group(path: str | Path, *, name: str, split: Split, attrs: dict) -> P
     ``attrs`` (JSON where not a plain value) and its checksum; the file is copied, extended and renamed over
     the original, so a kill leaves either the old file or the new one. ``DatasetError`` if the group exists."""
     path = Path(path)
-    with _open(path) as f:
+    with _reading(path) as f:
         if AGGREGATED in f and name in f[AGGREGATED]:
             raise DatasetError(f'{path}: already has the group {AGGREGATED}/{name}')
     tmp = path.with_name(path.name + '.tmp')
@@ -155,18 +161,29 @@ def append_group(path: str | Path, *, name: str, split: Split, attrs: dict) -> P
     return path
 
 
-def _open(path: str | Path) -> h5py.File:
+# what h5py raises on a damaged file: a truncated one, or one whose headers or chunks hold wrong bytes
+_H5_ERRORS = (OSError, KeyError, ValueError, RuntimeError, TypeError, IndexError, AttributeError)
+
+
+@contextmanager
+def _reading(path: str | Path) -> Iterator[h5py.File]:
+    """The dataset file at ``path``, open for reading; any error of a damaged file is a DatasetError."""
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f'{path}: no such dataset file')
     try:
         f = h5py.File(path, 'r')
-    except OSError as error:
+    except _H5_ERRORS as error:
         raise DatasetError(f'{path}: not a readable HDF5 file (truncated or corrupt?): {error}') from error
-    if f.attrs.get('format') != FORMAT:
-        f.close()
-        raise DatasetError(f'{path}: not a {FORMAT} file')
-    return f
+    try:
+        with f:
+            if f.attrs.get('format') != FORMAT:
+                raise DatasetError(f'{path}: not a {FORMAT} file')
+            yield f
+    except DatasetError:
+        raise
+    except _H5_ERRORS as error:
+        raise DatasetError(f'{path}: unreadable (corrupt file?): {error!r}') from error
 
 
 def _decode_attrs(raw) -> dict:

@@ -353,4 +353,9 @@ def load_policy(path: str | Path) -> Policy:
         except (KeyError, TypeError) as error:
             raise PolicyLoadError(f'{path}: weights of a network are missing: {error}') from None
         networks.append({**entry, 'weights': weights, 'biases': biases})
-    return Policy(problem=problem, state_columns=state_columns, networks=networks, metadata=doc.get('metadata'))
+    try:
+        return Policy(problem=problem, state_columns=state_columns, networks=networks, metadata=doc.get('metadata'))
+    except PolicyLoadError as error:
+        raise PolicyLoadError(f'{path}: {error}') from None
+    except (TypeError, ValueError, KeyError, AttributeError) as error:  # a field of the wrong type or shape
+        raise PolicyLoadError(f'{path / MODEL_FILE}: malformed model: {error!r}') from None

@@ -20,7 +20,11 @@ A state outside the envelope still gets a finite clipped control, with a throttl
 state component, the hull of two boxes: target ± ``envelope_scale`` × (largest distance from the target to a bound
 of the initialization area A), and the training states' mean ± ``envelope_sigmas`` standard deviations (stored with
 the model; the optimal descents from A reach speeds well beyond A's). A non-finite policy output is never
-published. No valid state for longer than ``state_timeout_s`` -> throttled warning.
+published (the checks: ``lander_guidance.nodes.guidance_checks``).
+
+Stale state: when no valid state has come for longer than ``state_timeout_s`` of wall time (a simulator that died
+or hangs), no control is published (the 'timer' trigger stops answering its last state), with one warning per
+outage; the first valid state after it resumes publishing (logged once). See docs/faults.md.
 
 States are taken only once ``min_control_subscribers`` readers (the simulator and the recorder, in a supervised run)
 are matched on /lander/control, so that no answered control goes unrecorded.
@@ -29,6 +33,7 @@ A missing or corrupt model directory: an error on stderr and exit status 1 befor
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 from pathlib import Path
@@ -42,6 +47,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
+from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, check_control, check_state, outside
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
 from lander_sim.problems import Problem, get_problem
 from lander_sim.spinning import spin_until
@@ -50,6 +56,7 @@ STATE_TOPIC = '/lander/state'
 CONTROL_TOPIC = '/lander/control'
 DEFAULT_PROBLEM = 'quad-qc'
 TRIGGERS = ('state', 'timer')
+REJECTION_LOG_PERIOD_S = 1.0  # wall time [s] between two warnings of one kind of refused state
 _QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -83,7 +90,7 @@ class DnnNode(Node):
             f"problem name; '' = the model's (or {DEFAULT_PROBLEM!r} to find the shipped model)", p.PARAMETER_STRING))
         self.declare_parameter('rate_hz', 100.0, _descriptor("publication rate [Hz] of the 'timer' trigger", p.PARAMETER_DOUBLE))
         self.declare_parameter('trigger', 'timer', _descriptor("'timer' (publish at rate_hz from the latest state) or 'state' (answer each state at once: lockstep simulation)", p.PARAMETER_STRING))
-        self.declare_parameter('state_timeout_s', 1.0, _descriptor('wall time [s] without a valid state before warning', p.PARAMETER_DOUBLE))
+        self.declare_parameter('state_timeout_s', 1.0, _descriptor('wall time [s] without a valid state after which no control is published (warned once per outage)', p.PARAMETER_DOUBLE))
         self.declare_parameter('envelope_scale', 3.0, _descriptor('envelope half-size [multiples of the initial-area reach from the target]', p.PARAMETER_DOUBLE))
         self.declare_parameter('min_control_subscribers', 0, _descriptor('matched readers [count] of /lander/control needed before states are taken', p.PARAMETER_INTEGER))
         self.declare_parameter('envelope_sigmas', 4.0, _descriptor('envelope: also mean ± this many standard deviations of the training states', p.PARAMETER_DOUBLE))
@@ -115,7 +122,9 @@ class DnnNode(Node):
         self._read_state = JointStateReader('position')
         self._control_layout = JointStateLayout(frame_id='', name=self.model.control_names, field='effort',
                                                 n_values=self.model.n_control)
-        self._last_state_wall = time.monotonic()
+        self.rejected_states = 0
+        self._rejection_logged: dict[str, float] = {}  # kind of refusal -> wall time [s] it was last logged
+        self.watch = StaleStateWatch(timeout_s=self.state_timeout_s, now=time.monotonic())
         self.control_pub = self.create_publisher(JointState, CONTROL_TOPIC, _QOS)
         # The state subscription waits for the control readers (e.g. simulator and recorder): a simulator that
         # sees this node on its state topic then knows that every control it answers reaches them all.
@@ -123,7 +132,7 @@ class DnnNode(Node):
         self.state_sub = None
         self.subscribe_timer = self.create_timer(0.02, self._on_subscribe_check)
         self._on_subscribe_check()
-        self.timeout_timer = self.create_timer(min(self.state_timeout_s, 1.0), self._on_timeout_check)
+        self.timeout_timer = self.create_timer(min(self.state_timeout_s / 4.0, 0.25), self._on_timeout_check)
         self.rate_timer = (self.create_timer(1.0 / self.rate_hz, self._on_rate_timer)
                            if self.trigger == 'timer' else None)
         self.get_logger().info(f'model {model_dir} ({self.problem.name}), trigger {self.trigger}')
@@ -136,73 +145,67 @@ class DnnNode(Node):
         except Exception as error:  # noqa: BLE001
             self.get_logger().error(f'subscription check failed: {error!r}', throttle_duration_sec=1.0)
 
-    # ------------------------------------------------------------------ pure-ish helpers
+    # ------------------------------------------------------------------ checks (lander_guidance.nodes.guidance_checks)
 
-    def _parse_state(self, data: bytes) -> tuple[JointStateData, np.ndarray] | None:
-        """The message and the state of serialized JointState, or None (logged) when it is unusable."""
-        try:
-            msg = self._read_state(data)
-        except ValueError as error:
-            self.get_logger().warning(f'rejecting state: {error}', throttle_duration_sec=1.0)
-            return None
-        x = np.array(msg.position, dtype=float)
-        names = msg.name
-        if x.shape != (self.model.n_state,):
-            problem = f'{x.size} values, want {self.model.n_state}'
-        elif names and names != self.model.state_names:
-            problem = f'names {list(names)}, want {list(self.model.state_names)}'
-        elif not np.all(np.isfinite(x)):
-            problem = f'non-finite values {x.tolist()}'
-        else:
-            return msg, x
-        self.get_logger().warning(f'rejecting state: {problem}', throttle_duration_sec=1.0)
-        return None
+    def _parse_state(self, data: bytes) -> StateCheck:
+        """The checked state of serialized JointState; a refusal is counted and logged (at most once a second
+        for each kind of refusal)."""
+        checked = check_state(data, read=self._read_state, state_names=self.model.state_names)
+        if not checked.ok:
+            self.rejected_states += 1
+            now = time.monotonic()
+            if now - self._rejection_logged.get(checked.kind, -math.inf) >= REJECTION_LOG_PERIOD_S:
+                self._rejection_logged[checked.kind] = now
+                self.get_logger().warning(f'rejecting state: {checked.problem} ({self.rejected_states} so far)')
+        return checked
 
     def _publish_control(self, msg: JointStateData, x: np.ndarray) -> None:
-        low, high = self.envelope
-        if np.any(x < low) or np.any(x > high):
+        if outside(x, self.envelope):
             self.get_logger().warning(f'state {x.tolist()} outside the envelope; control may be poor',
                                       throttle_duration_sec=1.0)
-        u = self.model.clip_control(np.asarray(self.policy(x), dtype=float).reshape(-1))
-        if u.shape != (self.model.n_control,) or not np.all(np.isfinite(u)):
-            self.get_logger().error(f'policy gave {u.tolist()} for {x.tolist()}; nothing published',
+        checked = check_control(self.policy(x), lower=self.model.control_lower, upper=self.model.control_upper)
+        if checked.u is None:
+            self.get_logger().error(f'{checked.problem} for {x.tolist()}; nothing published',
                                     throttle_duration_sec=1.0)
             return
         layout = self._control_layout
         if layout.frame_id != msg.frame_id:  # the header is the answered state's
             layout = self._control_layout = JointStateLayout(frame_id=msg.frame_id, name=layout.name,
                                                              field='effort', n_values=layout.n_values)
-        self.control_pub.publish(layout.encode(msg.sec, msg.nanosec, u.tolist()))
+        self.control_pub.publish(layout.encode(msg.sec, msg.nanosec, checked.u.tolist()))
 
     # ------------------------------------------------------------------ callbacks
 
     def _on_state(self, data: bytes) -> None:
         try:
-            parsed = self._parse_state(data)
-            if parsed is None:
+            checked = self._parse_state(data)
+            if not checked.ok:
                 return
-            msg, x = parsed
-            self._latest, self._latest_x = msg, x
-            self._last_state_wall = time.monotonic()
+            self._latest, self._latest_x = checked.msg, checked.x
+            self.watch.seen(time.monotonic())
             if self.trigger == 'state':
-                self._publish_control(msg, x)
+                self._publish_control(checked.msg, checked.x)
         except Exception as error:  # noqa: BLE001 (a callback must never end spinning)
             self.get_logger().error(f'state callback failed: {error!r}', throttle_duration_sec=1.0)
 
     def _on_rate_timer(self) -> None:
         try:
-            if self._latest is not None:
+            if self._latest is not None and not self.watch.stale(time.monotonic()):
                 self._publish_control(self._latest, self._latest_x)
         except Exception as error:  # noqa: BLE001
             self.get_logger().error(f'timer callback failed: {error!r}', throttle_duration_sec=1.0)
 
     def _on_timeout_check(self) -> None:
         try:
-            silent = time.monotonic() - self._last_state_wall
-            if silent > self.state_timeout_s:
+            now = time.monotonic()
+            event = self.watch.update(now)
+            if event == 'stale':
                 what = 'no valid state yet' if self._latest is None else 'no valid state'
-                self.get_logger().warning(f'{what} on {STATE_TOPIC} for {silent:.1f} s',
-                                          throttle_duration_sec=max(self.state_timeout_s, 5.0))
+                self.get_logger().warning(f'{what} on {STATE_TOPIC} for {self.watch.silence(now):.1f} s '
+                                          f'(state_timeout_s {self.state_timeout_s:g}): no control is published '
+                                          'until states come again')
+            elif event == 'fresh' and self.watch.outages:
+                self.get_logger().info(f'valid states on {STATE_TOPIC} again: publishing resumed')
         except Exception as error:  # noqa: BLE001
             self.get_logger().error(f'timeout check failed: {error!r}', throttle_duration_sec=1.0)
 
