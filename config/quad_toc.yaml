@@ -10,6 +10,7 @@ sim_node:
     control_rate_hz: 100.0
     physics_dt_s: 0.001
     control_timeout_s: 1.0
+    control_timeout_action: wait  # lockstep: send the state again until its control comes (docs/faults.md)
     startup_timeout_s: 30.0
     min_state_subscribers: 2  # dnn_node and recorder_node
     min_episode_subscribers: 1  # recorder_node

@@ -30,10 +30,26 @@ The state goes out and the control comes in serialized (``lander_sim.joint_state
 JointStates on the wire, without building a Python message for each.
 
 Clock modes: 'lockstep' advances only when the control whose stamp equals t_k has arrived (deterministic, faster
-than real time); after ``control_timeout_s`` [s] of wall time without it, it logs and holds the last control.
-'realtime' steps on a wall timer at the control rate, holding the latest control received. Until the first valid
-control, the held control is the model's lower control bound clipped zero (quad: u1 = 0.05, u2 = 0). Non-finite,
-wrong-size or unreadable controls are logged and ignored (the last control is held).
+than real time). 'realtime' steps on a wall timer at the control rate, holding the latest control received
+(zero-order hold). Until the first valid control, the held control is zero clipped to the control bounds (quad:
+u1 = 0.05, u2 = 0). Non-finite, wrong-size or unreadable controls are logged and ignored (the last control is held).
+
+The first tick waits for its control in both modes (realtime: the wall timer starts with the first valid
+control), so that a controller slow to match never leaves the vehicle falling under the default control; until
+then tick 0's state is sent again every ``control_timeout_s``.
+
+Missing controls (a controller that died, hangs or restarts; docs/faults.md), after ``control_timeout_s`` [s] of
+wall time without a control:
+
+- lockstep, ``control_timeout_action`` 'wait' (the default): the state of the current tick is sent again every
+  ``control_timeout_s`` and simulated time stands still until its control comes, so the vehicle never flies on a
+  held control and the landing is the one of an uninterrupted run (a restarted controller answers the re-sent
+  state). Warned once per outage; its end is logged with its length.
+- lockstep, 'hold': the tick is stepped under the last control, one tick per ``control_timeout_s``.
+- realtime: the wall timer keeps stepping under the last control; warned once per outage, the end logged.
+
+The episode message counts ``state_resends`` and gives ``longest_hold_s``: the longest run of simulated time
+stepped without a fresh control (0 in lockstep 'wait'; about a control period in realtime when all is well).
 
 Before the first tick the node waits (up to ``startup_timeout_s``) for ``min_state_subscribers`` matched
 subscriptions on /lander/state, ``min_episode_subscribers`` on /lander/episode (and /clock when published), and in
@@ -71,6 +87,7 @@ EPISODE_TOPIC = '/lander/episode'
 CLOCK_TOPIC = '/clock'
 FRAME_ID = 'landing_site'
 CLOCK_MODES = ('lockstep', 'realtime')
+TIMEOUT_ACTIONS = ('wait', 'hold')  # lockstep, no control within control_timeout_s: re-send the state, or step
 DEFAULT_INITIAL_STATE = [float('nan')]  # NaN: the problem's default_initial_state (a fixed state in A)
 STARTUP_SETTLE_S = 0.3  # wall time [s] between the graph being ready and tick 0, so both ends finish matching
 ACK_TIMEOUT_S = 2.0  # wall time [s] to wait for the final episode and clock messages to be acknowledged
@@ -108,7 +125,8 @@ class SimNode(Node):
         self.declare_parameter('time_limit_s', nan, _descriptor('run length limit [s] of simulated time (NaN: the problem\'s)', p.PARAMETER_DOUBLE))
         self.declare_parameter('after_target_s', nan, _descriptor('simulated time [s] the run goes on after entering the target region (NaN: the problem\'s)', p.PARAMETER_DOUBLE))
         self.declare_parameter('floor_altitude_m', nan, _descriptor('altitude [m] below which the run ends as a crash (NaN: the problem\'s)', p.PARAMETER_DOUBLE))
-        self.declare_parameter('control_timeout_s', 1.0, _descriptor('lockstep: wall time [s] to wait for the control of a tick before holding the last one', p.PARAMETER_DOUBLE))
+        self.declare_parameter('control_timeout_s', 1.0, _descriptor('wall time [s] without a control after which control_timeout_action applies (lockstep) or a held control is warned about (realtime)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('control_timeout_action', 'wait', _descriptor("lockstep, no control for the tick within control_timeout_s: 'wait' (send its state again; simulated time stands still) or 'hold' (step under the last control)", p.PARAMETER_STRING))
         self.declare_parameter('startup_timeout_s', 30.0, _descriptor('wall time [s] to wait for subscribers and the controller before giving up', p.PARAMETER_DOUBLE))
         self.declare_parameter('min_state_subscribers', 1, _descriptor('matched subscriptions [count] on /lander/state needed to start', p.PARAMETER_INTEGER))
         self.declare_parameter('min_episode_subscribers', 0, _descriptor('matched subscriptions [count] on /lander/episode and /clock needed to start (1 with a recorder)', p.PARAMETER_INTEGER))
@@ -121,6 +139,7 @@ class SimNode(Node):
         self.physics_dt = float(gp('physics_dt_s').value)
         self.clock_mode = gp('clock_mode').value
         self.control_timeout_s = float(gp('control_timeout_s').value)
+        self.timeout_action = gp('control_timeout_action').value
         self.startup_timeout_s = float(gp('startup_timeout_s').value)
         self.min_state_subscribers = int(gp('min_state_subscribers').value)
         self.min_episode_subscribers = int(gp('min_episode_subscribers').value)
@@ -142,6 +161,8 @@ class SimNode(Node):
         self.initial_states = campaign.reshape(-1, self.model.n_state) if campaign.size > 1 else x0[None, :]
         if self.clock_mode not in CLOCK_MODES:
             raise ValueError(f'clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}')
+        if self.timeout_action not in TIMEOUT_ACTIONS:
+            raise ValueError(f'control_timeout_action must be one of {TIMEOUT_ACTIONS}, got {self.timeout_action!r}')
         if not (self.rate_hz > 0 and self.physics_dt > 0 and self.control_timeout_s > 0 and limits.time_limit_s > 0):
             raise ValueError('control_rate_hz, physics_dt_s, control_timeout_s and time_limit_s must be > 0')
         if not self.model.in_initial_area(x0):
@@ -157,6 +178,7 @@ class SimNode(Node):
         self.exit_code = 0
         self.control_timeouts = 0
         self.ignored_controls = 0
+        self.state_resends = 0
         self._running = False
         self._current_stamp: tuple[int, int] | None = None
         self._waiting_since = 0.0  # wall time [s] the current tick's state was published (lockstep)
@@ -172,6 +194,7 @@ class SimNode(Node):
         self.control_sub = self.create_subscription(JointState, CONTROL_TOPIC, self._on_control, _QOS, raw=True)
         self.startup_timer = self.create_timer(0.02, self._on_startup)
         self.tick_timer = None
+        self._wall_clock = None  # realtime: the timer that steps, started by the first control
         self.get_logger().info(
             f'{self.problem.name}: x0 = {x0.tolist()}, {self.rate_hz:g} Hz, physics dt {self.physics_dt:g} s, '
             f'{self.clock_mode}')
@@ -184,6 +207,11 @@ class SimNode(Node):
         self.x = np.array(x0, dtype=float)
         self.k = 0
         self.u = self.model.clip_control(np.zeros(self.model.n_control))
+        self._fresh_control = False  # a control came since the last step
+        self._hold_ticks = 0  # ticks stepped in a row without a fresh control
+        self.longest_hold_ticks = 0
+        self._outage_warned = False
+        self._last_control_wall = time.monotonic()
 
     # ------------------------------------------------------------------ time and publishing
 
@@ -217,6 +245,8 @@ class SimNode(Node):
             'target_reached_at': self.monitor.target_reached_at,
             'control_timeouts': self.control_timeouts,
             'ignored_controls': self.ignored_controls,
+            'state_resends': self.state_resends,
+            'longest_hold_s': self.longest_hold_ticks / self.rate_hz,
             'wall_s': time.monotonic() - self._episode_wall_start,  # from its tick 0 to its end
         }
         self.episode_pub.publish(String(data=json.dumps(summary)))
@@ -277,11 +307,10 @@ class SimNode(Node):
 
     def _start_run(self) -> None:
         self._running = True
-        self._episode_wall_start = time.monotonic()
-        if self.clock_mode == 'realtime':
-            self.tick_timer = self.create_timer(1.0 / self.rate_hz, self._on_tick)
-        else:
-            self.tick_timer = self.create_timer(min(0.05, self.control_timeout_s / 4.0), self._on_watchdog)
+        self._episode_wall_start = self._last_control_wall = time.monotonic()
+        # both modes: the watchdog until the first control (realtime: then the wall timer), the run's first tick
+        # waits for the controller, whose first control can lag the matching of its subscription
+        self.tick_timer = self.create_timer(min(0.05, self.control_timeout_s / 4.0), self._on_watchdog)
         over = self.monitor.update(0.0, self.x)
         self._publish_state()
         if over:
@@ -289,6 +318,9 @@ class SimNode(Node):
 
     def _step(self) -> None:
         """Advance one control period under the held control, publish x_{k+1}, end the run if it is over."""
+        self._hold_ticks = 0 if self._fresh_control else self._hold_ticks + 1
+        self.longest_hold_ticks = max(self.longest_hold_ticks, self._hold_ticks)
+        self._fresh_control = False
         self.x = self.propagate(self.x, self.u)
         self.k += 1
         over = self.monitor.update(self.k / self.rate_hz, self.x)
@@ -326,25 +358,60 @@ class SimNode(Node):
             u = self._valid_control(msg)
             if u is not None:
                 self.u = u
+                self._control_arrived()
             if self.clock_mode == 'lockstep':
                 self._step()
+            elif u is not None and self._waiting_for_first_control:
+                self._start_wall_clock()
         except Exception as error:  # noqa: BLE001
             self.get_logger().error(f'control callback failed: {error!r}', throttle_duration_sec=1.0)
+
+    def _control_arrived(self) -> None:
+        now = time.monotonic()
+        if self._outage_warned:
+            self.get_logger().info(f'controls again after {now - self._last_control_wall:.2f} s of wall time '
+                                   f'(t = {self.k / self.rate_hz:.3f} s)')
+            self._outage_warned = False
+        self._fresh_control = True
+        self._last_control_wall = now
+
+    def _warn_outage(self, what: str) -> None:
+        """Warn once per outage of the controls."""
+        if not self._outage_warned:
+            self._outage_warned = True
+            self.get_logger().warning(f'no control for {time.monotonic() - self._last_control_wall:.2f} s of wall '
+                                      f'time at t = {self.k / self.rate_hz:.3f} s: {what}')
+
+    @property
+    def _waiting_for_first_control(self) -> bool:
+        return self.clock_mode == 'realtime' and self._wall_clock is None
+
+    def _start_wall_clock(self) -> None:
+        """Realtime: tick 0's control has come; from now on the wall timer steps."""
+        self.tick_timer.cancel()
+        self.tick_timer = self._wall_clock = self.create_timer(1.0 / self.rate_hz, self._on_tick)
 
     def _on_watchdog(self) -> None:
         try:
             if self._running and time.monotonic() - self._waiting_since > self.control_timeout_s:
                 self.control_timeouts += 1
-                self.get_logger().warning(
-                    f'no control for t = {self.k / self.rate_hz:.3f} s within {self.control_timeout_s:g} s; '
-                    f'holding {self.u.tolist()}', throttle_duration_sec=1.0)
-                self._step()
+                if self.timeout_action == 'wait' or self._waiting_for_first_control:
+                    self._warn_outage('sending the state again every '
+                                      f'{self.control_timeout_s:g} s until its control comes')
+                    self.state_resends += 1
+                    self._publish_state()
+                else:
+                    self._warn_outage(f'stepping under the held control {self.u.tolist()}, one tick per '
+                                      f'{self.control_timeout_s:g} s')
+                    self._step()
         except Exception as error:  # noqa: BLE001
             self.get_logger().error(f'watchdog failed: {error!r}', throttle_duration_sec=1.0)
 
     def _on_tick(self) -> None:
         try:
             if self._running:
+                if time.monotonic() - self._last_control_wall > self.control_timeout_s:
+                    self._warn_outage(f'holding {self.u.tolist()}')
                 self._step()
         except Exception as error:  # noqa: BLE001
             self.get_logger().error(f'tick failed: {error!r}', throttle_duration_sec=1.0)

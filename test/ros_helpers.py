@@ -42,10 +42,14 @@ def _linear_network(name: str, gains: np.ndarray, offset: float, bounds: tuple[f
             'output_mean': 0.0, 'output_std': 1.0, 'output_scale': 1.0}
 
 
-def write_pd_model(path: Path, *, problem: str = 'quad-qc') -> Path:
-    """A model directory whose 'network' is an exact PD controller that lands the quad within a few seconds."""
+def write_pd_model(path: Path, *, problem: str = 'quad-qc', z_ref: float = Z_REF) -> Path:
+    """A model directory whose 'network' is an exact PD controller that lands the quad within a few seconds.
+
+    :param z_ref: altitude [m] it settles at; below 0 (the default) it passes through the target on its way down,
+        at 0 the target is where it settles (reached from wherever the controller recovers).
+    """
     model = get_problem(problem).model
-    u1 = _linear_network('u1', np.array([0.0, -KZ, 0.0, -KVZ, 0.0]), HOVER_U1 + KZ * Z_REF,
+    u1 = _linear_network('u1', np.array([0.0, -KZ, 0.0, -KVZ, 0.0]), HOVER_U1 + KZ * z_ref,
                          (model.control_lower[0], model.control_upper[0]))
     u2 = _linear_network('u2', np.array([-KX, 0.0, -KVX, 0.0, -KTH]), 0.0,
                          (model.control_lower[1], model.control_upper[1]))

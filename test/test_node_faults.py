@@ -2,7 +2,8 @@
 lockstep and realtime. Each test states what the vehicle sees: which control is held, and for how long."""
 from __future__ import annotations
 
-import json
+import contextlib
+import re
 import signal
 import subprocess
 import time
@@ -101,3 +102,274 @@ def test_two_thousand_malformed_states_and_random_bytes_never_take_dnn_node_down
     text = log.read_text()
     assert code == 0, text[-3000:]
     assert 'rejecting state' in text and 'callback failed' not in text
+
+
+# ------------------------------------------------------------------------------------------------ killed processes
+
+DNN = 'lander_guidance.nodes.dnn_node'
+SIM = 'lander_sim.sim_node'
+RECORDER = 'lander_guidance.nodes.recorder_node'
+RATE_HZ = 100.0
+KILL_AT_S = 3.0  # realtime: simulated time [s] at which the controller is killed
+
+
+class Nodes:
+    """Node processes of one test, started as ``lander run`` starts them (the problem's parameter file, then the
+    test's own values), each with its own log; ``close()`` ends those still running.
+
+    ``udp_only``: Fast DDS over UDP alone (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``). Over the default shared-memory
+    transport a SIGKILLed reader stalls its writers for about 2 s (docs/faults.md), which would stop a realtime
+    simulator's clock for that long: the realtime tests fly on UDP, as a realtime run with faults should.
+    """
+
+    def __init__(self, tmp_path: Path, domain_id: int, *, udp_only: bool = False) -> None:
+        self.tmp_path, self.domain_id = tmp_path, domain_id
+        self.env = ros_env(domain_id)
+        if udp_only:
+            self.env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
+        self.processes: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, name: str, module: str, parameters: dict) -> subprocess.Popen:
+        if module == SIM:  # its three readers: the controller, the recorder and the test's watch
+            parameters = {'min_state_subscribers': 3, **parameters}
+        log = self.tmp_path / f'{name}.log'
+        with open(log, 'wb') as out:
+            process = subprocess.Popen(node_command(module, parameters, parameter_file=params_file('quad-qc')),
+                                       stdout=out, stderr=subprocess.STDOUT, env=self.env, cwd=ROOT)
+        self.processes.append((name, process))
+        return process
+
+    def log(self, name: str) -> str:
+        return (self.tmp_path / f'{name}.log').read_text(errors='replace')
+
+    def kill(self, process: subprocess.Popen) -> float:
+        """SIGKILL; returns the wall time [s since the epoch] of the kill."""
+        killed_at = time.time()
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=10)
+        return killed_at
+
+    def close(self) -> None:
+        for _, process in self.processes:
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        for _, process in self.processes:
+            try:
+                process.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+
+
+class Watch:
+    """A node in the test process that reads /lander/state (serialized: light enough to keep up): the latest
+    simulated time [s]."""
+
+    def __init__(self, domain_id: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('fault_watch', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.t_sim = -1.0
+        self._read = JointStateReader('position')
+        self.node.create_subscription(JointState, '/lander/state', self._on_state, qos, raw=True)
+
+    def _on_state(self, data: bytes) -> None:
+        msg = self._read(data)
+        self.t_sim = msg.sec + 1e-9 * msg.nanosec
+
+    def spin_until(self, done, *, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            if time.monotonic() > deadline:
+                raise AssertionError(f'not within {timeout_s:g} s: {what}')
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        import rclpy
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@contextlib.contextmanager
+def _nodes_and_watch(tmp_path: Path, domain_id: int, *, udp_only: bool):
+    started = Nodes(tmp_path, domain_id, udp_only=udp_only)
+    watch = Watch(domain_id)
+    try:
+        yield started, watch
+    finally:
+        watch.close()
+        started.close()
+
+
+@pytest.fixture
+def nodes(tmp_path, domain_id):
+    with _nodes_and_watch(tmp_path, domain_id, udp_only=False) as pair:
+        yield pair
+
+
+@pytest.fixture
+def udp_nodes(tmp_path, domain_id):
+    with _nodes_and_watch(tmp_path, domain_id, udp_only=True) as pair:
+        yield pair
+
+
+def test_lockstep_dnn_node_killed_and_restarted_the_simulator_waits_and_the_landing_is_unchanged(tmp_path, nodes):
+    """Lockstep, control_timeout_action 'wait': with the controller SIGKILLed at t >= 1 s and restarted, simulated
+    time stands still while no controller answers (its state is sent again each control_timeout_s), so the vehicle
+    never flies on a held control: the recorded landing is the uninterrupted one (the offline loop's, to 1e-12)."""
+    started, watch = nodes
+    model_dir = write_pd_model(tmp_path / 'model')
+    recording = tmp_path / 'landing.mcap'
+    started.start('recorder', RECORDER, {'output': str(recording)})
+    dnn = started.start('dnn_1', DNN, {'model_dir': str(model_dir)})
+    sim = started.start('sim', SIM, {'initial_state': X0, 'control_timeout_s': 0.5})
+    watch.spin_until(lambda: watch.t_sim >= 1.0, timeout_s=60, what='the landing reaching t = 1 s')
+    started.kill(dnn)
+    t_kill = watch.t_sim
+    time.sleep(1.5)  # three control timeouts without a controller
+    watch.spin_until(lambda: True, timeout_s=1, what='')
+    assert watch.t_sim == t_kill and sim.poll() is None  # simulated time stands still
+    started.start('dnn_2', DNN, {'model_dir': str(model_dir)})
+    assert sim.wait(timeout=90) == 0, started.log('sim')
+    started.close()
+    run = read_run(recording)
+    offline = fly(problem=get_problem('quad-qc'), policy=load_policy(model_dir), initial_state=np.array(X0))
+    episode = run.episode
+    assert episode['reason'] == offline.end_reason == 'target'
+    assert episode['state_resends'] >= 2 and episode['longest_hold_s'] == 0.0
+    assert 1.0 <= t_kill < episode['t']  # killed mid-landing
+    np.testing.assert_allclose(run.states, offline.states, rtol=0, atol=1e-12)
+    assert 'no control for' in started.log('sim') and 'controls again after' in started.log('sim')
+
+
+def test_realtime_dnn_node_killed_and_restarted_the_simulator_holds_the_last_control(tmp_path, udp_nodes):
+    """Realtime: the wall timer keeps stepping; with the controller SIGKILLed at t >= 3 s the vehicle flies on the
+    last control received (u1 near 0.51, u2 near 0 there: a slow braking) until the restarted controller's first
+    control, for as long as the restart takes (2-5 s on a loaded 2-core machine); then the landing resumes and
+    reaches the target. The controller settles at the target (z_ref = 0), so that it lands from wherever it
+    recovers: offline, a control held from t = 3 s for up to 10 s still lands."""
+    started, watch = udp_nodes
+    model_dir = write_pd_model(tmp_path / 'model', z_ref=0.0)
+    recording = tmp_path / 'landing.mcap'
+    realtime = {'clock_mode': 'realtime', 'time_limit_s': 60.0}
+    started.start('recorder', RECORDER, {'output': str(recording)})
+    dnn = started.start('dnn_1', DNN, {'model_dir': str(model_dir), 'trigger': 'timer'})
+    sim = started.start('sim', SIM, {'initial_state': X0, **realtime})
+    watch.spin_until(lambda: watch.t_sim >= KILL_AT_S, timeout_s=60, what=f'the landing reaching t = {KILL_AT_S} s')
+    started.kill(dnn)
+    started.start('dnn_2', DNN, {'model_dir': str(model_dir), 'trigger': 'timer'})
+    assert sim.wait(timeout=90) == 0, started.log('sim')
+    started.close()
+    run = read_run(recording)
+    episode = run.episode
+    assert episode['reason'] == 'target' and episode['clock_mode'] == 'realtime'
+    # The held control is the last one before the kill, held until the simulator takes the restarted controller's
+    # first control. The recorder matches the restarted controller in its own time, so the recording's gap in
+    # control stamps is not the hold; the simulator's count of ticks stepped without a fresh control
+    # (longest_hold_s, simulated time) is, and it agrees with the wall time it logs for the outage.
+    hold_s = episode['longest_hold_s']
+    outage_s = float(re.search(r'controls again after ([0-9.]+) s of wall time', started.log('sim')).group(1))
+    k = int(np.argmax(np.diff(run.control_times)))  # the last control recorded before the kill
+    print(f'realtime, controller killed at t = {run.control_times[k]:.2f} s: held {run.controls[k].tolist()} '
+          f'for {hold_s:.2f} s of simulated time ({outage_s:.2f} s of wall time)')
+    assert 0.5 <= hold_s and hold_s == pytest.approx(outage_s, abs=0.3)  # a restart takes seconds; paced
+    answered = run.states[int(np.argmin(np.abs(run.state_times - run.control_times[k])))]
+    np.testing.assert_allclose(run.controls[k], load_policy(model_dir)(answered), atol=1e-12)  # the policy's own
+    assert KILL_AT_S - 2 / RATE_HZ <= run.control_times[k] and episode['target_reached_at'] > run.control_times[k + 1]
+    assert 'no control for' in started.log('sim') and 'controls again after' in started.log('sim')
+
+
+def test_realtime_recorder_killed_and_restarted_the_two_files_hold_every_tick_but_the_gap(tmp_path, udp_nodes):
+    """The recorder is not in the loop: the vehicle sees nothing. Killed at t >= 3 s and restarted at once, its
+    first file (recovered) ends at most one chunk before the kill (the 32 KiB chunk in memory: about a second of
+    this 100 Hz run) and the second starts with the first state after the restart; together they hold every tick
+    but that gap."""
+    started, watch = udp_nodes
+    model_dir = write_pd_model(tmp_path / 'model')
+    first, second, fixed = tmp_path / 'first.mcap', tmp_path / 'second.mcap', tmp_path / 'first_fixed.mcap'
+    recorder = started.start('recorder_1', RECORDER, {'output': str(first)})
+    started.start('dnn', DNN, {'model_dir': str(model_dir), 'trigger': 'timer'})
+    sim = started.start('sim', SIM, {'initial_state': X0, 'clock_mode': 'realtime'})
+    watch.spin_until(lambda: watch.t_sim >= 3.0, timeout_s=60, what='the landing reaching t = 3 s')
+    killed_ns = int(started.kill(recorder) * 1e9)
+    started.start('recorder_2', RECORDER, {'output': str(second)})
+    assert sim.wait(timeout=90) == 0, started.log('sim')
+    started.close()
+    assert recover_mcap(first, fixed) > 0
+    a, b = read_run(fixed), read_run(second)
+    ticks = b.episode['ticks']
+    assert b.episode['reason'] == 'target'
+    tick_a, tick_b = np.round(a.state_times * RATE_HZ).astype(int), np.round(b.state_times * RATE_HZ).astype(int)
+    np.testing.assert_array_equal(tick_a, np.arange(len(tick_a)))  # a gap-free prefix from tick 0
+    np.testing.assert_array_equal(tick_b, np.arange(tick_b[0], ticks + 1))  # a gap-free rest to the last tick
+    from mcap_ros2.reader import read_ros2_messages
+    last_a_ns = max(m.log_time_ns for m in read_ros2_messages(str(fixed), topics=['/lander/state']))
+    first_b_ns = min(m.log_time_ns for m in read_ros2_messages(str(second), topics=['/lander/state']))
+    from mcap.reader import make_reader
+    with open(fixed, 'rb') as stream:
+        recorded = [message for _, _, message in make_reader(stream).iter_messages()]
+    # time to fill a chunk with this run's messages (their payloads alone: an upper bound, records add headers)
+    chunk_fill_ns = 32 * 1024 / sum(len(m.data) for m in recorded) * (recorded[-1].log_time - recorded[0].log_time)
+    print(f'recorder killed: {(killed_ns - last_a_ns) / 1e9:.2f} s lost from the first file (a chunk fills in '
+          f'{chunk_fill_ns / 1e9:.2f} s), {(first_b_ns - killed_ns) / 1e9:.2f} s until the second recorded')
+    assert killed_ns - last_a_ns < chunk_fill_ns + 0.2e9  # lost from the killed file: the chunk in memory
+    lost_s = (tick_b[0] - tick_a[-1] - 1) / RATE_HZ
+    print(f'recorder killed: ticks {tick_a[-1] + 1}..{tick_b[0] - 1} ({lost_s:.2f} s) in neither file')
+    # the ticks in neither file were published between the last one of the first file and the first one of the
+    # second (the second recorder may take its first messages late: its log times bound the gap from above)
+    assert 0 < lost_s <= (first_b_ns - last_a_ns) / 1e9 + 0.1
+
+
+STATE_TIMEOUT_S = 0.5  # dnn_node's state_timeout_s in the simulator-kill test [s]
+
+
+@pytest.mark.parametrize('clock_mode', ['lockstep', 'realtime'])
+def test_sim_node_killed_the_controller_falls_silent_warns_once_and_resumes_for_a_new_simulator(
+        tmp_path, domain_id, clock_mode):
+    """With the simulator SIGKILLed mid-landing, dnn_node publishes nothing once its last state is older than
+    state_timeout_s (the timer trigger included, which answered the dead simulator's last state before), warns
+    once, and answers the states of a new simulator from its first one. There is no vehicle in the gap."""
+    realtime = clock_mode == 'realtime'
+    with _nodes_and_watch(tmp_path, domain_id, udp_only=realtime) as (started, watch):
+        recording = tmp_path / 'controls.mcap'
+        started.start('recorder', RECORDER, {'output': str(recording)})
+        started.start('dnn', DNN, {'model_dir': str(write_pd_model(tmp_path / 'model')),
+                                   'trigger': 'timer' if realtime else 'state', 'state_timeout_s': STATE_TIMEOUT_S})
+        run = {'initial_state': X0, 'clock_mode': clock_mode}
+        first = started.start('sim_1', SIM, {**run, 'time_limit_s': 60.0})
+        watch.spin_until(lambda: watch.t_sim >= 2.0, timeout_s=60, what='the landing reaching t = 2 s')
+        killed_ns = int(started.kill(first) * 1e9)
+        time.sleep(3 * STATE_TIMEOUT_S + 1.0)
+        restarted_ns = time.time_ns()
+        second = started.start('sim_2', SIM, {**run, 'time_limit_s': 1.0})
+        assert second.wait(timeout=60) == 0, started.log('sim_2')
+        started.close()
+        log = started.log('dnn')
+    from mcap_ros2.reader import read_ros2_messages
+    controls = [(m.log_time_ns, m.ros_msg) for m in read_ros2_messages(str(recording), topics=['/lander/control'])]
+    before = [t for t, _ in controls if t < restarted_ns]
+    after = [msg for t, msg in controls if t >= restarted_ns]
+    silent_after_s = (max(before) - killed_ns) / 1e9
+    print(f'{clock_mode}: last control {silent_after_s:.2f} s after the simulator was killed; '
+          f'{len(after)} controls for the new simulator')
+    assert silent_after_s <= STATE_TIMEOUT_S + 0.5  # silent within the timeout (and a check period) of the kill
+    assert len(after) >= 90  # answered the new simulator's 101 states (realtime: about one control per tick)
+    assert all(np.all(np.isfinite(msg.effort)) for _, msg in controls)
+    assert all(msg.header.stamp.sec <= 1 for msg in after)  # the new simulator's own stamps, from 0 to 1 s
+    warnings = _log_times(log, 'no valid state on /lander/state')
+    assert len([t for t in warnings if killed_ns < t < restarted_ns]) == 1  # warned once in the outage
+    assert any(t > restarted_ns for t in _log_times(log, 'publishing resumed'))
+
+
+def _log_times(log: str, text: str) -> list[int]:
+    """The times [ns since the epoch] of the ROS log lines that contain ``text``."""
+    return [int(float(match) * 1e9) for match in re.findall(r'^\[\w+\] \[([0-9.]+)\] .*' + re.escape(text), log, re.M)]

@@ -21,6 +21,7 @@ class RunRecord:
 
     ``state_times`` [s] (simulated time, header stamps), ``states`` (K, n_state) SI, ``state_names``;
     ``control_times`` [s] (stamp of the state each control answers), ``controls`` (M, n_control);
+    A state sent again with the stamp of the one before it is read once.
     ``episode``: the parsed /lander/episode JSON of the last landing ({} if none was recorded); ``episodes``: all
     of them, in order (a campaign's, one per landing); ``recovered``: the file was truncated.
     """
@@ -52,6 +53,8 @@ def _decode_run(path: Path, *, recovered: bool) -> RunRecord:
         msg = item.ros_msg
         topic = item.channel.topic
         if topic == STATE_TOPIC:
+            if state_t and _stamp_s(msg) == state_t[-1]:
+                continue  # the same tick's state sent again (a lockstep simulator waiting for its control)
             state_t.append(_stamp_s(msg))
             states.append(list(msg.position))
             state_names = state_names or tuple(msg.name)
