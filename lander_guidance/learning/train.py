@@ -23,7 +23,13 @@ Per-control output default (``output=None``): ``bounded`` for every control with
 paper's choice for saturated, bang-bang-like profiles; both quad controls saturate), else ``linear``.
 
 Ctrl-C stops training: the current network keeps its best weights so far, networks not yet started
-are written untrained (flagged in the metadata) and the model directory is still written.
+are written untrained (flagged in the metadata) and the model directory is still written; the checkpoints (below)
+stay, so that a rerun goes on.
+
+A kill (SIGKILL, power loss) loses at most the epoch in progress: each network's state is checkpointed after every
+epoch in ``<out_dir>.checkpoint/`` (``learning.checkpoint``), and a rerun with the same arguments resumes from it
+(the networks already finished are not trained again) and removes it once the model is written. The model
+directory itself is written atomically (``save_policy``): a killed run leaves no model, or the previous one.
 """
 from __future__ import annotations
 
@@ -42,6 +48,7 @@ import torch
 from tqdm import tqdm
 
 from lander_guidance.data.store import Split, read_attrs, read_split
+from lander_guidance.learning.checkpoint import TrainingCheckpoint
 from lander_guidance.learning.network import HIDDEN, OUTPUTS, ControlNetwork, normalisation
 from lander_guidance.learning.policy import save_policy
 from lander_sim.problems import Problem, get_problem
@@ -170,6 +177,14 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
             data['record']['n_fit_pairs_near_target'] = int(np.sum(
                 prob.tolerance_units_distance(data['fit_x']) < near_target_radius))
     model = prob.model
+    hyperparameters = {'layers': layers, 'units': units, 'hidden': hidden, 'output': outputs,
+                       'seed': seed, 'max_epochs': epoch_cap, 'time_limit_s': time_limit_s,
+                       'near_target_weight': near_target_weight, 'near_target_radius': near_target_radius,
+                       'aggregated_weight': aggregated_weight, 'holdout_fraction': HOLDOUT_FRACTION,
+                       'init_model': None if init_model is None else str(init_model)}
+    checkpoint = TrainingCheckpoint(out_dir=out_dir, run={
+        'problem': prob.name, 'preset': preset, 'hyperparameters': hyperparameters,
+        'data': [str(Path(p).resolve()) for p in (data_path, *extra_data)], 'sha256': data['record'].get('sha256')})
     specs, histories, times, epochs, maes, runs = [], {}, {}, {}, {}, {}
     interrupted = False
     for index, name in enumerate(model.control_names):
@@ -179,14 +194,16 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
                                       hidden=hidden, output=outputs[name], generator=_generator(seed, index),
                                       initial=initial)
             histories[name], times[name], epochs[name] = _empty_history(), 0.0, 0
-            runs[name] = {'best_epoch': 0, 'batch': None}
+            runs[name] = {'best_epoch': 0, 'batch': None, 'resumed_from_epoch': 0}
         else:
             net, record = fit_control(problem=prob, data=data, index=index, layers=layers, units=units,
                                       hidden=hidden, output=outputs[name], settings=settings, epoch_cap=epoch_cap,
-                                      time_limit_s=time_limit_s, seed=seed, progress=progress, initial=initial)
+                                      time_limit_s=time_limit_s, seed=seed, progress=progress, initial=initial,
+                                      checkpoint=checkpoint)
             interrupted = record['interrupted']
             histories[name], times[name], epochs[name] = record['history'], record['time_s'], record['epochs']
-            runs[name] = {'best_epoch': record['best_epoch'], 'batch': record['batch']}
+            runs[name] = {'best_epoch': record['best_epoch'], 'batch': record['batch'],
+                          'resumed_from_epoch': record['resumed_from_epoch']}
         maes[name] = _json_number(validation_mae(net, data['val_x'], data['val_u'][:, index], net.bounds))
         specs.append(net.to_spec())
 
@@ -195,11 +212,7 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
         'data': data['record'],
         'training': {
             'preset': preset, 'optimizer': asdict(settings),
-            'hyperparameters': {'layers': layers, 'units': units, 'hidden': hidden, 'output': outputs,
-                                'seed': seed, 'max_epochs': epoch_cap, 'time_limit_s': time_limit_s,
-                                'near_target_weight': near_target_weight, 'near_target_radius': near_target_radius,
-                                'aggregated_weight': aggregated_weight, 'holdout_fraction': HOLDOUT_FRACTION,
-                                'init_model': None if init_model is None else str(init_model)},
+            'hyperparameters': hyperparameters,
             'loss': 'mean squared error of the normalised target' + (
                 '' if near_target_weight == 1.0 else ', weighted near the target'),
             'torch_version': torch.__version__, 'threads': torch.get_num_threads(),
@@ -209,12 +222,15 @@ def train_policy(*, problem: str, data_path: str | Path, out_dir: str | Path, pr
         'epochs': epochs,
         'best_epoch': {name: run['best_epoch'] for name, run in runs.items()},
         'batch': {name: run['batch'] for name, run in runs.items()},
+        'resumed_from_epoch': {name: run['resumed_from_epoch'] for name, run in runs.items()},
         'trained': {name: epochs[name] > 0 for name in model.control_names},
         'interrupted': interrupted,
         'history': histories,
     }
     out_dir = save_policy(out_dir, problem=prob.name, state_columns=model.state_names, networks=specs,
                           metadata=metadata)
+    if not interrupted:  # after Ctrl-C the checkpoints stay: a rerun goes on from them
+        checkpoint.remove()
     return TrainResult(out_dir=out_dir, validation_mae=maes, train_time_s=times, epochs=epochs,
                        interrupted=interrupted, history=histories)
 
@@ -259,18 +275,20 @@ def _generator(seed: int, index: int) -> torch.Generator:
 
 def fit_control(*, problem: Problem, data: dict, index: int, layers: int, units: int, hidden: str, output: str,
                 settings: Preset, epoch_cap: int, time_limit_s: float | None, seed: int,
-                progress: bool, initial: dict | None = None) -> tuple[ControlNetwork, dict]:
+                progress: bool, initial: dict | None = None,
+                checkpoint: TrainingCheckpoint | None = None) -> tuple[ControlNetwork, dict]:
     """Train the network of control ``index`` on ``data`` (the arrays of :func:`load_training_data`).
 
     One generator (``_generator(seed, index)``) draws the initial weights and then the shuffles.
     Returns the network (best held-out weights) and its record: history, time_s, epochs, best_epoch,
-    batch, interrupted; the history's per-epoch validation MAE is taken on ``data['val_x']``.
+    batch, interrupted, resumed_from_epoch; the history's per-epoch validation MAE is taken on ``data['val_x']``.
+    ``checkpoint``: where its state is saved after each epoch, and resumed from.
     """
     generator = _generator(seed, index)
     net = new_control_network(problem=problem, data=data, index=index, layers=layers, units=units, hidden=hidden,
                               output=output, generator=generator, initial=initial)
     record = _fit(net, data, index, settings, epoch_cap=epoch_cap, time_limit_s=time_limit_s, generator=generator,
-                  progress=progress)
+                  progress=progress, checkpoint=checkpoint)
     return net, record
 
 
@@ -374,8 +392,10 @@ def _empty_history() -> dict[str, list]:
 
 
 def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch_cap: int,
-         time_limit_s: float | None, generator: torch.Generator, progress: bool) -> dict:
-    """Train ``net`` in place (best held-out weights restored); history, wall time, epochs, interrupted."""
+         time_limit_s: float | None, generator: torch.Generator, progress: bool,
+         checkpoint: TrainingCheckpoint | None = None) -> dict:
+    """Train ``net`` in place (best held-out weights restored); history, wall time, epochs, interrupted.
+    With ``checkpoint``: resumed from its last epoch of this network, and saved after every epoch."""
     start = time.perf_counter()
     with torch.no_grad():
         x = net.normalise_input(torch.as_tensor(data['fit_x'])).float()
@@ -395,10 +415,20 @@ def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch
     total_steps = steps_per_epoch * epoch_cap
     history = _empty_history()
     best_loss, best_state, best_epoch, step, epoch = math.inf, copy.deepcopy(net.state_dict()), 0, 0, 0
-    interrupted = False
-    bar = tqdm(total=epoch_cap, desc=net.name, unit='epoch', file=sys.stderr, disable=not progress, leave=True)
+    interrupted = finished = False
+    saved = checkpoint.load(net.name) if checkpoint is not None else None
+    if saved is not None:
+        net.load_state_dict(saved['net'])
+        opt.load_state_dict(saved['optimizer'])
+        generator.set_state(saved['generator'])
+        history, best_loss, best_state = saved['history'], saved['best_loss'], saved['best_state']
+        best_epoch, step, epoch, finished = saved['best_epoch'], saved['step'], saved['epoch'], saved['finished']
+        start -= saved['time_s']
+    resumed_from = epoch
+    bar = tqdm(total=epoch_cap, initial=epoch, desc=net.name, unit='epoch', file=sys.stderr, disable=not progress,
+               leave=True)
     try:
-        while epoch < epoch_cap:
+        while epoch < epoch_cap and not finished:
             net.train()
             perm = torch.randperm(n, generator=generator)
             xs, ys = x[perm], y[perm]
@@ -437,10 +467,14 @@ def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch
                 best_loss, best_state, best_epoch = holdout, copy.deepcopy(net.state_dict()), epoch
             bar.update(1)
             bar.set_postfix(loss=f'{holdout:.3g}', mae=f'{mae:.4g}', best=best_epoch)
-            if epoch - best_epoch >= settings.patience:
-                break
-            if time_limit_s is not None and time.perf_counter() - start > time_limit_s:
-                break
+            finished = (epoch - best_epoch >= settings.patience or epoch >= epoch_cap
+                        or (time_limit_s is not None and time.perf_counter() - start > time_limit_s))
+            if checkpoint is not None:
+                checkpoint.save(net.name, {
+                    'epoch': epoch, 'step': step, 'finished': finished, 'net': net.state_dict(),
+                    'optimizer': opt.state_dict(), 'generator': generator.get_state(), 'history': history,
+                    'best_loss': best_loss, 'best_state': best_state, 'best_epoch': best_epoch,
+                    'time_s': time.perf_counter() - start})
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -448,7 +482,7 @@ def _fit(net: ControlNetwork, data: dict, index: int, settings: Preset, *, epoch
     net.load_state_dict(best_state)
     net.eval()
     return {'history': history, 'time_s': time.perf_counter() - start, 'epochs': len(history['epoch']),
-            'best_epoch': best_epoch, 'batch': batch, 'interrupted': interrupted}
+            'best_epoch': best_epoch, 'batch': batch, 'interrupted': interrupted, 'resumed_from_epoch': resumed_from}
 
 
 def _json_number(value: float) -> float | None:

@@ -1,0 +1,138 @@
+"""Long jobs killed with SIGKILL resume: ``lander train`` loses at most the epoch in progress and ends with the model
+of an uninterrupted run; ``lander study`` at most the cell in progress; ``lander report`` at most the summary (set
+of landings) in progress. (``lander aggregate``: test_aggregation.py.)"""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lander_guidance.learning.checkpoint import CheckpointError, checkpoint_dir
+from lander_guidance.learning.policy import PolicyLoadError, load_policy
+from lander_guidance.learning.train import train_policy
+from test_learning import synthetic_dataset
+
+REPO = Path(__file__).resolve().parents[1]
+TRAIN = dict(layers=2, units=16, seed=3, max_epochs=30)
+KILL_AFTER_EPOCH = 3
+
+
+def _train_command(data: Path, out: Path) -> list[str]:
+    return [sys.executable, '-m', 'lander_guidance.cli', 'train', '--problem', 'quad-qc', '--data', str(data),
+            '--out', str(out), '--layers', str(TRAIN['layers']), '--units', str(TRAIN['units']),
+            '--seed', str(TRAIN['seed']), '--max-epochs', str(TRAIN['max_epochs']), '--threads', '1',
+            '--no-progress']
+
+
+def _kill_when(command: list[str], ready, *, env: dict | None = None, timeout_s: float = 180.0) -> None:
+    """Run ``command`` and SIGKILL it as soon as ``ready()``; fails if it ends before."""
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while not ready() and process.poll() is None:
+            assert time.monotonic() < deadline, f'not ready within {timeout_s:g} s'
+            time.sleep(0.02)
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+    assert process.returncode == -signal.SIGKILL, 'the job ended before it was killed: make it longer'
+
+
+def _checkpointed_epoch(out: Path, name: str) -> int:
+    path = checkpoint_dir(out) / f'{name}.pt'
+    try:
+        return int(torch.load(path, weights_only=True)['epoch'])
+    except Exception:  # noqa: BLE001 (not written yet)
+        return 0
+
+
+def _weights(path: Path) -> dict:
+    with np.load(path / 'weights.npz') as npz:
+        return {key: npz[key] for key in npz.files}
+
+
+def test_a_killed_training_resumes_from_its_last_epoch_to_the_uninterrupted_model(tmp_path):
+    data = synthetic_dataset(tmp_path / 'data.h5', n_trajectories=300, per_trajectory=40)
+    reference = train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'reference', progress=False,
+                             threads=1, **TRAIN)
+    assert not checkpoint_dir(reference.out_dir).exists()  # removed once the model is written
+    out = tmp_path / 'model'
+    env = {'PYTHONPATH': str(REPO), 'PATH': '/usr/bin:/bin'}
+    _kill_when(_train_command(data, out), lambda: _checkpointed_epoch(out, 'u1') >= KILL_AFTER_EPOCH, env=env)
+    killed_at = _checkpointed_epoch(out, 'u1')
+    with pytest.raises(PolicyLoadError):
+        load_policy(out)  # nothing half-written that loads
+
+    resumed = subprocess.run(_train_command(data, out), env=env, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    policy = load_policy(out)
+    meta = policy.metadata
+    assert meta['resumed_from_epoch']['u1'] == killed_at >= KILL_AFTER_EPOCH
+    assert meta['epochs'] == reference.epochs and not meta['interrupted']
+    assert not checkpoint_dir(out).exists()
+    # the same model as the uninterrupted run: same architecture, and the same weights (the optimiser, the
+    # shuffling generator and the best weights so far are all restored; one thread, deterministic)
+    expected = _weights(reference.out_dir)
+    got = _weights(out)
+    assert got.keys() == expected.keys()
+    for key in expected:
+        np.testing.assert_array_equal(got[key], expected[key], err_msg=key)
+    for name, history in load_policy(reference.out_dir).metadata['history'].items():  # epoch by epoch, but time
+        assert {k: v for k, v in meta['history'][name].items() if k != 'time_s'} == \
+            {k: v for k, v in history.items() if k != 'time_s'}
+
+
+def test_a_checkpoint_of_another_run_is_refused(tmp_path):
+    data = synthetic_dataset(tmp_path / 'data.h5', n_trajectories=20, per_trajectory=10)
+    out = tmp_path / 'model'
+    checkpoint_dir(out).mkdir()
+    (checkpoint_dir(out) / 'run.json').write_text('{"problem": "quad-qc", "preset": "paper"}')
+    with pytest.raises(CheckpointError, match='another training run.*preset'):
+        train_policy(problem='quad-qc', data_path=data, out_dir=out, progress=False, threads=1, layers=1, units=4,
+                     max_epochs=1)
+
+
+def _files(folder: Path, pattern: str) -> dict[str, tuple[int, bytes]]:
+    return {path.name: (path.stat().st_mtime_ns, path.read_bytes()) for path in sorted(folder.glob(pattern))}
+
+
+def test_a_killed_study_resumes_with_the_cells_not_yet_done(tmp_path):
+    from test_study import STUDY_PROBLEMS, write_synthetic
+    for name in STUDY_PROBLEMS:
+        write_synthetic(tmp_path / 'data', name)
+    out = tmp_path / 'study'
+    command = [sys.executable, '-m', 'lander_guidance.cli', 'study', '--tables', 'nonlinearity', '--data',
+               str(tmp_path / 'data'), '--out', str(out), '--train-trajectories', '30', '--max-epochs', '4',
+               '--workers', '1']
+    _kill_when(command, lambda: len(list((out / 'cells').glob('*.json'))) >= 3)
+    kept = _files(out / 'cells', '*.json')
+    assert 3 <= len(kept) < 36
+    assert all(json.loads(data)['cell'] for _, data in kept.values())  # whole records only (written, renamed)
+    resumed = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    after = _files(out / 'cells', '*.json')
+    assert len(after) == 36 and all(after[name] == kept[name] for name in kept)  # the kept cells not trained again
+    assert f'[{len(kept) + 1}/36]' in resumed.stderr and '[1/36]' not in resumed.stderr
+    assert (out / 'nonlinearity_table.md').is_file()
+
+
+def test_a_killed_report_resumes_with_the_landings_not_yet_summarised(tmp_path):
+    command = [sys.executable, '-m', 'lander_guidance.cli', 'report', '--problems', 'quad-qc', '--n', '2',
+               '--workers', '1', '--out', str(tmp_path), '--areas', 'A,A1']
+    summaries = tmp_path / 'trajectories'
+    _kill_when(command, lambda: len(list(summaries.glob('*.json'))) >= 1)
+    kept = _files(summaries, '*.json')
+    assert len(kept) == 1
+    resumed = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    after = _files(summaries, '*.json')
+    assert sorted(after) == ['quad-qc.json', 'quad-qc_A1.json']
+    assert all(after[name] == kept[name] for name in kept)  # not evaluated again
+    assert resumed.stderr.count(': kept') == len(kept)
