@@ -85,7 +85,15 @@ def log_tail(path: Path, chars: int = LOG_TAIL_CHARS) -> str:
     return text[-chars:]
 
 
-def _stop(process: subprocess.Popen, timeout_s: float = STOP_TIMEOUT_S) -> int:
+def node_env(domain_id: int) -> dict:
+    """The environment of a node process: this one's, on ``domain_id``, discovery on this host, the source tree
+    importable."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env['PYTHONPATH'] = os.pathsep.join(p for p in (str(SOURCE_ROOT), env.get('PYTHONPATH', '')) if p)
+    return env
+
+
+def stop_process(process: subprocess.Popen, timeout_s: float = STOP_TIMEOUT_S) -> int:
     """SIGINT, wait up to ``timeout_s`` [s], then SIGKILL; returns the exit status."""
     if process.poll() is None:
         process.send_signal(signal.SIGINT)
@@ -132,8 +140,7 @@ def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, 
         'sim_node': ('lander_sim.sim_node', sim),
     }
     with reserve_domain_id(domain_id) as domain:
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        env['PYTHONPATH'] = os.pathsep.join(p for p in (str(SOURCE_ROOT), env.get('PYTHONPATH', '')) if p)
+        env = node_env(domain)
         processes: dict[str, subprocess.Popen] = {}
         logs = {name: out_dir / f'{name}.log' for name in nodes}
         try:
@@ -155,7 +162,7 @@ def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, 
             if sim_code != 0:
                 raise RuntimeError(f'sim_node exited with status {sim_code}:\n{log_tail(logs["sim_node"])}')
             for name in ('dnn_node', 'recorder_node'):
-                code = _stop(processes[name])
+                code = stop_process(processes[name])
                 if name == 'recorder_node' and code != 0:
                     raise RuntimeError(f'recorder_node exited with status {code}:\n{log_tail(logs[name])}')
         finally:
