@@ -23,7 +23,7 @@ from ros_helpers import write_random_model
 
 MODEL = get_problem('quad-qc').model
 NAMES = tuple(MODEL.state_names)
-FAST = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+FAST = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 FILES = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)

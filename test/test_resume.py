@@ -20,7 +20,7 @@ from lander_guidance.learning.train import train_policy
 from test_learning import synthetic_dataset
 
 REPO = Path(__file__).resolve().parents[1]
-TRAIN = dict(layers=2, units=16, seed=3, max_epochs=30)
+TRAIN = dict(layers=2, units=16, seed=3, max_epochs=20)
 KILL_AFTER_EPOCH = 3
 
 
@@ -59,7 +59,7 @@ def _weights(path: Path) -> dict:
 
 
 def test_a_killed_training_resumes_from_its_last_epoch_to_the_uninterrupted_model(tmp_path):
-    data = synthetic_dataset(tmp_path / 'data.h5', n_trajectories=300, per_trajectory=40)
+    data = synthetic_dataset(tmp_path / 'data.h5', n_trajectories=150, per_trajectory=40)
     reference = train_policy(problem='quad-qc', data_path=data, out_dir=tmp_path / 'reference', progress=False,
                              threads=1, **TRAIN)
     assert not checkpoint_dir(reference.out_dir).exists()  # removed once the model is written

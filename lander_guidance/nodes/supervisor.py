@@ -66,14 +66,17 @@ def _ros_value(value) -> str:
     return str(value)
 
 
-def node_command(module: str, parameters: dict, *, parameter_file: Path | None = None) -> list[str]:
-    """``[python, -m, module, --ros-args, --params-file, FILE, -p, k:=v, ...]``: a ``-p`` after the file
-    overrides the file's value (the last assignment wins)."""
+def node_command(module: str, parameters: dict, *, parameter_file: Path | None = None,
+                 remaps: dict[str, str] | None = None) -> list[str]:
+    """``[python, -m, module, --ros-args, --params-file, FILE, -p, k:=v, ..., -r from:=to, ...]``: a ``-p``
+    after the file overrides the file's value (the last assignment wins); ``remaps``: topic remappings."""
     command = [sys.executable, '-m', module, '--ros-args']
     if parameter_file is not None:
         command += ['--params-file', str(parameter_file)]
     for key, value in parameters.items():
         command += ['-p', f'{key}:={_ros_value(value)}']
+    for old, new in (remaps or {}).items():
+        command += ['-r', f'{old}:={new}']
     return command
 
 

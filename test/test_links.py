@@ -1,0 +1,99 @@
+"""The lossy, late link: its drops and delays (pure), and the relay node between two processes."""
+from __future__ import annotations
+
+import signal
+
+import numpy as np
+import pytest
+
+from lander_guidance.nodes.lossy_link import LossyLink
+from lander_guidance.nodes.supervisor import reserve_domain_id
+from lander_sim.joint_state_cdr import encode_joint_state
+from ros_helpers import start_module
+
+N = 20_000
+
+
+def test_drops_follow_the_probability_and_delays_the_normal_law():
+    link = LossyLink(drop_probability=0.3, delay_mean_s=0.02, delay_jitter_s=0.005, seed=4)
+    delays = [due - t for t, due in ((k * 1e-3, link.send(b'%d' % k, now=k * 1e-3)) for k in range(N))
+              if due is not None]
+    # binomial: the dropped share within 4 standard deviations of 0.3
+    assert abs(link.dropped / N - 0.3) < 4 * np.sqrt(0.3 * 0.7 / N)
+    assert link.received == N and len(delays) == N - link.dropped
+    # the mean delay within 4 standard errors of 20 ms (4 sigma from 0: the clipping at 0 does not matter)
+    assert abs(np.mean(delays) - 0.02) < 4 * 0.005 / np.sqrt(len(delays))
+    assert np.std(delays) == pytest.approx(0.005, rel=0.05) and min(delays) >= 0.0
+
+
+def test_messages_come_out_when_due_in_the_order_of_their_delivery_times():
+    link = LossyLink(drop_probability=0.0, delay_mean_s=0.01, delay_jitter_s=0.01, seed=1)
+    dues = {link.send(bytes([k]), now=0.001 * k): k for k in range(50)}
+    assert link.due(now=-1.0) == [] and link.in_flight == 50
+    first_half = link.due(now=0.03)
+    assert [dues[d] for d in sorted(d for d in dues if d <= 0.03)] == [m[0] for m in first_half]
+    rest = link.due(now=10.0)
+    assert len(first_half) + len(rest) == 50 and link.in_flight == 0 and link.delivered == 50
+    instant = LossyLink(drop_probability=0.0, delay_mean_s=0.0, delay_jitter_s=0.0, seed=0)
+    instant.send(b'x', now=5.0)
+    assert instant.due(now=5.0) == [b'x']  # no delay: out at once
+
+
+def test_the_same_seed_gives_the_same_link_and_bad_parameters_are_refused():
+    runs = []
+    for _ in range(2):
+        link = LossyLink(drop_probability=0.5, delay_mean_s=0.005, delay_jitter_s=0.002, seed=9)
+        runs.append([link.send(b'', now=float(k)) for k in range(200)])
+    assert runs[0] == runs[1]
+    for bad in (dict(drop_probability=1.0), dict(drop_probability=-0.1), dict(delay_mean_s=-1e-3),
+                dict(delay_jitter_s=-1e-3)):
+        with pytest.raises(ValueError):
+            LossyLink(**{'drop_probability': 0.0, 'delay_mean_s': 0.0, 'delay_jitter_s': 0.0, 'seed': 0, **bad})
+
+
+def test_the_relay_node_drops_exactly_the_messages_its_seed_says(tmp_path):
+    """400 states through link_node (drop 0.3, seed 5): the stamps that come out are those that a LossyLink of
+    the same seed keeps, since its draws follow the arrival order (one reliable publisher: the order sent)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    expected_link = LossyLink(drop_probability=0.3, delay_mean_s=0.0, delay_jitter_s=0.0, seed=5)
+    expected = [k for k in range(400) if expected_link.send(b'', now=0.0) is not None]
+    with reserve_domain_id(None) as domain:
+        relay = start_module('lander_guidance.nodes.link_node',
+                             {'input_topic': '/lander/state', 'output_topic': '/lander/state_link',
+                              'drop_probability': 0.3, 'seed': 5}, domain_id=domain, log=tmp_path / 'link.log')
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=domain)
+        node = rclpy.create_node('link_probe', context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        try:
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+            received = []
+            node.create_subscription(JointState, '/lander/state_link',
+                                     lambda msg: received.append(msg.header.stamp.sec), qos)
+            publisher = node.create_publisher(JointState, '/lander/state', qos)
+            import time
+            deadline = time.monotonic() + 30
+            while (publisher.get_subscription_count() < 1 or node.count_publishers('/lander/state_link') < 1) \
+                    and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            time.sleep(0.5)
+            for k in range(400):
+                publisher.publish(encode_joint_state(sec=k, nanosec=0, position=[0.0] * 5))
+                if k % 50 == 49:
+                    executor.spin_once(timeout_sec=0.01)
+            deadline = time.monotonic() + 20
+            while len(received) < len(expected) and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            relay.send_signal(signal.SIGINT)
+            relay.wait(timeout=15)
+    assert received == expected
+    assert f'400 received, {400 - len(expected)} dropped' in (tmp_path / 'link.log').read_text()
