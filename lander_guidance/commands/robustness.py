@@ -1,0 +1,106 @@
+"""``lander robustness``: every guidance law from the same initial states, nominal and under dispersions.
+
+Each law (the DNN, ZEM/ZEV, MPC and, for SSC-MOC, the convex guidance) flies the N initial states of ``lander
+evaluate`` (the same draw for the same ``--seed``) at the dispersion levels ×0, ×0.5, ×1 and ×2 of the set
+(``--dispersions``: 'default', 'none' or a YAML file, ``lander_sim.dispersions``). Printed: a table per level; written
+to ``--out``: robustness.json (``{"problem", "dispersions", "laws": {law: {"success_rate", "optimality_error",
+"step_time_us", ...}}}``, the figures at ×1 and ``by_level``), the per-flight records and robustness.png (success
+and cost excess against the level).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from lander_guidance.commands.common import positive_int
+from lander_guidance.files import write_json
+from lander_sim.problems import PROBLEMS
+
+
+def add_dispersions_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--dispersions', default='none', metavar='default|none|FILE',
+                        help="dispersion set: the problem's documented default, none, or a YAML file "
+                             '(docs/robustness.md)')
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser('robustness', help='guidance laws side by side, nominal and under dispersions')
+    parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
+    parser.add_argument('--n', type=positive_int, default=20, help='initial states')
+    parser.add_argument('--seed', type=int, default=0, help="seed of the initial states (lander evaluate's) and of "
+                                                            'the dispersions (landing i: landing_seed(seed, i))')
+    add_dispersions_option(parser)
+    parser.add_argument('--laws', default='dnn,zem-zev,mpc', help='comma-separated: dnn, zem-zev, mpc, convex')
+    parser.add_argument('--model', default=None, help='model directory of the DNN (default: the shipped model)')
+    parser.add_argument('--out', default='runs/robustness', help='folder for the JSON, the records and the PNG')
+    parser.add_argument('--workers', type=positive_int, default=None,
+                        help='local processes (default: all cores); not with --scheduler')
+    parser.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                        help='fly on the Dask cluster of this scheduler instead of local processes')
+    parser.add_argument('--json', action='store_true', help='print one JSON object instead of the table')
+    parser.set_defaults(handler=run)
+
+
+def format_table(summary: dict) -> str:
+    """One row per law and level: success, mean cost excess, median step time, guidance compute per landing."""
+    lines = [f'{"law":>8} {"level":>6} {"success":>8} {"cost excess":>12} {"step [us]":>10} {"per landing [s]":>16}']
+    for law, figures in summary.items():
+        for level, row in figures['by_level'].items():
+            excess = '-' if row['optimality_error'] is None else f'{100 * row["optimality_error"]:.2f} %'
+            step = '-' if row['step_time_us'] is None else f'{row["step_time_us"]:.1f}'
+            lines.append(f'{law:>8} {"x" + level:>6} {100 * row["success_rate"]:>7.1f}% {excess:>12} {step:>10} '
+                         f'{row["guidance_per_landing_s"]:>16.3f}')
+    return '\n'.join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from lander_guidance.evaluation.offline import draw_initial_states
+    from lander_guidance.evaluation.robustness import parse_laws, plot_levels, run_robustness, summarise
+    from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
+    from lander_sim.dispersions import DISPERSION_LEVELS, DispersionError, resolve_dispersions
+    from lander_sim.problems import get_problem
+
+    problem = get_problem(args.problem)
+    if args.workers is not None and args.scheduler is not None:
+        print('lander robustness: --workers sets the local process pool; with --scheduler the cluster has its own',
+              file=sys.stderr)
+        return 2
+    model_dir = Path(args.model) if args.model else default_model_dir(args.problem)
+    try:
+        laws = parse_laws(args.laws, problem=args.problem)
+        dispersions = resolve_dispersions(args.dispersions, problem=problem)
+        if 'dnn' in laws:
+            load_policy(model_dir)
+        if args.seed < 0:
+            raise ValueError(f'--seed must be >= 0, got {args.seed}')
+    except (DispersionError, PolicyLoadError, ValueError) as error:
+        print(f'lander robustness: {error}', file=sys.stderr)
+        return 2
+    states = draw_initial_states(problem_name=args.problem, n=args.n, seed=args.seed)
+    levels = (0.0,) if dispersions.is_zero else DISPERSION_LEVELS
+    try:
+        records = run_robustness(problem=args.problem, model_dir=model_dir, states=states, seed=args.seed,
+                                 dispersions=dispersions, laws=laws, workers=args.workers, scheduler=args.scheduler,
+                                 progress=not args.json)
+    except ValueError as error:  # an unreachable scheduler, a worker without the package
+        print(f'lander robustness: {error}', file=sys.stderr)
+        return 2
+    summary = summarise(records=records, laws=laws, levels=levels)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = {'problem': args.problem, 'dispersions': dispersions.as_dict(), 'n': args.n, 'seed': args.seed,
+              'levels': list(levels), 'model': str(model_dir) if 'dnn' in laws else None, 'laws': summary}
+    write_json(out / 'robustness.json', result)
+    with open(out / 'records.jsonl', 'w') as f:
+        for record in records:
+            f.write(json.dumps(record) + '\n')
+    plot_levels(summary=summary, path=out / 'robustness.png',
+                title=f'{args.problem}: {args.n} landings, dispersions {dispersions.name}, seed {args.seed}')
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(format_table(summary))
+        print(f'written: {out / "robustness.json"}, {out / "records.jsonl"}, {out / "robustness.png"}')
+    return 0

@@ -1,0 +1,197 @@
+"""Guidance laws side by side under dispersions: success, cost excess and compute, per dispersion level.
+
+Each initial state is solved once undispersed (the optimum every law's cost is measured against), then flown by
+every law at every level of the dispersion set (``lander_sim.dispersions.DISPERSION_LEVELS``, × the set), landing
+``i`` always with the errors of ``landing_seed(seed, i)``: the same draws for every law, scaled by the level. A
+landing's cost is that of the controls the actuators applied, judged on the true states (``evaluate_landing``).
+One task per initial state, on local processes or a Dask cluster (``lander_guidance.parallel``).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from lander_guidance.evaluation.closed_loop import LoopSettings, fly
+from lander_guidance.evaluation.metrics import evaluate_landing
+from lander_sim.dispersions import DISPERSION_LEVELS, DispersionSet, landing_seed
+from lander_sim.problems import Problem, get_problem
+
+LAWS = ('dnn', 'zem-zev', 'mpc', 'convex')
+CONVEX_PROBLEMS = ('ssc-moc',)  # lossless convexification is written for the mass-optimal SSC
+
+
+def parse_laws(text: str, *, problem: str) -> tuple[str, ...]:
+    """'dnn,zem-zev' -> ('dnn', 'zem-zev'); ValueError naming an unknown law, or convex outside SSC-MOC."""
+    laws = tuple(part.strip() for part in text.split(',') if part.strip())
+    unknown = [law for law in laws if law not in LAWS]
+    if unknown or not laws:
+        raise ValueError(f'unknown guidance law(s) {", ".join(unknown) or repr(text)}; known: {", ".join(LAWS)}')
+    if 'convex' in laws and problem not in CONVEX_PROBLEMS:
+        raise ValueError(f'the convex law is for {", ".join(CONVEX_PROBLEMS)} only, not {problem}')
+    if len(set(laws)) != len(laws):
+        raise ValueError(f'a law named twice in {text!r}')
+    return laws
+
+
+def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float) -> Callable:
+    """A fresh policy of ``law`` for one landing (the stateful laws keep their plan; ``dnn``, the loaded network,
+    keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when there is one."""
+    if law == 'dnn':
+        return dnn
+    if law == 'zem-zev':
+        from lander_guidance.baselines.zem_zev import ZemZevPolicy
+
+        return ZemZevPolicy(problem=problem)
+    if law == 'mpc':
+        from lander_guidance.baselines.mpc import MpcGuidance
+
+        return MpcGuidance(problem=problem, control_rate_hz=control_rate_hz, initial_solution=optimal)
+    if law == 'convex':
+        from lander_guidance.baselines.convex import ConvexGuidance
+
+        return ConvexGuidance(problem=problem, control_rate_hz=control_rate_hz)
+    raise ValueError(f'unknown guidance law {law!r}; known: {", ".join(LAWS)}')
+
+
+class TimedPolicy:
+    """``policy`` with the wall time [s] of each call kept in ``step_times``."""
+
+    def __init__(self, policy: Callable) -> None:
+        self.policy = policy
+        self.step_times: list[float] = []
+
+    def __call__(self, state: np.ndarray) -> np.ndarray:
+        start = time.perf_counter()
+        u = self.policy(state)
+        self.step_times.append(time.perf_counter() - start)
+        return u
+
+
+def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, index: int, seed: int,
+              dispersions: DispersionSet, levels: tuple[float, ...], laws: tuple[str, ...]) -> list[dict]:
+    """One initial state: its undispersed optimum, then every law at every level; one record per flight."""
+    from lander_guidance.learning.policy import load_policy
+    from lander_guidance.optimal.solve import IndirectSolver
+
+    problem = get_problem(problem_name)
+    settings = LoopSettings()
+    solver = IndirectSolver(problem=problem)
+    optimal = solver.solve(initial_state=initial_state)
+    accepted = solver.criteria.rejects(optimal) is None
+    dense = solver.dense_trajectory(optimal) if accepted else None
+    dnn = load_policy(model_dir) if 'dnn' in laws else None
+    records = []
+    for level in levels:
+        scaled = dispersions.scaled(level)
+        for law in laws:
+            policy = TimedPolicy(make_policy(law=law, problem=problem, dnn=dnn,
+                                             optimal=optimal if accepted else None,
+                                             control_rate_hz=settings.control_rate_hz))
+            start = time.perf_counter()
+            run = fly(problem=problem, policy=policy, initial_state=initial_state, settings=settings,
+                      dispersions=scaled, dispersion_seed=landing_seed(seed, index))
+            compute = time.perf_counter() - start
+            evaluation = evaluate_landing(problem=problem, times=run.times, states=run.states,
+                                          controls=run.applied_controls, optimal=optimal if accepted else None,
+                                          optimal_dense=dense)
+            records.append({'index': index, 'law': law, 'level': level, 'success': evaluation.success,
+                            'optimality_error': evaluation.optimality_error, 'cost': evaluation.cost,
+                            'optimal_solved': bool(accepted), 'end_reason': run.end_reason,
+                            'step_time_median_s': float(np.median(policy.step_times)) if policy.step_times else None,
+                            'step_time_max_s': float(np.max(policy.step_times)) if policy.step_times else None,
+                            'guidance_s': float(np.sum(policy.step_times)), 'flight_s': compute,
+                            'initial_state': [float(v) for v in initial_state]})
+    return records
+
+
+def summarise_law(records: list[dict]) -> dict:
+    """Success rate, mean cost excess of the successful landings (fraction), median step time [µs], compute."""
+    n = len(records)
+    successes = [r for r in records if r['success']]
+    excess = [r['optimality_error'] for r in successes if r['optimality_error'] is not None]
+    medians = [r['step_time_median_s'] for r in records if r['step_time_median_s'] is not None]
+    return {
+        'n': n,
+        'success_rate': len(successes) / n if n else None,
+        'optimality_error': float(np.mean(excess)) if excess else None,
+        'optimality_error_median': float(np.median(excess)) if excess else None,
+        'step_time_us': 1e6 * float(np.median(medians)) if medians else None,
+        'step_time_max_us': 1e6 * max(r['step_time_max_s'] for r in records) if medians else None,
+        'guidance_per_landing_s': float(np.mean([r['guidance_s'] for r in records])) if n else None,
+        'end_reasons': {reason: sum(1 for r in records if r['end_reason'] == reason)
+                        for reason in sorted({r['end_reason'] for r in records})},
+    }
+
+
+def summarise(*, records: list[dict], laws: tuple[str, ...], levels: tuple[float, ...]) -> dict:
+    """Per law: its figures at level 1 (the set as given; the only level without dispersions) and by level."""
+    main_level = 1.0 if 1.0 in levels else levels[0]
+    out = {}
+    for law in laws:
+        mine = [r for r in records if r['law'] == law]
+        by_level = {f'{level:g}': summarise_law([r for r in mine if r['level'] == level]) for level in levels}
+        out[law] = {**by_level[f'{main_level:g}'], 'level': main_level, 'by_level': by_level}
+    return out
+
+
+def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, seed: int,
+                   dispersions: DispersionSet, laws: tuple[str, ...], workers: int | None = None,
+                   scheduler: str | None = None, progress: bool = True) -> list[dict]:
+    """``fly_state`` of every initial state on the backend (``open_backend``), in index order."""
+    from tqdm import tqdm
+
+    from lander_guidance.parallel import open_backend
+
+    levels = (0.0,) if dispersions.is_zero else DISPERSION_LEVELS
+    backend = open_backend(workers=workers, scheduler=scheduler)
+    results: dict[int, list[dict]] = {}
+    failed = True
+    try:
+        pending: dict = {}
+        queue = list(enumerate(states))
+        with tqdm(total=len(states), desc=f'{problem} robustness', unit='state', file=sys.stderr,
+                  disable=not progress) as bar:
+            while queue or pending:
+                while queue and len(pending) < backend.capacity():
+                    index, x0 = queue.pop(0)
+                    future = backend.submit(fly_state, problem_name=problem, model_dir=str(model_dir),
+                                            initial_state=np.asarray(x0, dtype=float), index=index, seed=seed,
+                                            dispersions=dispersions, levels=levels, laws=laws)
+                    pending[future] = index
+                for future in backend.wait_first(pending):
+                    results[pending.pop(future)] = backend.result(future)
+                    bar.update(1)
+        failed = False
+    finally:
+        backend.close(failed=failed)
+    return [record for index in sorted(results) for record in results[index]]
+
+
+def plot_levels(*, summary: dict, path: str | Path, title: str) -> None:
+    """Success rate and mean cost excess against the dispersion level, one line per law."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
+    for law, figures in summary.items():
+        levels = [float(level) for level in figures['by_level']]
+        rows = list(figures['by_level'].values())
+        left.plot(levels, [100.0 * (r['success_rate'] or 0.0) for r in rows], marker='o', label=law)
+        right.plot(levels, [100.0 * r['optimality_error'] if r['optimality_error'] is not None else math.nan
+                            for r in rows], marker='o', label=law)
+    left.set(xlabel='dispersion level (x the set)', ylabel='success [%]', ylim=(0, 105))
+    right.set(xlabel='dispersion level (x the set)', ylabel='cost excess over the undispersed optimum [%]')
+    for axis in (left, right):
+        axis.grid(True, alpha=0.3)
+        axis.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,70 @@
+"""`lander robustness`: the laws side by side at every dispersion level, as JSON, records and a PNG; clear errors
+for an unknown law, a law outside its problem and a malformed dispersion file."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from lander_guidance.evaluation.closed_loop import fly
+from lander_guidance.evaluation.metrics import evaluate_landing
+from lander_guidance.evaluation.offline import draw_initial_states
+from lander_guidance.evaluation.robustness import parse_laws
+from lander_guidance.learning.policy import default_model_dir, load_policy
+from lander_guidance.optimal.solve import IndirectSolver
+from lander_sim.problems import get_problem
+
+
+def _lander(*args, timeout=300):
+    return subprocess.run([sys.executable, '-m', 'lander_guidance.cli', *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_robustness_writes_every_law_at_every_level_and_its_nominal_row_is_the_plain_flight(tmp_path):
+    result = _lander('robustness', '--problem', 'quad-qc', '--n', '1', '--seed', '3', '--dispersions', 'default',
+                     '--laws', 'dnn,zem-zev', '--workers', '1', '--out', str(tmp_path), '--json')
+    assert result.returncode == 0, result.stderr
+    printed = json.loads(result.stdout)
+    assert printed == json.loads((tmp_path / 'robustness.json').read_text())
+    assert printed['problem'] == 'quad-qc' and printed['dispersions']['name'] == 'quad default'
+    assert set(printed['laws']) == {'dnn', 'zem-zev'}
+    for figures in printed['laws'].values():
+        assert set(figures['by_level']) == {'0', '0.5', '1', '2'}
+        for key in ('success_rate', 'optimality_error', 'step_time_us'):
+            assert key in figures
+        assert figures['step_time_us'] > 0.0
+    assert (tmp_path / 'robustness.png').stat().st_size > 10_000
+    records = [json.loads(line) for line in (tmp_path / 'records.jsonl').read_text().splitlines()]
+    assert len(records) == 2 * 4  # two laws, four levels
+
+    # level 0 is the undispersed flight: the same success and cost excess as fly and evaluate_landing give
+    problem = get_problem('quad-qc')
+    x0 = draw_initial_states(problem_name='quad-qc', n=1, seed=3)[0]
+    solver = IndirectSolver(problem=problem)
+    optimal = solver.solve(initial_state=x0)
+    run = fly(problem=problem, policy=load_policy(default_model_dir('quad-qc')), initial_state=x0)
+    plain = evaluate_landing(problem=problem, times=run.times, states=run.states, controls=run.controls,
+                             optimal=optimal, optimal_dense=solver.dense_trajectory(optimal))
+    nominal = printed['laws']['dnn']['by_level']['0']
+    assert nominal['success_rate'] == float(plain.success)
+    assert nominal['optimality_error'] == pytest.approx(plain.optimality_error, rel=1e-9)
+
+
+@pytest.mark.parametrize('arguments, message', [
+    (('--laws', 'dnn,pid'), 'unknown guidance law(s) pid'),
+    (('--laws', 'convex'), 'convex law is for ssc-moc only'),
+    (('--dispersions', 'DISPERSION_FILE'), 'unknown key(s) thrust_sigma'),
+])
+def test_robustness_refuses_bad_input_clearly(tmp_path, arguments, message):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('thrust_sigma: 0.03\n')
+    arguments = tuple(str(bad) if a == 'DISPERSION_FILE' else a for a in arguments)
+    result = _lander('robustness', '--problem', 'quad-qc', '--n', '1', '--out', str(tmp_path), *arguments)
+    assert result.returncode == 2
+    assert message in result.stderr and 'Traceback' not in result.stderr
+
+
+def test_laws_parse_in_order_and_twice_is_refused():
+    assert parse_laws('zem-zev, dnn', problem='ssc-moc') == ('zem-zev', 'dnn')
+    with pytest.raises(ValueError, match='twice'):
+        parse_laws('dnn,dnn', problem='ssc-moc')
