@@ -35,6 +35,11 @@ than real time); after ``control_timeout_s`` [s] of wall time without it, it log
 control, the held control is the model's lower control bound clipped zero (quad: u1 = 0.05, u2 = 0). Non-finite,
 wrong-size or unreadable controls are logged and ignored (the last control is held).
 
+Dispersions (``lander_sim.dispersions``, off by default): with ``dispersions`` set, /lander/state carries what the
+guidance is shown (delayed, noisy, the believed mass), the held control goes through the dispersed actuators and the
+true dynamics, and the episode rule, the episode message and its final state use the true state; landing i of the
+node draws its errors from ``landing_seed(dispersion_seed, i)``, as the offline flights do.
+
 Before the first tick the node waits (up to ``startup_timeout_s``) for ``min_state_subscribers`` matched
 subscriptions on /lander/state, ``min_episode_subscribers`` on /lander/episode (and /clock when published), and in
 lockstep for a publisher on /lander/control; it exits with status 1 when they do not appear.
@@ -59,6 +64,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from lander_sim.dispersions import DispersedPlant, DispersionError, landing_seed, resolve_dispersions
 from lander_sim.episode import EpisodeMonitor
 from lander_sim.integrator import Propagator
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
@@ -113,6 +119,16 @@ class SimNode(Node):
         self.declare_parameter('min_state_subscribers', 1, _descriptor('matched subscriptions [count] on /lander/state needed to start', p.PARAMETER_INTEGER))
         self.declare_parameter('min_episode_subscribers', 0, _descriptor('matched subscriptions [count] on /lander/episode and /clock needed to start (1 with a recorder)', p.PARAMETER_INTEGER))
         self.declare_parameter('publish_clock', True, _descriptor('publish /clock after each state', p.PARAMETER_BOOL))
+        self.declare_parameter('dispersions', 'none', _descriptor(
+            "dispersion set: 'none' (off), 'default' (the problem's documented set) or a YAML file; its navigation "
+            'noise σ in the SI unit of each state, latency and delay in s, thrust and steering scales and mass, Isp '
+            'and gravity errors as fractions (1σ), steering bias in rad/s (pitch rate) or rad (direction, gimbal)',
+            p.PARAMETER_STRING))
+        self.declare_parameter('dispersion_level', 1.0, _descriptor(
+            'factor [1] on every σ, the latency and the delay of the dispersion set', p.PARAMETER_DOUBLE))
+        self.declare_parameter('dispersion_seed', 0, _descriptor(
+            'seed [integer >= 0] of the dispersions: landing i draws its errors from landing_seed(seed, i)',
+            p.PARAMETER_INTEGER))
 
         gp = self.get_parameter
         self.problem = get_problem(gp('problem').value)
@@ -146,6 +162,16 @@ class SimNode(Node):
             raise ValueError('control_rate_hz, physics_dt_s, control_timeout_s and time_limit_s must be > 0')
         if not self.model.in_initial_area(x0):
             self.get_logger().warning(f'initial_state {x0.tolist()} lies outside the initialization area A')
+
+        try:
+            dispersions = resolve_dispersions(gp('dispersions').value, problem=self.problem).scaled(
+                float(gp('dispersion_level').value))
+            self.dispersion_seed = int(gp('dispersion_seed').value)
+            landing_seed(self.dispersion_seed)
+        except DispersionError as error:
+            raise ValueError(str(error)) from None
+        self.dispersions = None if dispersions.is_zero else dispersions
+        self.plant: DispersedPlant | None = None
 
         self.limits = limits
         self.episode = 0
@@ -184,6 +210,10 @@ class SimNode(Node):
         self.x = np.array(x0, dtype=float)
         self.k = 0
         self.u = self.model.clip_control(np.zeros(self.model.n_control))
+        if self.dispersions is not None:
+            self.plant = DispersedPlant(problem=self.problem, dispersions=self.dispersions,
+                                        seed=landing_seed(self.dispersion_seed, self.episode), initial_state=self.x,
+                                        control_rate_hz=self.rate_hz, physics_dt_s=self.physics_dt)
 
     # ------------------------------------------------------------------ time and publishing
 
@@ -192,7 +222,8 @@ class SimNode(Node):
 
     def _publish_state(self) -> None:
         stamp = stamp_of(self._t_ns(self.k))
-        self.state_pub.publish(self._state_layout.encode(stamp.sec, stamp.nanosec, self.x.tolist()))
+        shown = self.x if self.plant is None else self.plant.observation()
+        self.state_pub.publish(self._state_layout.encode(stamp.sec, stamp.nanosec, shown.tolist()))
         self._current_stamp = (stamp.sec, stamp.nanosec)
         self._waiting_since = time.monotonic()
         if self.clock_pub is not None:  # after the state: the controller is not kept waiting for it
@@ -289,7 +320,7 @@ class SimNode(Node):
 
     def _step(self) -> None:
         """Advance one control period under the held control, publish x_{k+1}, end the run if it is over."""
-        self.x = self.propagate(self.x, self.u)
+        self.x = self.propagate(self.x, self.u) if self.plant is None else self.plant.advance(self.u)
         self.k += 1
         over = self.monitor.update(self.k / self.rate_hz, self.x)
         self._publish_state()

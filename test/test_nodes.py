@@ -205,3 +205,33 @@ def _clock_times(path) -> np.ndarray:
 def _state_log_times(path):
     from mcap_ros2.reader import read_ros2_messages
     return [m.log_time_ns for m in read_ros2_messages(str(path), topics=['/lander/state'])]
+
+
+def test_a_dispersed_landing_through_the_nodes_equals_its_offline_twin(tmp_path, domain_id):
+    """The same set and seed through sim_node: /lander/state carries the offline flight's observations, the
+    controls are the same, and the episode's true final state is the offline one."""
+    from lander_guidance.learning.policy import default_model_dir
+    from lander_sim.dispersions import default_dispersions, landing_seed
+
+    problem = get_problem('quad-qc')
+    path = run_landing(problem='quad-qc', initial_state=X0, out_dir=tmp_path / 'run', domain_id=domain_id,
+                       timeout_s=90.0, sim_parameters={'dispersions': 'default', 'dispersion_level': 2.0,
+                                                       'dispersion_seed': 9})
+    run = read_run(path)
+    offline = fly(problem=problem, policy=load_policy(default_model_dir('quad-qc')), initial_state=np.array(X0),
+                  dispersions=default_dispersions(problem).scaled(2.0), dispersion_seed=landing_seed(9, 0))
+    ticks = len(offline.controls)
+    assert run.episode['reason'] == offline.end_reason and run.episode['ticks'] == ticks
+    np.testing.assert_allclose(run.states[:ticks], offline.observations, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(run.controls[:ticks], offline.controls, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(run.episode['state'], offline.states[-1], rtol=0, atol=1e-12)
+    assert not np.allclose(offline.observations, offline.states[:ticks], atol=1e-3)  # it was dispersed
+
+
+def test_sim_node_rejects_a_malformed_dispersion_file(tmp_path, domain_id):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('navigation_sigma: {x: -1.0}\n')
+    result = subprocess.run(
+        [sys.executable, '-m', 'lander_sim.sim_node', '--ros-args', '-p', f'dispersions:={bad}'],
+        env=ros_env(domain_id), cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2 and 'navigation_sigma.x must be a finite number >= 0' in result.stderr

@@ -32,7 +32,8 @@ class LoopRun:
     """A closed-loop run: ``times`` (K+1,) [s], ``states`` (K+1, n), ``controls`` (K, m) held on [t_k, t_k+1).
 
     With dispersions, ``states`` are the true states, ``controls`` the commands and ``applied_controls`` what the
-    actuators did on [t_k, t_k+1) (delayed, with their errors); without, ``applied_controls`` is None.
+    actuators did on [t_k, t_k+1) (delayed, with their errors) and ``observations`` (K, n) what the policy was shown
+    at t_k; without, both are None.
     """
 
     times: np.ndarray
@@ -40,6 +41,7 @@ class LoopRun:
     controls: np.ndarray
     end_reason: str
     applied_controls: np.ndarray | None = None
+    observations: np.ndarray | None = None
 
 
 def fly(*, problem: Problem, policy: Callable[[np.ndarray], np.ndarray], initial_state: np.ndarray,
@@ -87,11 +89,12 @@ def _fly_dispersed(*, problem: Problem, policy: Callable[[np.ndarray], np.ndarra
     monitor = EpisodeMonitor(altitude_index=model.altitude_index, in_target=problem.in_success_region,
                              limits=settings.limits or problem.episode_limits)
     x = plant.state
-    times, states, controls, applied = [0.0], [x], [], []
+    times, states, controls, applied, observations = [0.0], [x], [], [], []
     k = 0
     if not monitor.update(0.0, x):
         while True:
-            u = model.clip_control(np.asarray(policy(plant.observation()), dtype=float))
+            observations.append(plant.observation())
+            u = model.clip_control(np.asarray(policy(observations[-1]), dtype=float))
             x = plant.advance(u)
             k += 1
             t = k * period
@@ -103,4 +106,5 @@ def _fly_dispersed(*, problem: Problem, policy: Callable[[np.ndarray], np.ndarra
                 break
     return LoopRun(times=np.array(times), states=np.array(states),
                    controls=np.array(controls).reshape(-1, model.n_control), end_reason=monitor.reason or '',
-                   applied_controls=np.array(applied).reshape(-1, model.n_control))
+                   applied_controls=np.array(applied).reshape(-1, model.n_control),
+                   observations=np.array(observations).reshape(-1, model.n_state))
