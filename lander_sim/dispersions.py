@@ -197,6 +197,12 @@ def landing_seed(seed: int, index: int = 0) -> np.random.SeedSequence:
     return np.random.SeedSequence([int(seed), int(index)])
 
 
+def landing_streams(seed: np.random.SeedSequence) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:
+    """The two child sequences of a landing's seed (its constant errors, its noise), the same at every call
+    (``SeedSequence.spawn`` would give new children each time)."""
+    return tuple(np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, child)) for child in (0, 1))
+
+
 @dataclass(frozen=True, kw_only=True)
 class LandingErrors:
     """The constant errors of one landing: the factors and offsets of the module docstring (ε as 1 + ε)."""
@@ -297,7 +303,7 @@ class DispersedPlant:
         model = problem.model
         self.model = model
         self.dispersions = dispersions.checked_for(model)
-        constants_seed, noise_seed = seed.spawn(2)
+        constants_seed, noise_seed = landing_streams(seed)
         self.errors = draw_errors(dispersions=dispersions, model=model,
                                   rng=np.random.default_rng(constants_seed))
         self._noise = np.random.default_rng(noise_seed)
@@ -355,3 +361,18 @@ class DispersedPlant:
         self.state = x
         self._history.append(x)
         return x
+
+
+def replay_true_states(*, problem: Problem, dispersions: DispersionSet, seed: np.random.SeedSequence,
+                       initial_state: np.ndarray, commands: np.ndarray, control_rate_hz: float,
+                       physics_dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The true states (K+1, n) [SI] and the applied controls (K, m) of a dispersed landing, from its K commands
+    (as recorded from the guidance): the true dynamics do not depend on the navigation noise, so the same set,
+    seed and commands give the same true flight."""
+    plant = DispersedPlant(problem=problem, dispersions=dispersions, seed=seed, initial_state=initial_state,
+                           control_rate_hz=control_rate_hz, physics_dt_s=physics_dt_s)
+    states, applied = [plant.state], []
+    for command in np.asarray(commands, dtype=float):
+        states.append(plant.advance(command))
+        applied.append(plant.last_applied)
+    return np.array(states), np.array(applied).reshape(-1, problem.model.n_control)

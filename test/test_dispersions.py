@@ -6,7 +6,7 @@ import pytest
 from lander_guidance.evaluation.closed_loop import fly
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_sim.dispersions import (DEFAULT_SETS, DispersedPlant, DispersionError, DispersionSet,
-                                    default_dispersions, landing_seed, read_dispersions, resolve_dispersions)
+                                    default_dispersions, landing_seed, landing_streams, read_dispersions, resolve_dispersions)
 from lander_sim.integrator import Propagator
 from lander_sim.models.moon import C1_N, C2_M_S, GRAVITY_M_S2
 from lander_sim.problems import get_problem
@@ -119,7 +119,7 @@ def test_actuator_errors_scale_the_thrust_and_bias_and_scale_the_steering():
     assert u[1] == pytest.approx(0.5 * e.steering_scale + e.steering_bias, rel=1e-15)
     # the bias is drawn in rad/s (the third standard normal of the landing's constants) and applied as a fraction
     # of the 2 rad/s pitch-rate bound
-    z = np.random.default_rng(landing_seed(4).spawn(2)[0]).standard_normal(6)
+    z = np.random.default_rng(landing_streams(landing_seed(4))[0]).standard_normal(6)
     assert e.steering_bias == pytest.approx(0.01 * z[2] / 2.0, rel=1e-15)
     assert e.thrust_scale == pytest.approx(1.0 + 0.03 * z[0], rel=1e-15)
     quad_mass = _plant(QUAD_QC, DispersionSet(mass_sigma=0.05), seed=4)
@@ -179,3 +179,15 @@ def test_a_dispersed_flight_needs_its_seed():
     with pytest.raises(DispersionError):
         landing_seed(-1)
     assert landing_seed(3, 2).entropy == [3, 2]
+
+
+def test_a_seed_sequence_gives_the_same_landing_however_often_it_is_used():
+    seed = landing_seed(6, 2)
+    first = _plant_from(seed)
+    assert _plant_from(seed).errors == first.errors
+    assert np.array_equal(_plant_from(seed).observation(), _plant_from(seed).observation())
+
+
+def _plant_from(seed):
+    return DispersedPlant(problem=SSC_MOC, dispersions=default_dispersions(SSC_MOC), seed=seed,
+                          initial_state=SSC_MOC.default_initial_state, control_rate_hz=RATE_HZ, physics_dt_s=0.001)

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from lander_guidance.evaluation.closed_loop import fly
@@ -68,3 +69,25 @@ def test_laws_parse_in_order_and_twice_is_refused():
     assert parse_laws('zem-zev, dnn', problem='ssc-moc') == ('zem-zev', 'dnn')
     with pytest.raises(ValueError, match='twice'):
         parse_laws('dnn,dnn', problem='ssc-moc')
+
+
+def test_a_campaign_judges_a_dispersed_landing_on_its_true_states_replayed_from_its_controls():
+    from lander_guidance.commands.campaign import true_flight
+    from lander_sim.dispersions import default_dispersions, landing_seed
+
+    problem = get_problem('quad-qc')
+    dispersions, seed = default_dispersions(problem), landing_seed(5, 1)
+    x0 = problem.default_initial_state
+    run = fly(problem=problem, policy=load_policy(default_model_dir('quad-qc')), initial_state=x0,
+              dispersions=dispersions, dispersion_seed=seed)
+    shown = np.vstack((run.observations, run.states[-1:]))  # what the recording holds
+    episode = {'state': run.states[-1].tolist(), 'control_rate_hz': 100.0, 'episode': 1}
+    times, states, applied, reason = true_flight(problem=problem, dispersions=dispersions, seed=seed, initial_state=x0,
+                                                 recorded=(run.times, shown, run.controls, run.end_reason),
+                                                 episode=episode)
+    np.testing.assert_array_equal(states, run.states)
+    np.testing.assert_array_equal(applied, run.applied_controls)
+    episode['state'] = (run.states[-1] + 1e-3).tolist()
+    with pytest.raises(ValueError, match='replayed true flight'):
+        true_flight(problem=problem, dispersions=dispersions, seed=seed, initial_state=x0,
+                    recorded=(run.times, shown, run.controls, run.end_reason), episode=episode)

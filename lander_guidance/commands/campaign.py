@@ -7,6 +7,11 @@ fly the N initial states of ``lander evaluate`` (the same draw for the same ``--
 states are flown offline (``evaluation.closed_loop``) against the same optimal solutions. Printed: the
 trajectory table's row for both, how many landings differ in success, the difference of the mean optimality
 error, and the throughput (ticks per second inside the landings, landings per minute of the whole node run).
+
+With ``--dispersions`` (as ``lander robustness``), landing i flies under the set with the errors of
+``landing_seed(seed, i)`` both through the nodes and offline; the recording holds what the guidance was shown, so
+each recorded landing is judged on its true states, replayed from its recorded controls
+(``lander_sim.dispersions.replay_true_states``), whose end agrees with the episode message's true final state.
 """
 from __future__ import annotations
 
@@ -15,7 +20,10 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from lander_guidance.commands.common import add_arc_structures_option, positive_int
+from lander_guidance.commands.robustness import add_dispersions_option
 from lander_guidance.files import write_json
 from lander_sim.problems import PROBLEMS
 
@@ -29,6 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--out', default='runs/campaign', help='folder for the MCAP, the logs and the JSON')
     parser.add_argument('--workers', type=positive_int, default=None, help='processes of the evaluation')
     add_arc_structures_option(parser)
+    add_dispersions_option(parser)
     parser.add_argument('--timeout', type=float, default=None, metavar='S',
                         help='wall-time limit of the node run [s] (default: 60 s + 10 s per landing)')
     parser.set_defaults(handler=run)
@@ -47,8 +56,31 @@ def compare(*, ros: list[dict], offline: list[dict]) -> dict:
             'optimality_error_difference': difference}
 
 
+def true_flight(*, problem, dispersions, seed, initial_state, recorded: tuple, episode: dict,
+                tolerance: float = 1e-9) -> tuple:
+    """A dispersed landing's recorded (times, shown states, commands, reason) as (times, true states, applied
+    controls, reason), replayed from its commands; ValueError when the replay does not end at the episode's true
+    final state (to ``tolerance``, relative)."""
+    from lander_guidance.evaluation.closed_loop import LoopSettings
+    from lander_sim.dispersions import replay_true_states
+
+    times, _, commands, reason = recorded
+    settings = LoopSettings()
+    states, applied = replay_true_states(problem=problem, dispersions=dispersions, seed=seed,
+                                         initial_state=initial_state, commands=commands,
+                                         control_rate_hz=float(episode['control_rate_hz']),
+                                         physics_dt_s=settings.physics_dt_s)
+    final = np.asarray(episode['state'], dtype=float)
+    if not np.allclose(states[-1], final, rtol=tolerance, atol=0.0):
+        raise ValueError(f'landing {episode.get("episode")}: the replayed true flight ends at {states[-1].tolist()}, '
+                         f'the simulator at {final.tolist()}')
+    return times, states, applied, reason
+
+
 def run(args: argparse.Namespace) -> int:
     from lander_guidance.evaluation.offline import draw_initial_states, evaluate_states
+    from lander_sim.dispersions import DEFAULT_DISPERSIONS, DispersionError, landing_seed, resolve_dispersions
+    from lander_sim.problems import get_problem
     from lander_guidance.evaluation.recorded import controls_on_state_grid
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
     from lander_guidance.nodes.run_record import read_run, split_landings
@@ -60,13 +92,25 @@ def run(args: argparse.Namespace) -> int:
     except PolicyLoadError as error:
         print(f'lander campaign: {error}', file=sys.stderr)
         return 2
+    problem = get_problem(args.problem)
+    try:
+        dispersions = resolve_dispersions(args.dispersions, problem=problem)
+        landing_seed(args.seed)
+    except DispersionError as error:
+        print(f'lander campaign: {error}', file=sys.stderr)
+        return 2
+    dispersed = not dispersions.is_zero
     states = draw_initial_states(problem_name=args.problem, n=args.n, seed=args.seed)
+    sim_parameters = {'initial_states': [float(v) for v in states.ravel()]}
+    if dispersed:
+        spec = args.dispersions if args.dispersions == DEFAULT_DISPERSIONS else str(Path(args.dispersions).resolve())
+        sim_parameters.update(dispersions=spec, dispersion_seed=args.seed)
     out = Path(args.out)
     started = time.monotonic()
     try:
         recording = run_landing(problem=args.problem, initial_state=states[0], out_dir=out, model_dir=model_dir,
                                 clock_mode='lockstep', timeout_s=args.timeout or 60.0 + 10.0 * args.n,
-                                sim_parameters={'initial_states': [float(v) for v in states.ravel()]})
+                                sim_parameters=sim_parameters)
     except RuntimeError as error:
         print(f'lander campaign: {error}', file=sys.stderr)
         return 1
@@ -83,15 +127,24 @@ def run(args: argparse.Namespace) -> int:
                  controls_on_state_grid(state_times=landing.state_times, control_times=landing.control_times,
                                         controls=landing.controls), landing.episode.get('reason', ''))
                 for landing in landings]
+    if dispersed:
+        try:
+            recorded = [true_flight(problem=problem, dispersions=dispersions, seed=landing_seed(args.seed, i),
+                                    initial_state=states[i], recorded=one, episode=landing.episode)
+                        for i, (one, landing) in enumerate(zip(recorded, landings))]
+        except ValueError as error:
+            print(f'lander campaign: {error}', file=sys.stderr)
+            return 1
     records = evaluate_states(problem=args.problem, model_dir=model_dir, states=states, workers=args.workers,
-                              arc_structures=args.arc_structures,
-                              recorded=recorded)
+                              arc_structures=args.arc_structures, recorded=recorded,
+                              dispersions=dispersions if dispersed else None, dispersion_seed=args.seed)
     comparison = compare(ros=[r['recorded'] for r in records], offline=records)
     ticks = sum(int(landing.episode['ticks']) for landing in landings)
     landing_wall_s = sum(float(landing.episode['wall_s']) for landing in landings)
     throughput = {'ticks': ticks, 'ticks_per_s': ticks / landing_wall_s, 'tick_ms': 1e3 * landing_wall_s / ticks,
                   'landings_per_minute': 60.0 * args.n / node_wall_s, 'node_run_wall_s': node_wall_s}
     result = {'problem': args.problem, 'n': args.n, 'seed': args.seed, 'model': str(model_dir),
+              'dispersions': dispersions.as_dict(),
               'recording': str(recording), **comparison, 'throughput': throughput}
     write_json(out / 'campaign.json', result)
     _print(result)
@@ -104,7 +157,8 @@ def _print(result: dict) -> None:
         return (f"{label:>8}: success {100 * s['success_rate']:.1f} %, r {s['distance_r']:.4g} m, "
                 f"v {s['distance_v']:.4g} m/s, θ {s['distance_theta_deg']:.4g} deg, optimality {optimality}")
 
-    print(f"{result['problem']}: {result['n']} landings through the nodes (seed {result['seed']})")
+    print(f"{result['problem']}: {result['n']} landings through the nodes (seed {result['seed']}, dispersions "
+          f"{result['dispersions']['name']})")
     print(row('ROS 2', result['ros']))
     print(row('offline', result['offline']))
     difference = result['optimality_error_difference']

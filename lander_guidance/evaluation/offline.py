@@ -11,6 +11,7 @@ import numpy as np
 from lander_guidance.evaluation.closed_loop import LoopSettings, fly
 from lander_guidance.evaluation.metrics import evaluate_landing
 from lander_guidance.learning.policy import load_policy
+from lander_sim.dispersions import DispersionSet, landing_seed
 from lander_sim.problems import get_problem
 
 _worker: dict = {}
@@ -61,17 +62,21 @@ def _init(problem_name: str, model_dir: str, area_level: int = 0, arc_structures
 
 
 def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = None,
-                   recorded: tuple[np.ndarray, np.ndarray, np.ndarray, str] | None = None) -> dict:
+                   recorded: tuple[np.ndarray, np.ndarray, np.ndarray, str] | None = None,
+                   dispersion: tuple[DispersionSet, np.random.SeedSequence] | None = None) -> dict:
     """Fly the worker's policy from ``initial_state`` and evaluate it against the optimal solution; with
     ``recorded`` = (times, states, controls, end reason) of the same landing run elsewhere (through the nodes),
-    evaluate that one too, against the same optimal solution (``record['recorded']``)."""
+    evaluate that one too, against the same optimal solution (``record['recorded']``). With ``dispersion`` = (set,
+    landing seed) the flight is dispersed and costed on its applied controls (``fly``)."""
     problem, policy, solver = _worker['problem'], _worker['policy'], _worker['solver']
+    dispersions, dispersion_seed = dispersion or (None, None)
     run = fly(problem=problem, policy=policy, initial_state=initial_state,
-              settings=settings or _worker.get('settings'))
+              settings=settings or _worker.get('settings'), dispersions=dispersions, dispersion_seed=dispersion_seed)
     optimal = solver.solve(initial_state=initial_state)
     accepted = solver.criteria.rejects(optimal) is None
     dense = solver.dense_trajectory(optimal) if accepted else None
-    evaluation = evaluate_landing(problem=problem, times=run.times, states=run.states, controls=run.controls,
+    controls = run.controls if run.applied_controls is None else run.applied_controls
+    evaluation = evaluate_landing(problem=problem, times=run.times, states=run.states, controls=controls,
                                   optimal=optimal if accepted else None, optimal_dense=dense)
     record = evaluation.as_dict()
     record.update(initial_state=[float(v) for v in initial_state], end_reason=run.end_reason,
@@ -143,9 +148,11 @@ def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, w
 def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, workers: int | None = None,
                     progress: bool = True, area_level: int = 0,
                     recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] | None = None,
-                    arc_structures: bool = True) -> list[dict]:
+                    arc_structures: bool = True, dispersions: DispersionSet | None = None,
+                    dispersion_seed: int = 0) -> list[dict]:
     """``evaluate_state`` of every initial state in worker processes, in order (``recorded``: one per state;
-    ``arc_structures``: as in ``evaluate_policy``)."""
+    ``arc_structures``: as in ``evaluate_policy``; ``dispersions``: landing i under that set with the errors of
+    ``landing_seed(dispersion_seed, i)``)."""
     from tqdm import tqdm
 
     load_policy(model_dir)  # fail early, in this process, on a bad model
@@ -154,7 +161,9 @@ def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, 
     records = []
     with ProcessPoolExecutor(max_workers=workers, initializer=_init,
                              initargs=(problem, str(model_dir), area_level, arc_structures)) as pool:
-        iterator = pool.map(evaluate_state, states, [None] * n, recorded or [None] * n,
+        per_landing = ([None] * n if dispersions is None
+                       else [(dispersions, landing_seed(dispersion_seed, i)) for i in range(n)])
+        iterator = pool.map(evaluate_state, states, [None] * n, recorded or [None] * n, per_landing,
                             chunksize=max(1, min(16, n // (4 * workers) or 1)))
         for record in tqdm(iterator, total=n, desc=f'{problem} landings', unit='landing', file=sys.stderr,
                            disable=not progress):
