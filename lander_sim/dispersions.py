@@ -240,45 +240,28 @@ _COMPILED: dict[str, object] = {}
 
 
 def _compiled_true_propagator(model: LandingModel):
-    """numba function (x_model, u, dt_model, steps, dv_index, dv_offset, m_index, flow_factor) -> x_model: RK4
-    on the model's dynamics with ``dv_offset`` added to d(state dv_index)/dt and d(state m_index)/dt times
-    ``flow_factor`` (m_index < 0: none), in the arithmetic order of ``lander_sim.integrator``: with offset 0 and
-    factor 1 it gives the same bits."""
+    """numba function (x_model, u, dt_model, steps, (dv_index, dv_offset, m_index, flow_factor)) -> x_model: RK4
+    (``integrator.compile_rk4``) on the model's dynamics with ``dv_offset`` added to d(state dv_index)/dt and
+    d(state m_index)/dt times ``flow_factor`` (m_index < 0: none); with offset 0 and factor 1 it gives the bits of the
+    nominal propagator."""
     if model.name in _COMPILED:
         return _COMPILED[model.name]
     import numba
 
+    from lander_sim.integrator import compile_rk4
+
     dynamics = numba.njit(model.dynamics)
 
     @numba.njit
-    def derivative(x, u, out, dv_index, dv_offset, m_index, flow_factor):
+    def derivative(x, u, out, parameters):
         dynamics(x, u, out)
-        out[dv_index] = out[dv_index] + dv_offset
+        dv_index, m_index = int(parameters[0]), int(parameters[2])
+        out[dv_index] = out[dv_index] + parameters[1]
         if m_index >= 0:
-            out[m_index] = out[m_index] * flow_factor
+            out[m_index] = out[m_index] * parameters[3]
 
-    @numba.njit
-    def propagate(x, u, dt, steps, dv_index, dv_offset, m_index, flow_factor):
-        n = x.shape[0]
-        k1, k2, k3, k4, trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        x = x.copy()
-        for _ in range(steps):
-            derivative(x, u, k1, dv_index, dv_offset, m_index, flow_factor)
-            for i in range(n):
-                trial[i] = x[i] + 0.5 * dt * k1[i]
-            derivative(trial, u, k2, dv_index, dv_offset, m_index, flow_factor)
-            for i in range(n):
-                trial[i] = x[i] + 0.5 * dt * k2[i]
-            derivative(trial, u, k3, dv_index, dv_offset, m_index, flow_factor)
-            for i in range(n):
-                trial[i] = x[i] + dt * k3[i]
-            derivative(trial, u, k4, dv_index, dv_offset, m_index, flow_factor)
-            for i in range(n):
-                x[i] += (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        return x
-
-    _COMPILED[model.name] = propagate
-    return propagate
+    _COMPILED[model.name] = compile_rk4(derivative)
+    return _COMPILED[model.name]
 
 
 class DispersedPlant:
@@ -320,7 +303,7 @@ class DispersedPlant:
         gravity_si = float(model.parameters['gravity_m_s2'])
         acceleration_unit = model.scales[self._dv_index] / model.time_scale_s
         self._dv_offset = -(e.gravity_ratio - 1.0) * gravity_si / acceleration_unit
-        self._flow_factor = 1.0 / e.isp_ratio
+        self._parameters = np.array([self._dv_index, self._dv_offset, self._m_index, 1.0 / e.isp_ratio], dtype=float)
         # the guidance's mass belief (landers), or the true quad mass as a thrust acceleration factor
         self._thrust_factor = e.thrust_scale if has_mass else e.thrust_scale / e.mass_ratio
         self._observed_offset_ratio = np.ones(model.n_state)
@@ -354,8 +337,8 @@ class DispersedPlant:
         self.last_applied = self.applied(self._commands.popleft())
         x = self.state
         if np.isfinite(x).all() and np.isfinite(self.last_applied).all():
-            x = self._propagate(x / self._scales, self.last_applied, self._dt_model, self._steps, self._dv_index,
-                                self._dv_offset, self._m_index, self._flow_factor) * self._scales
+            x = self._propagate(x / self._scales, self.last_applied, self._dt_model, self._steps,
+                                self._parameters) * self._scales
         else:
             x = np.full_like(x, np.nan)
         self.state = x

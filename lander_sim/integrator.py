@@ -14,8 +14,38 @@ from lander_sim.models import LandingModel
 _COMPILED: dict[str, object] = {}
 
 
+def compile_rk4(derivative):
+    """numba function (x (n,), u, dt, steps, parameters) -> x after ``steps`` classical RK4 steps of
+    ``derivative(x, u, out, parameters)`` (a numba function writing dx/dt into ``out``; ``parameters`` a float
+    array it may read). The one RK4 loop of the simulator, for the nominal and the dispersed dynamics."""
+    import numba
+
+    @numba.njit
+    def propagate(x, u, dt, steps, parameters):
+        n = x.shape[0]
+        k1, k2, k3, k4, trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        x = x.copy()
+        for _ in range(steps):
+            derivative(x, u, k1, parameters)
+            for i in range(n):
+                trial[i] = x[i] + 0.5 * dt * k1[i]
+            derivative(trial, u, k2, parameters)
+            for i in range(n):
+                trial[i] = x[i] + 0.5 * dt * k2[i]
+            derivative(trial, u, k3, parameters)
+            for i in range(n):
+                trial[i] = x[i] + dt * k3[i]
+            derivative(trial, u, k4, parameters)
+            for i in range(n):
+                x[i] += (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        return x
+
+    return propagate
+
+
 def _compiled_propagator(model: LandingModel):
-    """numba function (x_model (n,), u, dt_model, steps) -> x_model after ``steps`` RK4 steps; None without numba."""
+    """numba function (x_model (n,), u, dt_model, steps, parameters) -> x_model after ``steps`` RK4 steps of the
+    model's dynamics (``parameters`` unused); None without numba."""
     if model.name in _COMPILED:
         return _COMPILED[model.name]
     try:
@@ -26,27 +56,14 @@ def _compiled_propagator(model: LandingModel):
     dynamics = numba.njit(model.dynamics)
 
     @numba.njit
-    def propagate(x, u, dt, steps):
-        n = x.shape[0]
-        k1, k2, k3, k4, trial = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        x = x.copy()
-        for _ in range(steps):
-            dynamics(x, u, k1)
-            for i in range(n):
-                trial[i] = x[i] + 0.5 * dt * k1[i]
-            dynamics(trial, u, k2)
-            for i in range(n):
-                trial[i] = x[i] + 0.5 * dt * k2[i]
-            dynamics(trial, u, k3)
-            for i in range(n):
-                trial[i] = x[i] + dt * k3[i]
-            dynamics(trial, u, k4)
-            for i in range(n):
-                x[i] += (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        return x
+    def derivative(x, u, out, parameters):
+        dynamics(x, u, out)
 
-    _COMPILED[model.name] = propagate
-    return propagate
+    _COMPILED[model.name] = compile_rk4(derivative)
+    return _COMPILED[model.name]
+
+
+_NO_PARAMETERS = np.empty(0)
 
 
 def rk4_step(model: LandingModel, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
@@ -84,7 +101,7 @@ class Propagator:
         u = np.clip(np.asarray(u, dtype=float), self._lower, self._upper)  # model.clip_control
         x = np.asarray(x, dtype=float)
         if self._propagate is not None and np.isfinite(x).all() and np.isfinite(u).all():
-            return self._propagate(x / self._scales, u, self._dt_model, self.steps) * self._scales
+            return self._propagate(x / self._scales, u, self._dt_model, self.steps, _NO_PARAMETERS) * self._scales
         for _ in range(self.steps):
             x = rk4_step(self.model, x, u, self.dt)
         return x
