@@ -102,6 +102,8 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
             records.append({'index': index, 'law': law, 'level': level, 'success': evaluation.success,
                             'optimality_error': evaluation.optimality_error, 'cost': evaluation.cost,
                             'optimal_solved': bool(accepted), 'end_reason': run.end_reason,
+                            'distance_tolerance_units': evaluation.distance_tolerance_units,
+                            'distance_r': evaluation.distance_r, 'distance_v': evaluation.distance_v,
                             'step_time_median_s': float(np.median(policy.step_times)) if policy.step_times else None,
                             'step_time_max_s': float(np.max(policy.step_times)) if policy.step_times else None,
                             'guidance_s': float(np.sum(policy.step_times)), 'flight_s': compute,
