@@ -256,6 +256,7 @@ def test_weights_of_wrong_shape_or_type_are_refused(good_model, tmp_path, data):
     with np.load(model / 'weights.npz') as npz:
         arrays = {key: npz[key] for key in npz.files}
     key = data.draw(st.sampled_from(sorted(arrays)))
+    original = arrays[key].shape
     shape = tuple(data.draw(st.lists(st.integers(0, 9), max_size=3)))
     kind = data.draw(st.sampled_from(['float', 'int', 'str', 'bool', 'complex', 'missing']))
     if kind == 'missing':
@@ -265,7 +266,7 @@ def test_weights_of_wrong_shape_or_type_are_refused(good_model, tmp_path, data):
         arrays[key] = np.array(values, dtype=float).reshape(shape).astype(
             {'float': float, 'int': int, 'str': str, 'bool': bool, 'complex': complex}[kind])
     np.savez(model / 'weights.npz', **arrays)
-    same = kind in ('float', 'int', 'bool') and shape == arrays[key].shape  # a legitimate change of values
+    same = kind in ('float', 'int', 'bool') and shape == original  # a legitimate change of values
     if same:
         _loads_or_refuses(model)
     else:

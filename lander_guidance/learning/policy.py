@@ -343,6 +343,9 @@ def load_policy(path: str | Path) -> Policy:
         raise PolicyLoadError(f'{path}: no {WEIGHTS_FILE}') from None
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as error:
         raise PolicyLoadError(f'{path / WEIGHTS_FILE}: unreadable (corrupt?): {error}') from None
+    for key, array in arrays.items():  # text or complex numbers would be converted, not refused, further on
+        if array.dtype.kind not in 'fiub':
+            raise PolicyLoadError(f'{path / WEIGHTS_FILE}: {key} holds {array.dtype} values, not real numbers')
     networks = []
     for entry in entries:
         try:
