@@ -3,7 +3,9 @@ of an uninterrupted run; ``lander study`` at most the cell in progress; ``lander
 of landings) in progress. (``lander aggregate``: test_aggregation.py.)"""
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -32,15 +34,18 @@ def _train_command(data: Path, out: Path) -> list[str]:
 
 
 def _kill_when(command: list[str], ready, *, env: dict | None = None, timeout_s: float = 180.0) -> None:
-    """Run ``command`` and SIGKILL it as soon as ``ready()``; fails if it ends before."""
-    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    """Run ``command`` in a session of its own and SIGKILL the whole of it (the job and any worker process it
+    started) as soon as ``ready()``; fails if it ends before."""
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               start_new_session=True)
     deadline = time.monotonic() + timeout_s
     try:
         while not ready() and process.poll() is None:
             assert time.monotonic() < deadline, f'not ready within {timeout_s:g} s'
             time.sleep(0.02)
     finally:
-        process.send_signal(signal.SIGKILL)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
         process.wait()
     assert process.returncode == -signal.SIGKILL, 'the job ended before it was killed: make it longer'
 
