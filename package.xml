@@ -18,7 +18,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-h5py</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- from PyPI (no rosdep keys): mcap, mcap-ros2-support, numba, casadi, torch (training only); see requirements.txt -->
+  <exec_depend>python3-yaml</exec_depend>  <!-- dispersion sets (lander_sim/dispersions.py) -->
+  <!-- from PyPI (no rosdep keys): mcap, mcap-ros2-support, numba, casadi, torch (training only), cvxpy and clarabel (the convex guidance); see requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
 
