@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from lander_guidance.data.store import DatasetError, Split, read_attrs, read_split, write_dataset
+from lander_guidance.data.store import DatasetError, Split, read_split, write_dataset
 from lander_guidance.learning.policy import PolicyLoadError, load_policy
 from lander_guidance.nodes.guidance_checks import StaleStateWatch, check_control, check_state
 from lander_sim.joint_state_cdr import JointStateLayout, JointStateReader, decode_joint_state, encode_joint_state
