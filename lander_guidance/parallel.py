@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from typing import Callable
+from typing import Callable, Iterable
 
 IN_FLIGHT_PER_WORKER = 2  # tasks submitted per worker process (local) or worker thread (Dask)
 CONNECT_TIMEOUT_S = 10.0
@@ -94,6 +94,25 @@ class DaskBackend:
 
     def close(self, *, failed: bool) -> None:
         self.client.close()
+
+
+def run_tasks(*, backend: LocalBackend | DaskBackend, function: Callable, tasks: Iterable[tuple[int, dict]],
+              done: Callable[[int, object], None]) -> None:
+    """Run ``function(**kwargs)`` for every ``(key, kwargs)`` of ``tasks`` on ``backend``, keeping its capacity busy,
+    and call ``done(key, result)`` in this process as each one finishes (in any order); tasks still pending when
+    this stops (an error, an interrupt) are cancelled."""
+    queue = list(tasks)
+    pending: dict = {}
+    try:
+        while queue or pending:
+            while queue and len(pending) < backend.capacity():
+                key, kwargs = queue.pop(0)
+                pending[backend.submit(function, **kwargs)] = key
+            for future in backend.wait_first(pending):
+                key = pending.pop(future)
+                done(key, backend.result(future))
+    finally:
+        backend.cancel(list(pending))
 
 
 def open_backend(*, workers: int | None, scheduler: str | None) -> LocalBackend | DaskBackend:

@@ -139,26 +139,20 @@ def fly_round(*, problem: str, model_dir: Path, starts: list[tuple[np.ndarray, i
     """Run the flights of one round (those not yet saved in ``folder``) on ``backend``; their summaries in order."""
     from tqdm import tqdm
 
+    from lander_guidance.parallel import run_tasks
+
     folder.mkdir(parents=True, exist_ok=True)
     todo = [k for k in range(len(starts)) if not _flight_path(folder, k).exists()]
-    pending: dict = {}
+    tasks = ((k, {'problem_name': problem, 'model_dir': str(model_dir), 'initial_state': starts[k][0],
+                  'area_level': starts[k][1], 'flight': k, 'picking': settings.picking, 'label': label,
+                  'arc_structures': settings.arc_structures}) for k in todo)
     with tqdm(total=len(starts), initial=len(starts) - len(todo), desc=description, unit='flight', file=sys.stderr,
               disable=not progress) as bar:
-        try:
-            while todo or pending:
-                while todo and len(pending) < backend.capacity():
-                    k = todo.pop(0)
-                    x0, level = starts[k]
-                    future = backend.submit(run_flight, problem_name=problem, model_dir=str(model_dir),
-                                            initial_state=x0, area_level=level, flight=k, picking=settings.picking,
-                                            label=label, arc_structures=settings.arc_structures)
-                    pending[future] = k
-                for future in backend.wait_first(pending):
-                    k = pending.pop(future)
-                    _save_flight(_flight_path(folder, k), backend.result(future))
-                    bar.update(1)
-        finally:
-            backend.cancel(list(pending))
+        def saved(k: int, result: dict) -> None:
+            _save_flight(_flight_path(folder, k), result)
+            bar.update(1)
+
+        run_tasks(backend=backend, function=run_flight, tasks=tasks, done=saved)
     return [_load_summary(_flight_path(folder, k)) for k in range(len(starts))]
 
 

@@ -147,27 +147,23 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
     """``fly_state`` of every initial state on the backend (``open_backend``), in index order."""
     from tqdm import tqdm
 
-    from lander_guidance.parallel import open_backend
+    from lander_guidance.parallel import open_backend, run_tasks
 
     levels = (0.0,) if dispersions.is_zero else DISPERSION_LEVELS
     backend = open_backend(workers=workers, scheduler=scheduler)
     results: dict[int, list[dict]] = {}
+    tasks = ((index, {'problem_name': problem, 'model_dir': str(model_dir),
+                      'initial_state': np.asarray(x0, dtype=float), 'index': index, 'seed': seed,
+                      'dispersions': dispersions, 'levels': levels, 'laws': laws}) for index, x0 in enumerate(states))
     failed = True
     try:
-        pending: dict = {}
-        queue = list(enumerate(states))
         with tqdm(total=len(states), desc=f'{problem} robustness', unit='state', file=sys.stderr,
                   disable=not progress) as bar:
-            while queue or pending:
-                while queue and len(pending) < backend.capacity():
-                    index, x0 = queue.pop(0)
-                    future = backend.submit(fly_state, problem_name=problem, model_dir=str(model_dir),
-                                            initial_state=np.asarray(x0, dtype=float), index=index, seed=seed,
-                                            dispersions=dispersions, levels=levels, laws=laws)
-                    pending[future] = index
-                for future in backend.wait_first(pending):
-                    results[pending.pop(future)] = backend.result(future)
-                    bar.update(1)
+            def kept(index: int, records: list[dict]) -> None:
+                results[index] = records
+                bar.update(1)
+
+            run_tasks(backend=backend, function=fly_state, tasks=tasks, done=kept)
         failed = False
     finally:
         backend.close(failed=failed)
