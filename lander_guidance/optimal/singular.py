@@ -537,3 +537,57 @@ def guesses_from_direct(*, problem: Problem, times_s: np.ndarray, controls: np.n
         results.append((structure, SingularArcGuess(costate=np.asarray(costates[0], dtype=float),
                                                     durations=durations)))
     return results
+
+
+def bang_bang_arcs(*, model, times_s: np.ndarray, rows: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
+    """The arc structure of a bang-bang extremal and its arc durations (model time), from the sign of its
+    switching function σ along rows of (x [SI], λ) at ``times_s`` (each switch placed where σ, linearly
+    interpolated, crosses 0)."""
+    n = model.n_state
+    law = model.singular_arc
+    y = np.hstack((model.to_model_units(rows[:, :n]), rows[:, n:2 * n]))
+    sigma = np.array([law.switching(row, 1.0) for row in y])
+    t = np.asarray(times_s, dtype=float) / model.time_scale_s
+    burning = sigma < 0.0
+    structure, cuts = [UPPER if burning[0] else LOWER], [0.0]
+    for k in np.flatnonzero(burning[1:] != burning[:-1]):
+        cuts.append(t[k] + (t[k + 1] - t[k]) * sigma[k] / (sigma[k] - sigma[k + 1]))
+        structure.append(UPPER if burning[k + 1] else LOWER)
+    cuts.append(t[-1])
+    return tuple(structure), np.diff(cuts)
+
+
+def structure_births(*, structure: tuple[str, ...], unknowns: np.ndarray, n_state: int, seed_duration: float = 1e-3
+                     ) -> list[tuple[tuple[str, ...], np.ndarray]]:
+    """The structures a small change of the initial state can turn ``structure`` into, each with its unknowns
+    (λ(0), then the arc durations, model units) started from ``unknowns``: the opposite bang arc born at
+    t = 0 (``seed_duration`` long), and each bang arc away from the singular ones turning singular (its
+    second half; a first coast as a short burn onto a singular arc, or its second half), and a singular arc
+    that ends in a short arc of the other bang mode before the bang arc after it."""
+    costate, durations = unknowns[:n_state], unknowns[n_state:]
+    opposite = LOWER if structure[0] == UPPER else UPPER
+    readings = [[(opposite, seed_duration), (structure[0], durations[0] - seed_duration)]
+                + list(zip(structure[1:], durations[1:]))]
+    for k, mode in enumerate(structure):
+        if SINGULAR in (mode, *structure[max(0, k - 1):k + 2]):
+            continue
+        before, after = list(zip(structure[:k], durations[:k])), list(zip(structure[k + 1:], durations[k + 1:]))
+        pieces = [[(mode, durations[k] / 2.0), (SINGULAR, durations[k] / 2.0)]]
+        if k == 0 and mode == LOWER:
+            pieces.insert(0, [(UPPER, seed_duration), (SINGULAR, durations[0] - seed_duration)])
+        readings += [before + piece + after for piece in pieces]
+    for k, mode in enumerate(structure[:-1]):  # a singular arc that leaves the surface early: a bang arc after it
+        if mode == SINGULAR and structure[k + 1] != SINGULAR:
+            inserted = LOWER if structure[k + 1] == UPPER else UPPER
+            readings.append(list(zip(structure[:k], durations[:k]))
+                            + [(SINGULAR, durations[k] - seed_duration), (inserted, seed_duration)]
+                            + list(zip(structure[k + 1:], durations[k + 1:])))
+    out, seen = [], {tuple(structure)}
+    for reading in readings:
+        modes = tuple(mode for mode, _ in reading)
+        lengths = np.array([d for _, d in reading])
+        if modes in seen or np.any(lengths <= 0.0) or any(a == b for a, b in zip(modes, modes[1:])):
+            continue
+        seen.add(modes)
+        out.append((modes, np.concatenate((costate, lengths))))
+    return out
