@@ -15,6 +15,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--n', type=positive_int, default=200, help='solve attempts')
     parser.add_argument('--direct', type=int, default=10, help='states compared with direct collocation')
     parser.add_argument('--seed', type=int, default=2018)
+    parser.add_argument('--states', choices=('auto', 'uniform', 'walks'), default='auto',
+                        help='initial states: uniform in A, reached by random walks from the walk starts, or '
+                             'auto (uniform, except walks for TVR, whose walks start from a vertical descent)')
     parser.set_defaults(handler=run)
 
 
@@ -22,6 +25,6 @@ def run(args: argparse.Namespace) -> int:
     from lander_guidance.optimal.quality import solver_quality
 
     report = solver_quality(problem=get_problem(args.problem), n=args.n, direct=max(0, args.direct),
-                            seed=args.seed)
+                            seed=args.seed, states=args.states)
     print(json.dumps(report, indent=1))
     return 0

@@ -25,11 +25,17 @@ def _starts_are_area(problem: Problem) -> bool:
                 and np.array_equal(upper, problem.model.initial_area_upper))
 
 
+STATE_SOURCES = ('auto', 'uniform', 'walks')
+
+
 def attempt_solves(*, solver: IndirectSolver, n: int, rng: np.random.Generator,
-                   walk_length: int = 20) -> tuple[list[OptimalSolution], int]:
-    """``n`` solve attempts: (accepted solutions, rejected count)."""
+                   walk_length: int = 20, states: str = 'auto') -> tuple[list[OptimalSolution], int]:
+    """``n`` solve attempts: (accepted solutions, rejected count). ``states``: 'uniform' in A, 'walks' from
+    the problem's walk starts, or 'auto' (uniform where the walks start anywhere in A, else walks)."""
     problem = solver.problem
-    if _starts_are_area(problem):
+    if states not in STATE_SOURCES:
+        raise ValueError(f'states {states!r}: one of {", ".join(STATE_SOURCES)}')
+    if states == 'uniform' or (states == 'auto' and _starts_are_area(problem)):
         model = problem.model
         solutions = [solver.solve(initial_state=x0) for x0 in
                      rng.uniform(model.initial_area_lower, model.initial_area_upper, size=(n, model.n_state))]
@@ -120,16 +126,17 @@ def _independent_checks(*, problem: Problem, solutions: list[OptimalSolution], d
 
 
 def solver_quality(*, problem: Problem, n: int = 200, direct: int = 10, seed: int = 2018,
-                   reference: int = 10) -> dict:
-    """Figures of merit of ``n`` solve attempts of ``problem`` (JSON-ready). Extremals shot over arc
-    structures (singular arcs) are counted and checked the same two ways on their own (``arcs_`` entries)."""
+                   reference: int = 10, states: str = 'auto') -> dict:
+    """Figures of merit of ``n`` solve attempts of ``problem`` (JSON-ready), from the initial ``states`` of
+    ``attempt_solves``. Extremals shot over arc structures (singular arcs) are counted and checked the same two
+    ways on their own (``arcs_`` entries)."""
     solver = IndirectSolver(problem=problem)
     rng = np.random.default_rng(seed)
     started = time.perf_counter()
-    accepted, rejected = attempt_solves(solver=solver, n=n, rng=rng)
+    accepted, rejected = attempt_solves(solver=solver, n=n, rng=rng, states=states)
     elapsed = time.perf_counter() - started
     report = {
-        'problem': problem.name, 'alpha': problem.alpha, 'attempts': n, 'accepted': len(accepted),
+        'problem': problem.name, 'alpha': problem.alpha, 'states': states, 'attempts': n, 'accepted': len(accepted),
         'rejected': rejected, 'solved_share': len(accepted) / n, 'seconds_per_attempt': elapsed / n,
         'max_final_state_error': max((s.final_state_error for s in accepted), default=None),
         'max_state_defect': max((s.max_state_defect for s in accepted), default=None),

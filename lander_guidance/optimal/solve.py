@@ -3,6 +3,7 @@ and, for α > 0, continuation from the quadratic extremal (``homotopy``)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -10,6 +11,9 @@ from lander_guidance.optimal.homotopy import HomotopySettings, continue_to
 from lander_guidance.optimal.shooting import MultipleShooting, ShootingConfig, ShootingGuess
 from lander_guidance.optimal.solution import OptimalSolution
 from lander_sim.problems import Problem
+
+if TYPE_CHECKING:
+    from lander_guidance.optimal.state_continuation import StateContinuationSettings
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -46,14 +50,16 @@ class IndirectSolver:
     Order of attempts: warm (from ``previous``), then cold at the problem's α, then (α > 0) the
     quadratic problem cold and the homotopy in α from its extremal, then (α = 1, a model with a
     singular-arc law, ``arc_structures``) single shooting over the arc structures that a finer direct
-    solution shows (``singular``: a bang-bang control with singular arcs). ``last_path`` names the one that
-    produced the latest solution.
+    solution shows (``singular``: a bang-bang control with singular arcs), and last, for a problem whose walks
+    start in a smaller box than A (TVR), the continuation in the initial state from the nearest start of a walk
+    (``state_continuation``). ``last_path`` names the one that produced the latest solution.
     """
 
     def __init__(self, *, problem: Problem, config: ShootingConfig | None = None,
                  criteria: AcceptanceCriteria | None = None, direct_intervals: int = 60,
                  homotopy: HomotopySettings | None = None, arc_structures: bool = True,
-                 arc_direct_intervals: int = 300, arc_attempts: int = 8) -> None:
+                 arc_direct_intervals: int = 300, arc_attempts: int = 8,
+                 state_continuation: 'StateContinuationSettings | None' = None) -> None:
         self.problem = problem
         self.config = config or ShootingConfig(segments=problem.shooting_segments,
                                                  steps_per_segment=problem.shooting_steps_per_segment,
@@ -66,6 +72,12 @@ class IndirectSolver:
                                and problem.model.singular_arc is not None)
         self.arc_direct_intervals = arc_direct_intervals
         self.arc_attempts = arc_attempts
+        # from a state outside the box its walks start from: the continuation from the nearest state inside it
+        walk_lower, walk_upper = problem.walk_start_area
+        narrower = (np.any(walk_lower != np.asarray(problem.model.initial_area_lower))
+                    or np.any(walk_upper != np.asarray(problem.model.initial_area_upper)))
+        self.state_continuation = self.arc_structures and bool(narrower)
+        self.state_continuation_settings = state_continuation
         self.last_path = ''
         self.last_homotopy = None
 
@@ -188,6 +200,10 @@ class IndirectSolver:
                 queue = shooting.repaired(last) + queue
         return last
 
+    def _inside_walk_start(self, x0: np.ndarray) -> bool:
+        lower, upper = self.problem.walk_start_area
+        return bool(np.all(x0 >= np.asarray(lower)) and np.all(x0 <= np.asarray(upper)))
+
     def dense_trajectory(self, solution: OptimalSolution) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Times [s], rows of (x [SI], λ) and ∫_0^t L dt of an accepted extremal, on a fine grid, whichever
         path solved it (``MultipleShooting.dense_trajectory``, ``ArcShooting.dense_trajectory``)."""
@@ -227,6 +243,13 @@ class IndirectSolver:
             shot = self.solve_by_arcs(x0)
             if shot is not None and self.criteria.rejects(shot) is None:
                 return self._checked(shot, 'arcs')
+        if self.state_continuation and homotopy and not self._inside_walk_start(x0):
+            from lander_guidance.optimal.state_continuation import continue_in_state
+
+            continued_in_state = continue_in_state(solver=self, target_state=x0,
+                                                   settings=self.state_continuation_settings)
+            if continued_in_state.solution is not None:
+                return self._checked(continued_in_state.solution, 'state continuation')
         if continued is not None:
             return self._checked(continued, 'homotopy')
         if solution is not None:

@@ -90,7 +90,10 @@ def continue_in_state(*, solver, target_state: np.ndarray, start: OptimalSolutio
         'final_state_error', 'state_defect', 'relative_costate_defect', 'hamiltonian', 'transversality')})
     x_b = np.asarray(target_state, dtype=float)
     if start is None:
-        start = solver.solve(initial_state=walk_start_of(problem=problem, state=x_b), homotopy=False)
+        x_a = walk_start_of(problem=problem, state=x_b)
+        start = solver.solve(initial_state=x_a, homotopy=False)
+        if criteria.rejects(start) is not None:
+            start = solver.solve(initial_state=x_a)
     result = StateContinuationResult(solution=None, reached=0.0)
     if criteria.rejects(start) is not None:
         result.message = f'no extremal at the start: {start.message}'
