@@ -5,8 +5,9 @@ A ``DispersionSet`` holds 1σ values; a landing draws its constant errors from a
 ``DispersedPlant`` flies it: what the guidance is shown, what the actuators do with its command, and the true
 dynamics. How each error enters (docs/robustness.md):
 
-- navigation noise: the guidance sees x̂_k = x_true(t_k - latency) + n_k, n_k ~ N(0, diag σ²) drawn per tick and
-  per state (SI); the state latency and the control delay are whole control periods (rounded to the nearest);
+- navigation noise: the guidance sees x̂_k = x_true(t_k - latency) + n_k, n_k ~ N(0, diag σ²) per state (SI),
+  a function of the landing's seed and the tick k alone (``tick_noise``): a state shown again at the same tick (a
+  simulator re-sending it while it waits for the controller) is the same observation; the state latency and the control delay are whole control periods (rounded to the nearest);
   until a command has come through the delay, the actuators hold the simulator's initial control (the lower
   control bound clipped to zero).
 - actuator errors (constant per landing): the thrust fraction applied is (1 + ε_T) u1; the steering control
@@ -22,8 +23,9 @@ dynamics. How each error enters (docs/robustness.md):
 The success test and the episode rule (``EpisodeMonitor``) see the true state only.
 
 A landing is reproducible: ``landing_seed(seed, index)`` names landing ``index`` of a run seeded ``seed``; its
-constant errors come from the first child of that seed sequence and its per-tick noise from the second, so the
-errors do not depend on how long the landing lasts.
+constant errors come from the first child of that seed sequence and the noise of tick k from child k of the
+second, so the errors do not depend on how long the landing lasts, nor the noise of a tick on how often the state
+was shown before.
 """
 from __future__ import annotations
 
@@ -203,6 +205,13 @@ def landing_streams(seed: np.random.SeedSequence) -> tuple[np.random.SeedSequenc
     return tuple(np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, child)) for child in (0, 1))
 
 
+def tick_noise(noise_seed: np.random.SeedSequence, *, tick: int, n_state: int) -> np.ndarray:
+    """The standard normals (n_state,) of tick ``tick`` (>= 0) of a landing's noise stream (``landing_streams``),
+    the same however often and in whatever order the ticks are asked for."""
+    tick_seed = np.random.SeedSequence(noise_seed.entropy, spawn_key=(*noise_seed.spawn_key, int(tick)))
+    return np.random.default_rng(tick_seed).standard_normal(n_state)
+
+
 @dataclass(frozen=True, kw_only=True)
 class LandingErrors:
     """The constant errors of one landing: the factors and offsets of the module docstring (ε as 1 + ε)."""
@@ -289,7 +298,8 @@ class DispersedPlant:
         constants_seed, noise_seed = landing_streams(seed)
         self.errors = draw_errors(dispersions=dispersions, model=model,
                                   rng=np.random.default_rng(constants_seed))
-        self._noise = np.random.default_rng(noise_seed)
+        self._noise_seed = noise_seed
+        self.tick = 0  # control periods advanced
         self._sigma = np.array([dispersions.navigation_sigma.get(name, 0.0) for name in model.state_names])
         self.latency_ticks = ticks_of(dispersions.state_latency_s, control_rate_hz)
         self.delay_ticks = ticks_of(dispersions.control_delay_s, control_rate_hz)
@@ -318,9 +328,10 @@ class DispersedPlant:
         self.last_applied: np.ndarray = self.applied(initial_control)
 
     def observation(self) -> np.ndarray:
-        """The state the guidance sees at this tick: delayed, believed, noisy (SI); one noise draw per call."""
-        seen = self._history[0] * self._observed_offset_ratio
-        return seen + self._sigma * self._noise.standard_normal(self.model.n_state)
+        """The state the guidance sees at this tick: delayed, believed, noisy (SI); the same at every call within
+        a tick."""
+        noise = tick_noise(self._noise_seed, tick=self.tick, n_state=self.model.n_state)
+        return self._history[0] * self._observed_offset_ratio + self._sigma * noise
 
     def applied(self, command: np.ndarray) -> np.ndarray:
         """What the actuators make of a command already within the bounds (control units)."""
@@ -343,6 +354,7 @@ class DispersedPlant:
             x = np.full_like(x, np.nan)
         self.state = x
         self._history.append(x)
+        self.tick += 1
         return x
 
 

@@ -6,6 +6,10 @@ from typing import Callable
 
 import numpy as np
 
+# [s] slack of the time comparisons: tick k's time is k / rate in the simulator node and k × (1 / rate) offline,
+# which differ in the last bit; with it, both end a run at the same tick
+TIME_TOLERANCE_S = 1e-9
+
 
 @dataclass(frozen=True, kw_only=True)
 class EpisodeLimits:
@@ -47,8 +51,9 @@ class EpisodeMonitor:
         else:
             if self.target_reached_at is None and self._in_target(x):
                 self.target_reached_at = t
-            if self.target_reached_at is not None and t - self.target_reached_at >= self._limits.after_target_s:
+            if (self.target_reached_at is not None
+                    and t - self.target_reached_at >= self._limits.after_target_s - TIME_TOLERANCE_S):
                 self.reason = 'target'
-            elif t >= self._limits.time_limit_s:
+            elif t >= self._limits.time_limit_s - TIME_TOLERANCE_S:
                 self.reason = 'time limit'
         return self.reason is not None

@@ -6,7 +6,8 @@ import pytest
 from lander_guidance.evaluation.closed_loop import fly
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_sim.dispersions import (DEFAULT_SETS, DispersedPlant, DispersionError, DispersionSet,
-                                    default_dispersions, landing_seed, landing_streams, read_dispersions, resolve_dispersions)
+                                    default_dispersions, landing_seed, landing_streams, read_dispersions, resolve_dispersions,
+                                    tick_noise)
 from lander_sim.integrator import Propagator
 from lander_sim.models.moon import C1_N, C2_M_S, GRAVITY_M_S2
 from lander_sim.problems import get_problem
@@ -26,21 +27,64 @@ def test_the_same_seed_gives_the_same_errors_and_noise_and_another_seed_others()
     dispersions = default_dispersions(SSC_MOC)
     a, b, c = _plant(SSC_MOC, dispersions, 7), _plant(SSC_MOC, dispersions, 7), _plant(SSC_MOC, dispersions, 8)
     assert a.errors == b.errors and a.errors != c.errors
-    seen_a = [a.observation() for _ in range(5)]
-    seen_b = [b.observation() for _ in range(5)]
+    seen_a, seen_b, seen_c = (_observations(plant, 5) for plant in (a, b, c))
     assert np.array_equal(seen_a, seen_b)
-    assert not np.array_equal(seen_a, [c.observation() for _ in range(5)])
+    assert not np.array_equal(seen_a, seen_c)
     # landing 1 of seed 7 is not landing 0 of seed 8 (no overlap between neighbouring seeds)
     assert DispersedPlant(problem=SSC_MOC, dispersions=dispersions, seed=landing_seed(7, 1),
                           initial_state=SSC_MOC.default_initial_state, control_rate_hz=RATE_HZ,
                           physics_dt_s=0.001).errors != c.errors
 
 
+def _observations(plant, ticks, *, looks=1):
+    """What ``plant`` shows over ``ticks`` ticks under a fixed command, looking ``looks`` times a tick (the last look
+    kept)."""
+    seen = []
+    for _ in range(ticks):
+        for _ in range(looks):
+            shown = plant.observation()
+        seen.append(shown)
+        plant.advance(np.array([0.5, 0.0]))
+    return np.array(seen)
+
+
+def test_a_state_shown_again_within_a_tick_is_the_same_observation_and_the_flight_does_not_change():
+    """The noise is a function of (landing seed, tick): looking three times a tick (a simulator re-sending the
+    state while its controller is out) gives the observations and true states of looking once; each tick's noise
+    is ``tick_noise`` of the landing's noise stream times σ, and consecutive ticks differ."""
+    dispersions = default_dispersions(SSC_MOC)
+    once, thrice = _plant(SSC_MOC, dispersions, 7), _plant(SSC_MOC, dispersions, 7)
+    seen_once, seen_thrice = _observations(once, 20), _observations(thrice, 20, looks=3)
+    assert np.array_equal(seen_once, seen_thrice) and np.array_equal(once.state, thrice.state)
+    assert once.tick == 20
+    fresh = _plant(SSC_MOC, dispersions, 7)
+    sigma = np.array([dispersions.navigation_sigma.get(name, 0.0) for name in SSC_MOC.model.state_names])
+    noise = tick_noise(landing_streams(landing_seed(7))[1], tick=0, n_state=5)
+    np.testing.assert_array_equal(fresh.observation(), fresh.state * [1, 1, 1, 1, fresh.errors.mass_ratio] + sigma * noise)
+    assert np.all(np.abs(np.diff(seen_once[:, :4], axis=0)) > 0)  # noise on x, z, vx, vz changes from tick to tick
+
+
+def test_a_dispersed_offline_flight_does_not_depend_on_how_often_the_policy_looks():
+    """fly() looks once a tick; a policy that reads the plant again gets the same state, so a flight whose every
+    tick is shown twice (as through a simulator that re-sends) is the same flight, bit for bit."""
+    policy = load_policy(default_model_dir('quad-qc'))
+    dispersions = default_dispersions(QUAD_QC).scaled(2.0)
+    x0 = QUAD_QC.default_initial_state
+    run = fly(problem=QUAD_QC, policy=policy, initial_state=x0, dispersions=dispersions,
+              dispersion_seed=landing_seed(9))
+    plant = DispersedPlant(problem=QUAD_QC, dispersions=dispersions, seed=landing_seed(9), initial_state=x0,
+                           control_rate_hz=RATE_HZ, physics_dt_s=0.001)
+    for k, command in enumerate(run.controls):
+        plant.observation()
+        np.testing.assert_array_equal(plant.observation(), run.observations[k])
+        np.testing.assert_array_equal(QUAD_QC.model.clip_control(policy(plant.observation())), command)
+        np.testing.assert_array_equal(plant.advance(command), run.states[k + 1])
+
+
 def test_the_constant_errors_do_not_depend_on_how_many_noise_draws_came_first():
     dispersions = default_dispersions(QUAD_QC)
     a = _plant(QUAD_QC, dispersions, 3)
-    for _ in range(100):
-        a.observation()
+    _observations(a, 100)
     assert a.errors == _plant(QUAD_QC, dispersions, 3).errors
 
 

@@ -222,16 +222,26 @@ def udp_nodes(tmp_path, domain_id):
         yield pair
 
 
-def test_lockstep_dnn_node_killed_and_restarted_the_simulator_waits_and_the_landing_is_unchanged(tmp_path, nodes):
+@pytest.mark.parametrize('dispersed', [False, True], ids=['nominal', 'dispersed'])
+def test_lockstep_dnn_node_killed_and_restarted_the_simulator_waits_and_the_landing_is_unchanged(tmp_path, nodes,
+                                                                                                  dispersed):
     """Lockstep, control_timeout_action 'wait': with the controller SIGKILLed at t >= 1 s and restarted, simulated
     time stands still while no controller answers (its state is sent again each control_timeout_s), so the vehicle
-    never flies on a held control: the recorded landing is the uninterrupted one (the offline loop's, to 1e-12)."""
+    never flies on a held control: the recorded landing is the uninterrupted one (the offline loop's, to 1e-12).
+    Dispersed (the shipped quad-qc network under the default set, seed 4): every re-sent state is the same
+    observation (the noise is a function of the tick), so the restarted controller answers what the offline twin
+    saw, and the true landing is the twin's."""
+    from lander_guidance.learning.policy import default_model_dir
+    from lander_sim.dispersions import default_dispersions, landing_seed
+
     started, watch = nodes
-    model_dir = write_pd_model(tmp_path / 'model')
+    problem = get_problem('quad-qc')
+    model_dir = default_model_dir('quad-qc') if dispersed else write_pd_model(tmp_path / 'model')
+    dispersion = {'dispersions': 'default', 'dispersion_seed': 4} if dispersed else {}
     recording = tmp_path / 'landing.mcap'
     started.start('recorder', RECORDER, {'output': str(recording)})
     dnn = started.start('dnn_1', DNN, {'model_dir': str(model_dir)})
-    sim = started.start('sim', SIM, {'initial_state': X0, 'control_timeout_s': 0.5})
+    sim = started.start('sim', SIM, {'initial_state': X0, 'control_timeout_s': 0.5, **dispersion})
     watch.spin_until(lambda: watch.t_sim >= 1.0, timeout_s=60, what='the landing reaching t = 1 s')
     started.kill(dnn)
     t_kill = watch.t_sim
@@ -242,12 +252,17 @@ def test_lockstep_dnn_node_killed_and_restarted_the_simulator_waits_and_the_land
     assert sim.wait(timeout=90) == 0, started.log('sim')
     started.close()
     run = read_run(recording)
-    offline = fly(problem=get_problem('quad-qc'), policy=load_policy(model_dir), initial_state=np.array(X0))
+    twin = dict(dispersions=default_dispersions(problem), dispersion_seed=landing_seed(4, 0)) if dispersed else {}
+    offline = fly(problem=problem, policy=load_policy(model_dir), initial_state=np.array(X0), **twin)
     episode = run.episode
     assert episode['reason'] == offline.end_reason == 'target'
     assert episode['state_resends'] >= 2 and episode['longest_hold_s'] == 0.0
     assert 1.0 <= t_kill < episode['t']  # killed mid-landing
-    np.testing.assert_allclose(run.states, offline.states, rtol=0, atol=1e-12)
+    ticks = len(offline.controls)
+    assert episode['ticks'] == ticks
+    shown = offline.observations if dispersed else offline.states[:ticks]
+    np.testing.assert_allclose(run.states[:ticks], shown, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(episode['state'], offline.states[-1], rtol=0, atol=1e-12)  # the true final state
     assert 'no control for' in started.log('sim') and 'controls again after' in started.log('sim')
 
 
