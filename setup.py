@@ -37,6 +37,9 @@ setup(
         'console_scripts': [
             'sim_node = lander_sim.sim_node:main',
             'dnn_node = lander_guidance.nodes.dnn_node:main',
+            'zem_zev_node = lander_guidance.nodes.dnn_node:main_zem_zev',
+            'mpc_node = lander_guidance.nodes.dnn_node:main_mpc',
+            'convex_node = lander_guidance.nodes.dnn_node:main_convex',
             'recorder_node = lander_guidance.nodes.recorder_node:main',
             'lander = lander_guidance.cli:main',
         ],

@@ -64,6 +64,9 @@ def test_parameter_and_launch_files_are_installed_in_the_share_directory(install
 
 @pytest.mark.parametrize('executable, parameters', [
     ('dnn_node', []),
+    ('zem_zev_node', []),
+    ('mpc_node', []),
+    ('convex_node', ['-p', 'problem:=ssc-moc']),  # lossless convexification is SSC-MOC's
     ('sim_node', ['-p', 'startup_timeout_s:=30.0']),
     ('recorder_node', ['-p', 'output:={tmp}/run.mcap']),
 ])
@@ -92,3 +95,6 @@ def test_executables_are_found_and_start(install, tmp_path, executable, paramete
         assert process.returncode in (0, -signal.SIGINT, 130), output
         if executable == 'dnn_node':  # it loaded the shipped model from the install's share directory
             assert 'Traceback' not in output
+        if executable.endswith('_node') and executable not in ('dnn_node', 'sim_node', 'recorder_node'):
+            law = executable[:-len('_node')].replace('_', '-')  # a baseline's executable flies its law by default
+            assert f'law {law}, model none' in output and 'Traceback' not in output, output

@@ -198,3 +198,24 @@ def test_sim_node_rejects_a_malformed_dispersion_file(tmp_path, domain_id):
         [sys.executable, '-m', 'lander_sim.sim_node', '--ros-args', '-p', f'dispersions:={bad}'],
         env=ros_env(domain_id), cwd=ROOT, capture_output=True, text=True, timeout=30)
     assert result.returncode == 2 and 'navigation_sigma.x must be a finite number >= 0' in result.stderr
+
+
+@pytest.mark.parametrize('law', ['zem-zev'])
+def test_a_baseline_law_through_the_nodes_lands_and_equals_its_offline_flight(tmp_path, domain_id, law):
+    """The guidance node with ``law`` flies the nominal SSC-MOC landing from the problem's fixed state: it lands,
+    and the recording is the offline flight of the same law (lander_guidance.baselines.laws) from the same state,
+    tick by tick (the same stepping and the same arithmetic: 1e-12 relative)."""
+    from lander_guidance.baselines.laws import make_policy
+
+    problem = get_problem('ssc-moc')
+    x0 = problem.default_initial_state
+    path = run_landing(problem='ssc-moc', initial_state=x0, out_dir=tmp_path / 'run', domain_id=domain_id,
+                       timeout_s=120.0, law=law)
+    run = read_run(path)
+    offline = fly(problem=problem, initial_state=x0,
+                  policy=make_policy(law=law, problem=problem, dnn=None, optimal=None, control_rate_hz=100.0))
+    assert run.episode['reason'] == offline.end_reason == 'target'
+    assert run.states.shape == offline.states.shape
+    np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(run.controls[:len(offline.controls)], offline.controls, rtol=1e-12, atol=1e-12)
+    assert 'law zem-zev' in (tmp_path / 'run' / 'dnn_node.log').read_text()

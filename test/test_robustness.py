@@ -10,7 +10,7 @@ import pytest
 from lander_guidance.evaluation.closed_loop import fly
 from lander_guidance.evaluation.metrics import evaluate_landing
 from lander_guidance.evaluation.offline import draw_initial_states
-from lander_guidance.evaluation.robustness import parse_laws
+from lander_guidance.baselines.laws import parse_laws
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_guidance.optimal.solve import IndirectSolver
 from lander_sim.problems import get_problem

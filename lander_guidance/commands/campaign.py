@@ -24,6 +24,7 @@ import numpy as np
 
 from lander_guidance.commands.common import add_arc_structures_option, positive_int
 from lander_guidance.commands.robustness import add_dispersions_option
+from lander_guidance.commands.run import add_law_option
 from lander_guidance.files import write_json
 from lander_sim.problems import PROBLEMS
 
@@ -38,6 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--workers', type=positive_int, default=None, help='processes of the evaluation')
     add_arc_structures_option(parser)
     add_dispersions_option(parser)
+    add_law_option(parser)
     parser.add_argument('--timeout', type=float, default=None, metavar='S',
                         help='wall-time limit of the node run [s] (default: 60 s + 10 s per landing)')
     parser.set_defaults(handler=run)
@@ -78,6 +80,7 @@ def true_flight(*, problem, dispersions, seed, initial_state, recorded: tuple, e
 
 
 def run(args: argparse.Namespace) -> int:
+    from lander_guidance.baselines.laws import check_law
     from lander_guidance.evaluation.offline import draw_initial_states, evaluate_states
     from lander_sim.dispersions import DEFAULT_DISPERSIONS, DispersionError, landing_seed, resolve_dispersions
     from lander_sim.problems import get_problem
@@ -88,8 +91,10 @@ def run(args: argparse.Namespace) -> int:
 
     model_dir = Path(args.model) if args.model else default_model_dir(args.problem)
     try:
-        load_policy(model_dir)
-    except PolicyLoadError as error:
+        check_law(args.law, problem=args.problem)
+        if args.law == 'dnn':
+            load_policy(model_dir)
+    except (PolicyLoadError, ValueError) as error:
         print(f'lander campaign: {error}', file=sys.stderr)
         return 2
     problem = get_problem(args.problem)
@@ -110,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         recording = run_landing(problem=args.problem, initial_state=states[0], out_dir=out, model_dir=model_dir,
                                 clock_mode='lockstep', timeout_s=args.timeout or 60.0 + 10.0 * args.n,
-                                sim_parameters=sim_parameters)
+                                sim_parameters=sim_parameters, law=args.law)
     except RuntimeError as error:
         print(f'lander campaign: {error}', file=sys.stderr)
         return 1
@@ -137,13 +142,15 @@ def run(args: argparse.Namespace) -> int:
             return 1
     records = evaluate_states(problem=args.problem, model_dir=model_dir, states=states, workers=args.workers,
                               arc_structures=args.arc_structures, recorded=recorded,
-                              dispersions=dispersions if dispersed else None, dispersion_seed=args.seed)
+                              dispersions=dispersions if dispersed else None, dispersion_seed=args.seed,
+                              law=args.law)
     comparison = compare(ros=[r['recorded'] for r in records], offline=records)
     ticks = sum(int(landing.episode['ticks']) for landing in landings)
     landing_wall_s = sum(float(landing.episode['wall_s']) for landing in landings)
     throughput = {'ticks': ticks, 'ticks_per_s': ticks / landing_wall_s, 'tick_ms': 1e3 * landing_wall_s / ticks,
                   'landings_per_minute': 60.0 * args.n / node_wall_s, 'node_run_wall_s': node_wall_s}
-    result = {'problem': args.problem, 'n': args.n, 'seed': args.seed, 'model': str(model_dir),
+    result = {'problem': args.problem, 'n': args.n, 'seed': args.seed, 'law': args.law,
+              'model': str(model_dir) if args.law == 'dnn' else None,
               'dispersions': dispersions.as_dict(),
               'recording': str(recording), **comparison, 'throughput': throughput}
     write_json(out / 'campaign.json', result)
@@ -157,7 +164,7 @@ def _print(result: dict) -> None:
         return (f"{label:>8}: success {100 * s['success_rate']:.1f} %, r {s['distance_r']:.4g} m, "
                 f"v {s['distance_v']:.4g} m/s, θ {s['distance_theta_deg']:.4g} deg, optimality {optimality}")
 
-    print(f"{result['problem']}: {result['n']} landings through the nodes (seed {result['seed']}, dispersions "
+    print(f"{result['problem']}: {result['n']} landings by {result['law']} through the nodes (seed {result['seed']}, dispersions "
           f"{result['dispersions']['name']})")
     print(row('ROS 2', result['ros']))
     print(row('offline', result['offline']))

@@ -56,8 +56,9 @@ def format_table(summary: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from lander_guidance.baselines.laws import parse_laws
     from lander_guidance.evaluation.offline import draw_initial_states
-    from lander_guidance.evaluation.robustness import parse_laws, plot_levels, run_robustness, summarise
+    from lander_guidance.evaluation.robustness import plot_levels, run_robustness, summarise
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
     from lander_sim.dispersions import DISPERSION_LEVELS, DispersionError, resolve_dispersions
     from lander_sim.problems import get_problem

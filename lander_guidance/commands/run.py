@@ -1,4 +1,5 @@
-"""``lander run``: one landing through the simulator, guidance and recorder nodes, evaluated from the MCAP."""
+"""``lander run``: one landing through the simulator, guidance and recorder nodes, evaluated from the MCAP; the
+guidance node flies the DNN or, with ``--law``, a baseline law (``lander_guidance.baselines.laws``)."""
 from __future__ import annotations
 
 import argparse
@@ -12,6 +13,13 @@ from lander_guidance.files import write_json
 from lander_sim.problems import PROBLEMS, get_problem
 
 
+def add_law_option(parser: argparse.ArgumentParser) -> None:
+    """``--law``: the guidance node's law (shared by ``lander run`` and ``lander campaign``)."""
+    from lander_guidance.baselines.laws import LAWS
+
+    parser.add_argument('--law', choices=LAWS, default='dnn',
+                        help="guidance law of the node (default dnn: the network of --model; convex: ssc-moc only)")
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser('run', help='run one DNN-guided landing through the ROS 2 nodes')
@@ -23,25 +31,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--model', default=None, help='model directory (default: the shipped model)')
     parser.add_argument('--clock', choices=('lockstep', 'realtime'), default='lockstep')
     parser.add_argument('--timeout', type=float, default=180.0, help='wall-time limit of the run [s]')
+    add_law_option(parser)
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from lander_guidance.baselines.laws import check_law
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
 
     problem = get_problem(args.problem)
     try:
         x0 = (parse_state(args.x0, problem=problem, require_in_area=False) if args.x0
               else problem.default_initial_state)
+        check_law(args.law, problem=problem.name)
         model_dir = Path(args.model) if args.model else default_model_dir(problem.name)
-        load_policy(model_dir)
+        if args.law == 'dnn':
+            load_policy(model_dir)
     except (ValueError, PolicyLoadError) as error:
         print(f'lander run: {error}', file=sys.stderr)
         return 2
     result = run_and_evaluate(problem_name=problem.name, initial_state=x0, out_dir=Path(args.out),
-                              model_dir=model_dir, clock_mode=args.clock, timeout_s=args.timeout)
+                              model_dir=model_dir, clock_mode=args.clock, timeout_s=args.timeout, law=args.law)
     evaluation = result['evaluation']
-    print(f"{problem.name} landing from x0 = {np.array2string(x0, precision=3)}: "
+    print(f"{problem.name} landing by {args.law} from x0 = {np.array2string(x0, precision=3)}: "
           f"{'SUCCESS' if evaluation['success'] else 'FAILURE'} ({result['end_reason']})")
     print(f"  closest approach at t = {evaluation['final_time']:.2f} s: |r| = {evaluation['distance_r']:.4f} m, "
           f"|v| = {evaluation['distance_v']:.4f} m/s, |θ| = {evaluation['distance_theta_deg']:.3f} deg")
@@ -54,8 +66,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_and_evaluate(*, problem_name: str, initial_state: np.ndarray, out_dir: Path, model_dir: Path,
-                     clock_mode: str = 'lockstep', timeout_s: float = 180.0, domain_id: int | None = None) -> dict:
-    """Run the three nodes, evaluate the recording against the optimal solution, write JSON and PNG."""
+                     clock_mode: str = 'lockstep', timeout_s: float = 180.0, domain_id: int | None = None,
+                     law: str = 'dnn') -> dict:
+    """Run the three nodes (the guidance node flying ``law``), evaluate the recording against the optimal
+    solution, write JSON and PNG."""
     from lander_guidance.evaluation.plots import plot_landing
     from lander_guidance.evaluation.recorded import evaluate_recording
     from lander_guidance.nodes.run_record import read_run
@@ -65,7 +79,8 @@ def run_and_evaluate(*, problem_name: str, initial_state: np.ndarray, out_dir: P
     problem = get_problem(problem_name)
     out_dir.mkdir(parents=True, exist_ok=True)
     recording = run_landing(problem=problem.name, initial_state=initial_state, out_dir=out_dir,
-                            model_dir=model_dir, clock_mode=clock_mode, timeout_s=timeout_s, domain_id=domain_id)
+                            model_dir=model_dir, clock_mode=clock_mode, timeout_s=timeout_s, domain_id=domain_id,
+                            law=law)
     record = read_run(recording)
     solver = IndirectSolver(problem=problem)
     optimal = solver.solve(initial_state=initial_state)
@@ -76,7 +91,7 @@ def run_and_evaluate(*, problem_name: str, initial_state: np.ndarray, out_dir: P
     end_reason = record.episode.get('reason', 'unknown')
     summary = {
         'problem': problem.name, 'initial_state': [float(v) for v in initial_state],
-        'model': str(model_dir), 'clock_mode': clock_mode, 'end_reason': end_reason,
+        'law': law, 'model': str(model_dir) if law == 'dnn' else None, 'clock_mode': clock_mode, 'end_reason': end_reason,
         'recording': str(recording), 'recovered_recording': bool(record.recovered),
         'optimal': optimal.summary(), 'evaluation': evaluation,
         'success': evaluation['success'], 'optimality_error': evaluation['optimality_error'],

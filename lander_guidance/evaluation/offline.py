@@ -1,4 +1,4 @@
-"""Many DNN-driven landings from random initial states, each against its optimal trajectory."""
+"""Many guided landings (the DNN, or a baseline law) from random initial states, each against its optimal trajectory."""
 from __future__ import annotations
 
 import os
@@ -52,13 +52,20 @@ def walk_initial_states(*, path: str | Path, problem_name: str, n: int, seed: in
     return split.state[first[pick]]
 
 
-def _init(problem_name: str, model_dir: str, area_level: int = 0, arc_structures: bool = True) -> None:
+def _init(problem_name: str, model_dir: str, area_level: int = 0, arc_structures: bool = True,
+          law: str = 'dnn') -> None:
+    from lander_guidance.baselines.laws import make_policy
     from lander_guidance.optimal.solve import IndirectSolver
 
     problem = get_problem(problem_name)
-    _worker.update(problem=problem, policy=load_policy(model_dir),
+    network = load_policy(model_dir) if law == 'dnn' else None
+    settings = LoopSettings(limits=problem.extended_limits(area_level))
+    # a fresh policy per landing (the laws that keep a plan), started as the guidance node starts it: no extremal
+    _worker.update(problem=problem, new_policy=lambda: make_policy(law=law, problem=problem, dnn=network,
+                                                                   optimal=None,
+                                                                   control_rate_hz=settings.control_rate_hz),
                    solver=IndirectSolver(problem=problem, arc_structures=arc_structures),
-                   settings=LoopSettings(limits=problem.extended_limits(area_level)))
+                   settings=settings)
 
 
 def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = None,
@@ -68,7 +75,7 @@ def evaluate_state(initial_state: np.ndarray, settings: LoopSettings | None = No
     ``recorded`` = (times, states, controls, end reason) of the same landing run elsewhere (through the nodes),
     evaluate that one too, against the same optimal solution (``record['recorded']``). With ``dispersion`` = (set,
     landing seed) the flight is dispersed and costed on its applied controls (``fly``)."""
-    problem, policy, solver = _worker['problem'], _worker['policy'], _worker['solver']
+    problem, policy, solver = _worker['problem'], _worker['new_policy'](), _worker['solver']
     dispersions, dispersion_seed = dispersion or (None, None)
     run = fly(problem=problem, policy=policy, initial_state=initial_state,
               settings=settings or _worker.get('settings'), dispersions=dispersions, dispersion_seed=dispersion_seed)
@@ -149,18 +156,23 @@ def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, 
                     progress: bool = True, area_level: int = 0,
                     recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] | None = None,
                     arc_structures: bool = True, dispersions: DispersionSet | None = None,
-                    dispersion_seed: int = 0) -> list[dict]:
+                    dispersion_seed: int = 0, law: str = 'dnn') -> list[dict]:
     """``evaluate_state`` of every initial state in worker processes, in order (``recorded``: one per state;
     ``arc_structures``: as in ``evaluate_policy``; ``dispersions``: landing i under that set with the errors of
-    ``landing_seed(dispersion_seed, i)``)."""
+    ``landing_seed(dispersion_seed, i)``; ``law``: the guidance law flown, ``lander_guidance.baselines.laws``,
+    ``model_dir`` read for 'dnn' only)."""
     from tqdm import tqdm
 
-    load_policy(model_dir)  # fail early, in this process, on a bad model
+    from lander_guidance.baselines.laws import check_law
+
+    check_law(law, problem=problem)
+    if law == 'dnn':
+        load_policy(model_dir)  # fail early, in this process, on a bad model
     n = len(states)
     workers = max(1, min(workers or os.cpu_count() or 1, n))
     records = []
     with ProcessPoolExecutor(max_workers=workers, initializer=_init,
-                             initargs=(problem, str(model_dir), area_level, arc_structures)) as pool:
+                             initargs=(problem, str(model_dir), area_level, arc_structures, law)) as pool:
         per_landing = ([None] * n if dispersions is None
                        else [(dispersions, landing_seed(dispersion_seed, i)) for i in range(n)])
         iterator = pool.map(evaluate_state, states, [None] * n, recorded or [None] * n, per_landing,

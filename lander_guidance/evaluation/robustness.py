@@ -16,46 +16,11 @@ from typing import Callable
 
 import numpy as np
 
+from lander_guidance.baselines.laws import make_policy
 from lander_guidance.evaluation.closed_loop import LoopSettings, fly
 from lander_guidance.evaluation.metrics import evaluate_landing
 from lander_sim.dispersions import DISPERSION_LEVELS, DispersionSet, landing_seed
-from lander_sim.problems import Problem, get_problem
-
-LAWS = ('dnn', 'zem-zev', 'mpc', 'convex')
-CONVEX_PROBLEMS = ('ssc-moc',)  # lossless convexification is written for the mass-optimal SSC
-
-
-def parse_laws(text: str, *, problem: str) -> tuple[str, ...]:
-    """'dnn,zem-zev' -> ('dnn', 'zem-zev'); ValueError naming an unknown law, or convex outside SSC-MOC."""
-    laws = tuple(part.strip() for part in text.split(',') if part.strip())
-    unknown = [law for law in laws if law not in LAWS]
-    if unknown or not laws:
-        raise ValueError(f'unknown guidance law(s) {", ".join(unknown) or repr(text)}; known: {", ".join(LAWS)}')
-    if 'convex' in laws and problem not in CONVEX_PROBLEMS:
-        raise ValueError(f'the convex law is for {", ".join(CONVEX_PROBLEMS)} only, not {problem}')
-    if len(set(laws)) != len(laws):
-        raise ValueError(f'a law named twice in {text!r}')
-    return laws
-
-
-def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float) -> Callable:
-    """A fresh policy of ``law`` for one landing (the stateful laws keep their plan; ``dnn``, the loaded network,
-    keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when there is one."""
-    if law == 'dnn':
-        return dnn
-    if law == 'zem-zev':
-        from lander_guidance.baselines.zem_zev import ZemZevPolicy
-
-        return ZemZevPolicy(problem=problem)
-    if law == 'mpc':
-        from lander_guidance.baselines.mpc import MpcGuidance
-
-        return MpcGuidance(problem=problem, control_rate_hz=control_rate_hz, initial_solution=optimal)
-    if law == 'convex':
-        from lander_guidance.baselines.convex import ConvexGuidance
-
-        return ConvexGuidance(problem=problem, control_rate_hz=control_rate_hz)
-    raise ValueError(f'unknown guidance law {law!r}; known: {", ".join(LAWS)}')
+from lander_sim.problems import get_problem
 
 
 class TimedPolicy:

@@ -1,4 +1,13 @@
-"""``dnn_node``: the trained policy as a ROS 2 node (numpy only: torch is never imported).
+"""``dnn_node``: the guidance node: the trained policy, or a baseline law, as a ROS 2 node (numpy only: torch is
+never imported).
+
+Laws (parameter ``law``, ``lander_guidance.baselines.laws``): 'dnn' (the default: the network of ``model_dir``),
+'zem-zev', 'mpc' and 'convex' (SSC-MOC only); the executables ``zem_zev_node``, ``mpc_node`` and ``convex_node`` are
+this node with that law as the default, under the same node name, so the problems' parameter files apply to each.
+A baseline loads no model: ``problem`` names its problem ('' = quad-qc). The laws that keep a plan ('mpc',
+'convex') count calls in control periods of ``rate_hz`` [Hz] (the simulator's control rate in lockstep) and start
+a fresh plan at each /lander/episode message (the next landing of a campaign). A state sent again with the stamp
+just answered (a lockstep simulator re-sending it) is answered with the same control, without a new guidance step.
 
 Topics (reliable):
 
@@ -45,7 +54,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
+from lander_guidance.baselines.laws import LAWS, STATEFUL_LAWS, check_law, make_policy
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
 from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, check_control, check_state, outside
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
@@ -54,6 +65,7 @@ from lander_sim.spinning import spin_until
 
 STATE_TOPIC = '/lander/state'
 CONTROL_TOPIC = '/lander/control'
+EPISODE_TOPIC = '/lander/episode'
 DEFAULT_PROBLEM = 'quad-qc'
 TRIGGERS = ('state', 'timer')
 REJECTION_LOG_PERIOD_S = 1.0  # wall time [s] between two warnings of one kind of refused state
@@ -61,13 +73,17 @@ _QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def state_envelope(problem: Problem, policy, *, scale: float, sigmas: float) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) of the envelope box in SI units (see the module docstring)."""
+    """(lower, upper) of the envelope box in SI units (see the module docstring); ``policy`` None (a baseline
+    law, no training states): the box around the target alone."""
     m = problem.model
     target = np.asarray(m.target, dtype=float)
     reach = np.maximum(np.abs(np.asarray(m.initial_area_lower) - target),
                        np.abs(np.asarray(m.initial_area_upper) - target))
+    lower, upper = target - scale * reach, target + scale * reach
+    if policy is None:
+        return lower, upper
     data_lower, data_upper = policy.input_box(sigmas=sigmas)
-    return np.minimum(target - scale * reach, data_lower), np.maximum(target + scale * reach, data_upper)
+    return np.minimum(lower, data_lower), np.maximum(upper, data_upper)
 
 
 def _descriptor(description: str, kind: int) -> ParameterDescriptor:
@@ -81,9 +97,12 @@ class DnnNode(Node):
     :raises ValueError: bad parameters (unknown problem, a model of another problem, unknown trigger).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, default_law: str = 'dnn') -> None:
         super().__init__('dnn_node')
         p = ParameterType
+        self.declare_parameter('law', default_law, _descriptor(
+            f"guidance law: {', '.join(repr(law) for law in LAWS)} (convex: ssc-moc only); 'dnn' reads model_dir",
+            p.PARAMETER_STRING))
         self.declare_parameter('model_dir', '', _descriptor(
             "model directory (model.json + weights.npz); '' = the shipped model of the problem", p.PARAMETER_STRING))
         self.declare_parameter('problem', '', _descriptor(
@@ -106,16 +125,30 @@ class DnnNode(Node):
         if not (self.rate_hz > 0 and self.state_timeout_s > 0):
             raise ValueError('rate_hz and state_timeout_s must be > 0')
 
-        self.policy = load_policy(Path(model_dir))
-        if problem_name and problem_name != self.policy.problem:
-            raise ValueError(f'model {model_dir} is for problem {self.policy.problem!r}, not {problem_name!r}')
-        self.problem = get_problem(problem_name or self.policy.problem)
+        self.law = gp('law').value
+        if self.law == 'dnn':
+            self.policy = load_policy(Path(model_dir))
+            if problem_name and problem_name != self.policy.problem:
+                raise ValueError(f'model {model_dir} is for problem {self.policy.problem!r}, not {problem_name!r}')
+            self.problem = get_problem(problem_name or self.policy.problem)
+            if tuple(self.policy.state_columns) != tuple(self.problem.model.state_names):
+                raise ValueError(f'model {model_dir} reads states {list(self.policy.state_columns)}, '
+                                 f'problem {self.problem.name} has {list(self.problem.model.state_names)}')
+            network = self.policy
+        else:
+            self.problem = get_problem(problem_name or DEFAULT_PROBLEM)
+            check_law(self.law, problem=self.problem.name)
+            self.policy = network = None
+            model_dir = 'none'
         self.model = self.problem.model
-        if tuple(self.policy.state_columns) != tuple(self.model.state_names):
-            raise ValueError(f'model {model_dir} reads states {list(self.policy.state_columns)}, '
-                             f'problem {self.problem.name} has {list(self.model.state_names)}')
-        self.envelope = state_envelope(self.problem, self.policy, scale=float(gp('envelope_scale').value),
+        self._new_policy = lambda: make_policy(law=self.law, problem=self.problem, dnn=network, optimal=None,
+                                               control_rate_hz=self.rate_hz)
+        self.policy = self._new_policy()
+        self.envelope = state_envelope(self.problem, network, scale=float(gp('envelope_scale').value),
                                        sigmas=float(gp('envelope_sigmas').value))
+        self._answered: tuple[tuple[int, int], list[float]] | None = None  # the last stamp answered, its control
+        self.episode_sub = (self.create_subscription(String, EPISODE_TOPIC, self._on_episode, _QOS)
+                            if self.law in STATEFUL_LAWS else None)
 
         self._latest: JointStateData | None = None  # the last valid state message
         self._latest_x: np.ndarray | None = None
@@ -135,7 +168,7 @@ class DnnNode(Node):
         self.timeout_timer = self.create_timer(min(self.state_timeout_s / 4.0, 0.25), self._on_timeout_check)
         self.rate_timer = (self.create_timer(1.0 / self.rate_hz, self._on_rate_timer)
                            if self.trigger == 'timer' else None)
-        self.get_logger().info(f'model {model_dir} ({self.problem.name}), trigger {self.trigger}')
+        self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}')
 
     def _on_subscribe_check(self) -> None:
         try:
@@ -160,6 +193,10 @@ class DnnNode(Node):
         return checked
 
     def _publish_control(self, msg: JointStateData, x: np.ndarray) -> None:
+        stamp = (msg.sec, msg.nanosec)
+        if self.trigger == 'state' and self._answered is not None and self._answered[0] == stamp:
+            self._send(msg, self._answered[1])  # the same state sent again: the same answer, no new step
+            return
         if outside(x, self.envelope):
             self.get_logger().warning(f'state {x.tolist()} outside the envelope; control may be poor',
                                       throttle_duration_sec=1.0)
@@ -168,11 +205,16 @@ class DnnNode(Node):
             self.get_logger().error(f'{checked.problem} for {x.tolist()}; nothing published',
                                     throttle_duration_sec=1.0)
             return
+        self._answered = (stamp, checked.u.tolist())
+        self._send(msg, self._answered[1])
+
+    def _send(self, msg: JointStateData, u: list[float]) -> None:
+        """Publish ``u`` stamped (and framed) as the answered state ``msg``."""
         layout = self._control_layout
         if layout.frame_id != msg.frame_id:  # the header is the answered state's
             layout = self._control_layout = JointStateLayout(frame_id=msg.frame_id, name=layout.name,
                                                              field='effort', n_values=layout.n_values)
-        self.control_pub.publish(layout.encode(msg.sec, msg.nanosec, checked.u.tolist()))
+        self.control_pub.publish(layout.encode(msg.sec, msg.nanosec, u))
 
     # ------------------------------------------------------------------ callbacks
 
@@ -187,6 +229,14 @@ class DnnNode(Node):
                 self._publish_control(checked.msg, checked.x)
         except Exception as error:  # noqa: BLE001 (a callback must never end spinning)
             self.get_logger().error(f'state callback failed: {error!r}', throttle_duration_sec=1.0)
+
+    def _on_episode(self, _msg: String) -> None:
+        """A landing is over: the next one starts with a fresh plan (the laws that keep one)."""
+        try:
+            self.policy = self._new_policy()
+            self._answered = None
+        except Exception as error:  # noqa: BLE001
+            self.get_logger().error(f'new {self.law} plan failed: {error!r}', throttle_duration_sec=1.0)
 
     def _on_rate_timer(self) -> None:
         try:
@@ -210,14 +260,14 @@ class DnnNode(Node):
             self.get_logger().error(f'timeout check failed: {error!r}', throttle_duration_sec=1.0)
 
 
-def main(args: list[str] | None = None) -> int:
+def main(args: list[str] | None = None, *, default_law: str = 'dnn') -> int:
     """Spin the node; exit status 1 when the model cannot be loaded or a parameter is bad."""
     rclpy.init(args=args)
     node = None
     code = 0
     try:
         try:
-            node = DnnNode()
+            node = DnnNode(default_law=default_law)
         except (PolicyLoadError, ValueError) as error:
             print(f'dnn_node: cannot start: {error}', file=sys.stderr)
             code = 1
@@ -230,6 +280,21 @@ def main(args: list[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def main_zem_zev(args: list[str] | None = None) -> int:
+    """``zem_zev_node``: the guidance node flying ZEM/ZEV by default."""
+    return main(args, default_law='zem-zev')
+
+
+def main_mpc(args: list[str] | None = None) -> int:
+    """``mpc_node``: the guidance node re-planning by the indirect solver by default."""
+    return main(args, default_law='mpc')
+
+
+def main_convex(args: list[str] | None = None) -> int:
+    """``convex_node``: the guidance node flying the lossless-convexification plan by default (SSC-MOC)."""
+    return main(args, default_law='convex')
 
 
 if __name__ == '__main__':

@@ -1,0 +1,55 @@
+"""The guidance laws by name, for the offline flights (``lander robustness``), ``lander run``/``campaign --law`` and
+the guidance node's ``law`` parameter: the trained network and the baselines of this package."""
+from __future__ import annotations
+
+from typing import Callable
+
+from lander_sim.problems import Problem
+
+LAWS = ('dnn', 'zem-zev', 'mpc', 'convex')
+CONVEX_PROBLEMS = ('ssc-moc',)  # lossless convexification is written for the mass-optimal SSC
+STATEFUL_LAWS = ('mpc', 'convex')  # they keep a plan and count control periods: one fresh policy per landing
+
+
+def check_law(law: str, *, problem: str) -> str:
+    """``law`` itself; ValueError naming an unknown law, or convex outside SSC-MOC."""
+    if law not in LAWS:
+        raise ValueError(f'unknown guidance law {law!r}; known: {", ".join(LAWS)}')
+    if law == 'convex' and problem not in CONVEX_PROBLEMS:
+        raise ValueError(f'the convex law is for {", ".join(CONVEX_PROBLEMS)} only, not {problem}')
+    return law
+
+
+def parse_laws(text: str, *, problem: str) -> tuple[str, ...]:
+    """'dnn,zem-zev' -> ('dnn', 'zem-zev'); ValueError naming an unknown law, or convex outside SSC-MOC."""
+    laws = tuple(part.strip() for part in text.split(',') if part.strip())
+    unknown = [law for law in laws if law not in LAWS]
+    if unknown or not laws:
+        raise ValueError(f'unknown guidance law(s) {", ".join(unknown) or repr(text)}; known: {", ".join(LAWS)}')
+    for law in laws:
+        check_law(law, problem=problem)
+    if len(set(laws)) != len(laws):
+        raise ValueError(f'a law named twice in {text!r}')
+    return laws
+
+
+def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float) -> Callable:
+    """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
+    the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
+    there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at."""
+    check_law(law, problem=problem.name)
+    if law == 'dnn':
+        if dnn is None:
+            raise ValueError('the dnn law needs its loaded network')
+        return dnn
+    if law == 'zem-zev':
+        from lander_guidance.baselines.zem_zev import ZemZevPolicy
+
+        return ZemZevPolicy(problem=problem)
+    if law == 'mpc':
+        from lander_guidance.baselines.mpc import MpcGuidance
+
+        return MpcGuidance(problem=problem, control_rate_hz=control_rate_hz, initial_solution=optimal)
+    from lander_guidance.baselines.convex import ConvexGuidance
+
+    return ConvexGuidance(problem=problem, control_rate_hz=control_rate_hz)
