@@ -30,3 +30,59 @@ def test_between_re_plans_the_plan_is_flown_open_loop():
     expected = np.column_stack([np.interp(times, optimal.times, optimal.controls[:, j]) for j in range(2)])
     np.testing.assert_array_equal(controls, expected)
     assert mpc.solve_times_s == []
+
+
+def test_the_ssc_moc_case_that_crashed_now_lands():
+    """SSC-MOC, `lander robustness --seed 0` state 5, undispersed: the re-plan at 40 s, just after the burn began,
+    failed from its warm start (the open-loop plan had smeared the coast-to-burn switch over one control sample,
+    and the landing from there lasts 5 s longer than the plan's tail), and the old policy flew its stale plan on to
+    its end and then the hover control into a crash. Re-planned warm from the plan's tail, then cold, it lands."""
+    from lander_guidance.evaluation.metrics import evaluate_landing
+    from lander_guidance.evaluation.offline import draw_initial_states
+
+    problem = get_problem('ssc-moc')
+    x0 = draw_initial_states(problem_name='ssc-moc', n=10, seed=0)[5]
+    solver = IndirectSolver(problem=problem)
+    optimal = solver.solve(initial_state=x0)
+    assert solver.criteria.rejects(optimal) is None
+    mpc = MpcGuidance(problem=problem, initial_solution=optimal)
+    run = fly(problem=problem, policy=mpc, initial_state=x0)
+    evaluation = evaluate_landing(problem=problem, times=run.times, states=run.states, controls=run.controls,
+                                  optimal=optimal, optimal_dense=solver.dense_trajectory(optimal))
+    assert run.end_reason == 'target' and evaluation.success
+    assert mpc.failed_replans == 0 and mpc.cold_replans >= 1
+    # ZEM/ZEV only after the last plan's end (no re-plan in its last two periods, 10 s): that plan, flown
+    # open-loop, ends short of the success region, and the feedback law finishes the landing
+    last_plan_end_tick = mpc.plan_start_tick + mpc.plan.final_time * 100.0
+    assert len(run.controls) - mpc.fallback_ticks >= last_plan_end_tick - 1
+    # measured 8.4 % above the optimum (ZEM/ZEV's last 10 s cost it; the plans before are optimal landings)
+    assert evaluation.optimality_error < 0.10
+
+
+def test_a_failed_re_plan_is_logged_and_the_landing_goes_on_by_zem_zev(caplog):
+    """Every re-plan after the first raises: each is counted and logged, never raised, and from the first failure
+    on the policy flies ZEM/ZEV, which lands (the SSC-MOC default state)."""
+    import logging
+
+    from lander_guidance.baselines.zem_zev import ZemZevPolicy
+
+    problem = get_problem('ssc-moc')
+    x0 = problem.default_initial_state
+    optimal = IndirectSolver(problem=problem).solve(initial_state=x0)
+    mpc = MpcGuidance(problem=problem, initial_solution=optimal)
+
+    def broken(**_):
+        raise FloatingPointError('a solver that breaks')
+
+    mpc.solver.solve = broken
+    with caplog.at_level(logging.WARNING, logger='lander_guidance.baselines.mpc'):
+        run = fly(problem=problem, policy=mpc, initial_state=x0)
+    assert run.end_reason == 'target'
+    assert mpc.failed_replans >= 1 and mpc.failed_replans == len(mpc.solve_times_s)
+    failures = [r for r in caplog.records if 'failed (FloatingPointError: a solver that breaks)' in r.getMessage()]
+    assert len(failures) == mpc.failed_replans
+    first_failure = mpc.replan_ticks  # the first re-plan is due at one period
+    zem_zev = ZemZevPolicy(problem=problem)
+    for k in (first_failure, first_failure + 1, len(run.controls) - 1):  # after it, the controls are ZEM/ZEV's
+        np.testing.assert_array_equal(run.controls[k], problem.model.clip_control(zem_zev(run.states[k])))
+    assert mpc.fallback_ticks == len(run.controls) - first_failure

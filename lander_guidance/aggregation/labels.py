@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import time
 import warnings
-from dataclasses import replace
 
 import numpy as np
 from scipy.linalg import LinAlgWarning
@@ -25,7 +24,7 @@ from scipy.linalg import LinAlgWarning
 from lander_guidance.aggregation.picking import HOVER, REASONS, START, PickSettings, pick_states
 from lander_guidance.evaluation.closed_loop import LoopSettings, fly
 from lander_guidance.evaluation.metrics import evaluate_landing
-from lander_guidance.optimal.solution import OptimalSolution
+from lander_guidance.optimal.solution import OptimalSolution, tail_solution
 from lander_guidance.optimal.solve import IndirectSolver
 from lander_sim.problems import Problem, get_problem
 
@@ -43,26 +42,6 @@ def hover_control(model, state: np.ndarray) -> np.ndarray:
         i = model.state_names.index('m')
         u[0] *= state[i] / model.scales[i]
     return model.clip_control(u)
-
-
-def tail_solution(*, problem: Problem, solution: OptimalSolution, dense: tuple, index: int) -> OptimalSolution:
-    """The extremal ``solution`` from its dense point ``index`` on (``dense`` = its dense trajectory: times [s],
-    rows of (x SI, λ), ∫L): its own first state, the nodes of its multiple shooting resampled on the tail, and
-    for an extremal with arcs the arcs that remain, shifted to start at 0."""
-    model = problem.model
-    n, segments = model.n_state, solution.nodes.shape[0]
-    times, rows, _ = dense
-    start, final_time = float(times[index]), float(solution.final_time)
-    node_times = start + np.arange(segments) * ((final_time - start) / segments)
-    resampled = np.column_stack([np.interp(node_times, times, rows[:, j]) for j in range(rows.shape[1])])
-    nodes = np.hstack((model.to_model_units(resampled[:, :n]), resampled[:, n:]))
-    arcs = None
-    if solution.arcs:
-        arcs = tuple(replace(arc, start_s=max(arc.start_s - start, 0.0), end_s=arc.end_s - start)
-                     for arc in solution.arcs if arc.end_s > start)
-    return OptimalSolution(problem=solution.problem, converged=True, message='tail', initial_state=rows[index, :n],
-                           final_time=final_time - start, nodes=nodes, iterations=0, alpha=solution.alpha,
-                           arcs=arcs)
 
 
 def nearest_tail(*, problem: Problem, bank: list[tuple[OptimalSolution, tuple]], state: np.ndarray

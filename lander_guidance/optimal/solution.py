@@ -1,9 +1,11 @@
 """The result of an indirect solve: the trajectory, its costates, and how well it satisfies the conditions."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+
+from lander_sim.problems import Problem
 
 
 @dataclass(kw_only=True)
@@ -66,3 +68,23 @@ class OptimalSolution:
             'solve_time_s': float(self.solve_time_s),
             **({'arcs': [arc.as_dict() for arc in self.arcs]} if self.arcs else {}),
         }
+
+
+def tail_solution(*, problem: Problem, solution: OptimalSolution, dense: tuple, index: int) -> OptimalSolution:
+    """The extremal ``solution`` from its dense point ``index`` on (``dense`` = its dense trajectory: times [s],
+    rows of (x SI, λ), ∫L): its own first state, the nodes of its multiple shooting resampled on the tail, and
+    for an extremal with arcs the arcs that remain, shifted to start at 0."""
+    model = problem.model
+    n, segments = model.n_state, solution.nodes.shape[0]
+    times, rows, _ = dense
+    start, final_time = float(times[index]), float(solution.final_time)
+    node_times = start + np.arange(segments) * ((final_time - start) / segments)
+    resampled = np.column_stack([np.interp(node_times, times, rows[:, j]) for j in range(rows.shape[1])])
+    nodes = np.hstack((model.to_model_units(resampled[:, :n]), resampled[:, n:]))
+    arcs = None
+    if solution.arcs:
+        arcs = tuple(replace(arc, start_s=max(arc.start_s - start, 0.0), end_s=arc.end_s - start)
+                     for arc in solution.arcs if arc.end_s > start)
+    return OptimalSolution(problem=solution.problem, converged=True, message='tail', initial_state=rows[index, :n],
+                           final_time=final_time - start, nodes=nodes, iterations=0, alpha=solution.alpha,
+                           arcs=arcs)
