@@ -7,7 +7,11 @@ dynamics. How each error enters (docs/robustness.md):
 
 - navigation noise: the guidance sees x̂_k = x_true(t_k - latency) + n_k, n_k ~ N(0, diag σ²) per state (SI),
   a function of the landing's seed and the tick k alone (``tick_noise``): a state shown again at the same tick (a
-  simulator re-sending it while it waits for the controller) is the same observation; the state latency and the control delay are whole control periods (rounded to the nearest);
+  simulator re-sending it while it waits for the controller) is the same observation; the state latency L and the
+  control delay D are exact, whole control periods plus a fraction (``split_period``): the state shown is the true
+  state at t_k - L, interpolated linearly between the two ticks around it when L is not a whole number of periods;
+  a command given at t_k acts from t_k + D on, so over a period the actuators apply the command due before it for
+  D's fraction of the period and the one due now for the rest (each integrated over its own sub-interval);
   until a command has come through the delay, the actuators hold the simulator's initial control (the lower
   control bound clipped to zero).
 - actuator errors (constant per landing): the thrust fraction applied is (1 + ε_T) u1; the steering control
@@ -240,9 +244,20 @@ def draw_errors(*, dispersions: DispersionSet, model: LandingModel,
                          gravity_ratio=1.0 + d.gravity_sigma * z[5])
 
 
-def ticks_of(duration_s: float, rate_hz: float) -> int:
-    """A latency or delay [s] as whole control periods, rounded to the nearest."""
-    return int(round(duration_s * rate_hz))
+PERIOD_FRACTION_TOLERANCE = 1e-9  # a fraction of a period this close to 0 or 1 is taken as a whole period
+
+
+def split_period(duration_s: float, rate_hz: float) -> tuple[int, float]:
+    """A latency or delay [s] as (whole control periods n, fraction f of one more, 0 <= f < 1): duration =
+    (n + f) / rate; fractions within ``PERIOD_FRACTION_TOLERANCE`` of a whole number are that number."""
+    periods = duration_s * rate_hz
+    whole = math.floor(periods)
+    fraction = periods - whole
+    if fraction < PERIOD_FRACTION_TOLERANCE:
+        return whole, 0.0
+    if fraction > 1.0 - PERIOD_FRACTION_TOLERANCE:
+        return whole + 1, 0.0
+    return whole, fraction
 
 
 _COMPILED: dict[str, object] = {}
@@ -301,10 +316,15 @@ class DispersedPlant:
         self._noise_seed = noise_seed
         self.tick = 0  # control periods advanced
         self._sigma = np.array([dispersions.navigation_sigma.get(name, 0.0) for name in model.state_names])
-        self.latency_ticks = ticks_of(dispersions.state_latency_s, control_rate_hz)
-        self.delay_ticks = ticks_of(dispersions.control_delay_s, control_rate_hz)
-        nominal = Propagator(model=model, duration=1.0 / control_rate_hz, physics_dt=physics_dt_s)
+        self.latency_ticks, self.latency_fraction = split_period(dispersions.state_latency_s, control_rate_hz)
+        self.delay_ticks, self.delay_fraction = split_period(dispersions.control_delay_s, control_rate_hz)
+        period = 1.0 / control_rate_hz
+        nominal = Propagator(model=model, duration=period, physics_dt=physics_dt_s)
         self._steps, self._dt_model, self._scales = nominal.steps, nominal._dt_model, model.scales
+        if self.delay_fraction:  # the period in two: the earlier command's fraction, then the current one's
+            first = Propagator(model=model, duration=self.delay_fraction * period, physics_dt=physics_dt_s)
+            rest = Propagator(model=model, duration=(1.0 - self.delay_fraction) * period, physics_dt=physics_dt_s)
+            self._split = ((first.steps, first._dt_model), (rest.steps, rest._dt_model))
         self._propagate = _compiled_true_propagator(model)
         e = self.errors
         has_mass = MASS_STATE in model.state_names
@@ -322,16 +342,20 @@ class DispersedPlant:
         self._lower = np.asarray(model.control_lower, dtype=float)
         self._upper = np.asarray(model.control_upper, dtype=float)
         self.state = np.asarray(initial_state, dtype=float)
-        self._history = collections.deque([self.state], maxlen=self.latency_ticks + 1)
+        self._history = collections.deque([self.state] * (self.latency_ticks + 2), maxlen=self.latency_ticks + 2)
         initial_control = model.clip_control(np.zeros(model.n_control))
         self._commands = collections.deque([initial_control] * self.delay_ticks)
-        self.last_applied: np.ndarray = self.applied(initial_control)
+        self._due = self.applied(initial_control)  # what the actuators apply at the start of the next period
+        self.last_applied: np.ndarray = self._due
 
     def observation(self) -> np.ndarray:
         """The state the guidance sees at this tick: delayed, believed, noisy (SI); the same at every call within
         a tick."""
         noise = tick_noise(self._noise_seed, tick=self.tick, n_state=self.model.n_state)
-        return self._history[0] * self._observed_offset_ratio + self._sigma * noise
+        seen = self._history[1]  # x_true(t_k - n T)
+        if self.latency_fraction:  # between it and the tick before
+            seen = (1.0 - self.latency_fraction) * seen + self.latency_fraction * self._history[0]
+        return seen * self._observed_offset_ratio + self._sigma * noise
 
     def applied(self, command: np.ndarray) -> np.ndarray:
         """What the actuators make of a command already within the bounds (control units)."""
@@ -341,17 +365,24 @@ class DispersedPlant:
         return u
 
     def advance(self, command: np.ndarray) -> np.ndarray:
-        """Take the guidance's command (clipped to the bounds), apply the one due now (delayed) for one control
-        period on the true dynamics, and return the true state (SI)."""
+        """Take the guidance's command (clipped to the bounds), apply the ones due over the next control period
+        (delayed; with a fractional delay the earlier one first, for its fraction) on the true dynamics, and
+        return the true state (SI). ``last_applied`` is the period's mean applied control."""
         command = np.clip(np.asarray(command, dtype=float), self._lower, self._upper)
         self._commands.append(command)
-        self.last_applied = self.applied(self._commands.popleft())
+        current = self.applied(self._commands.popleft())
+        earlier, self._due = self._due, current
         x = self.state
-        if np.isfinite(x).all() and np.isfinite(self.last_applied).all():
-            x = self._propagate(x / self._scales, self.last_applied, self._dt_model, self._steps,
-                                self._parameters) * self._scales
-        else:
+        if not (np.isfinite(x).all() and np.isfinite(current).all() and np.isfinite(earlier).all()):
             x = np.full_like(x, np.nan)
+        elif self.delay_fraction:
+            (steps_a, dt_a), (steps_b, dt_b) = self._split
+            y = self._propagate(x / self._scales, earlier, dt_a, steps_a, self._parameters)
+            x = self._propagate(y, current, dt_b, steps_b, self._parameters) * self._scales
+        else:
+            x = self._propagate(x / self._scales, current, self._dt_model, self._steps, self._parameters) * self._scales
+        f = self.delay_fraction
+        self.last_applied = current if not f else f * earlier + (1.0 - f) * current
         self.state = x
         self._history.append(x)
         self.tick += 1

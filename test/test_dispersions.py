@@ -235,3 +235,54 @@ def test_a_seed_sequence_gives_the_same_landing_however_often_it_is_used():
 def _plant_from(seed):
     return DispersedPlant(problem=SSC_MOC, dispersions=default_dispersions(SSC_MOC), seed=seed,
                           initial_state=SSC_MOC.default_initial_state, control_rate_hz=RATE_HZ, physics_dt_s=0.001)
+
+
+def test_a_delay_of_a_fraction_of_a_period_splits_the_period_between_two_commands():
+    """D = 1.5 periods at 100 Hz: over period k the actuators apply command k-2 for its first half and command k-1
+    for its second (the reference: the nominal propagator over each half, the same RK4 arithmetic, to 1e-12); the
+    period's recorded applied control is their mean."""
+    plant = _plant(SSC_MOC, DispersionSet(control_delay_s=0.015))
+    assert (plant.delay_ticks, plant.delay_fraction) == (1, pytest.approx(0.5, abs=1e-12))
+    half = Propagator(model=SSC_MOC.model, duration=0.005, physics_dt=0.001)
+    hold = SSC_MOC.model.clip_control(np.zeros(2))
+    commands = [np.array([0.3 + 0.2 * k, 0.05 * k]) for k in range(4)]
+    due = [hold, hold] + commands  # what acts from the start of period k on: command k-2 (hold before)
+    x = plant.state
+    for k, command in enumerate(commands):
+        x = half(half(x, due[k]), due[k + 1])
+        np.testing.assert_allclose(plant.advance(command), x, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(plant.last_applied, 0.5 * (due[k] + due[k + 1]), rtol=0, atol=1e-15)
+
+
+def test_a_latency_of_a_fraction_of_a_period_shows_the_state_between_two_ticks():
+    plant = _plant(SSC_MOC, DispersionSet(state_latency_s=0.025))  # 2.5 periods
+    assert (plant.latency_ticks, plant.latency_fraction) == (2, pytest.approx(0.5, abs=1e-12))
+    states = [plant.state]
+    for k in range(6):
+        seen = plant.observation()
+        before, after = states[max(0, k - 3)], states[max(0, k - 2)]
+        np.testing.assert_allclose(seen, 0.5 * before + 0.5 * after, rtol=1e-14, atol=1e-9)
+        states.append(plant.advance(np.array([0.9, 0.01 * k])))
+    assert not np.allclose(states[3], states[2])  # the states do move: the interpolation is tested
+
+
+def test_a_half_period_delay_changes_the_quad_flight_and_its_level_zero_does_not():
+    """The QUAD default set at ×0.5: 5 ms of latency and delay at 100 Hz, half a control period, which used to
+    round to none. Now they change the flight (the controls differ from the undispersed ones by more than 1e-6),
+    and the same set at ×0 is the undispersed flight bit for bit."""
+    policy = load_policy(default_model_dir('quad-qc'))
+    x0 = QUAD_QC.default_initial_state
+    plain = fly(problem=QUAD_QC, policy=policy, initial_state=x0)
+    timing = DispersionSet(state_latency_s=QUAD_QC_HALF, control_delay_s=QUAD_QC_HALF)
+    assert default_dispersions(QUAD_QC).scaled(0.5).control_delay_s == pytest.approx(QUAD_QC_HALF, rel=1e-12)
+    delayed = fly(problem=QUAD_QC, policy=policy, initial_state=x0, dispersions=timing,
+                  dispersion_seed=landing_seed(1))
+    steps = min(len(plain.controls), len(delayed.controls))
+    assert np.max(np.abs(plain.controls[:steps] - delayed.controls[:steps])) > 1e-6
+    assert np.max(np.abs(plain.states[1:steps] - delayed.states[1:steps])) > 1e-6
+    zero = fly(problem=QUAD_QC, policy=policy, initial_state=x0, dispersions=timing.scaled(0.0),
+               dispersion_seed=landing_seed(1))
+    assert np.array_equal(zero.states, plain.states) and np.array_equal(zero.controls, plain.controls)
+
+
+QUAD_QC_HALF = 0.005  # [s], half of the 100 Hz control period
