@@ -91,3 +91,38 @@ def test_a_campaign_judges_a_dispersed_landing_on_its_true_states_replayed_from_
     with pytest.raises(ValueError, match='replayed true flight'):
         true_flight(problem=problem, dispersions=dispersions, seed=seed, initial_state=x0,
                     recorded=(run.times, shown, run.controls, run.end_reason), episode=episode)
+
+
+TIMINGS = ('step_time_us', 'step_time_max_us', 'guidance_per_landing_s', 'step_time_median_s', 'step_time_max_s',
+           'guidance_s', 'flight_s')  # wall-clock figures: they differ from run to run
+
+
+def _without_timings(value):
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if k not in TIMINGS}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
+def test_robustness_on_a_dask_cluster_gives_the_json_of_the_local_run(tmp_path):
+    """`--scheduler` against a real Dask cluster started here (a scheduler and one single-thread worker in this
+    process, over TCP on localhost), beside `--workers 1`: the same JSON and the same records, the wall-clock
+    figures left out; the cluster ran the tasks (its scheduler has seen fly_state tasks)."""
+    from distributed import Client, LocalCluster
+
+    arguments = ('robustness', '--problem', 'quad-qc', '--n', '2', '--seed', '4', '--dispersions', 'default',
+                 '--laws', 'dnn,zem-zev', '--json')
+    local = _lander(*arguments, '--workers', '1', '--out', str(tmp_path / 'local'))
+    assert local.returncode == 0, local.stderr
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol='tcp', host='127.0.0.1',
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        dask = _lander(*arguments, '--scheduler', cluster.scheduler_address, '--out', str(tmp_path / 'dask'))
+        assert dask.returncode == 0, dask.stderr
+        ran = client.run_on_scheduler(lambda dask_scheduler: [name for name in dask_scheduler.task_prefixes])
+    assert 'fly_state' in ran
+    assert _without_timings(json.loads(dask.stdout)) == _without_timings(json.loads(local.stdout))
+    records = {name: [_without_timings(json.loads(line))
+                      for line in (tmp_path / name / 'records.jsonl').read_text().splitlines()]
+               for name in ('local', 'dask')}
+    assert len(records['local']) == 2 * 2 * 4 and records['dask'] == records['local']
