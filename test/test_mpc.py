@@ -20,23 +20,28 @@ def test_mpc_lands_the_nominal_case_re_planning_at_its_period():
 
 
 def test_between_re_plans_the_plan_is_flown_open_loop():
-    """With no re-plan due, the controls are the extremal's own samples whatever state it is shown."""
+    """With no re-plan due, the controls are the extremal's own, u*(x, λ) along its integration grid (the
+    solver's dense trajectory), whatever state it is shown."""
     x0 = QUAD_QC.default_initial_state
-    optimal = IndirectSolver(problem=QUAD_QC).solve(initial_state=x0)
+    solver = IndirectSolver(problem=QUAD_QC)
+    optimal = solver.solve(initial_state=x0)
     mpc = MpcGuidance(problem=QUAD_QC, initial_solution=optimal, replan_period_s=100.0)
     shown = np.zeros(5)  # not the state: the plan does not look at it
     controls = np.array([mpc(shown) for _ in range(5)])
     times = np.arange(5) * 0.01
-    expected = np.column_stack([np.interp(times, optimal.times, optimal.controls[:, j]) for j in range(2)])
+    dense_times, rows, _ = solver.dense_trajectory(optimal)
+    along = solver.shooting.dense_controls(rows)
+    expected = np.column_stack([np.interp(times, dense_times, along[:, j]) for j in range(2)])
     np.testing.assert_array_equal(controls, expected)
     assert mpc.solve_times_s == []
 
 
 def test_the_ssc_moc_case_that_crashed_now_lands():
     """SSC-MOC, `lander robustness --seed 0` state 5, undispersed: the re-plan at 40 s, just after the burn began,
-    failed from its warm start (the open-loop plan had smeared the coast-to-burn switch over one control sample,
-    and the landing from there lasts 5 s longer than the plan's tail), and the old policy flew its stale plan on to
-    its end and then the hover control into a crash. Re-planned warm from the plan's tail, then cold, it lands."""
+    failed from its warm start (the open-loop plan, its 100 control samples interpolated, had smeared the
+    coast-to-burn switch over 0.27 s, and the landing from there lasts 5 s longer than the plan's tail), and the old
+    policy flew its stale plan on to its end and then the hover control into a crash. Flying u* along the plan's
+    dense trajectory, re-planned warm from the plan's tail and then cold, it lands."""
     from lander_guidance.evaluation.metrics import evaluate_landing
     from lander_guidance.evaluation.offline import draw_initial_states
 
@@ -55,8 +60,8 @@ def test_the_ssc_moc_case_that_crashed_now_lands():
     # open-loop, ends short of the success region, and the feedback law finishes the landing
     last_plan_end_tick = mpc.plan_start_tick + mpc.plan.final_time * 100.0
     assert len(run.controls) - mpc.fallback_ticks >= last_plan_end_tick - 1
-    # measured 8.4 % above the optimum (ZEM/ZEV's last 10 s cost it; the plans before are optimal landings)
-    assert evaluation.optimality_error < 0.10
+    # measured 4.3 % above the optimum: the cold re-plan at 40 s is a 2 s longer landing than the optimum's tail
+    assert evaluation.optimality_error < 0.06
 
 
 def test_a_failed_re_plan_is_logged_and_the_landing_goes_on_by_zem_zev(caplog):

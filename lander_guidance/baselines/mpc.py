@@ -3,8 +3,11 @@
 At every ``replan_period_s`` of its clock the policy solves the optimal landing from the state it is shown, warm
 from the tail of its plan at the time flown (by Bellman's principle the optimal landing from the plan's own point
 there; ``solution.tail_solution``), then, should that fail, cold (the solver's direct-transcription guess, no
-continuation in α), and flies that extremal's control open-loop until the next re-plan (the control samples of the
-solution, linearly interpolated in time). Within ``min_replan_time_s`` of the plan's end it stops re-planning.
+continuation in α), and flies that extremal's control open-loop until the next re-plan: u*(x, λ) of the minimum
+principle along the extremal's own integration grid (``dense_trajectory``, ``dense_controls``), linearly
+interpolated in time; on an extremal with singular arcs, its uniform control samples. (Its uniform samples alone,
+100 per landing, smeared the landers' coast-to-burn switch over a quarter to half a second: the vehicle then
+left the plan where the landing from there is longest, and re-planned into a longer landing.) Within ``min_replan_time_s`` of the plan's end it stops re-planning.
 
 A re-plan that fails both ways or raises is counted (``failed_replans``), logged (warning, ``logging``) and never
 ends the flight: from then until a re-plan succeeds, and after the plan's end, the policy flies ZEM/ZEV feedback
@@ -50,7 +53,11 @@ class MpcGuidance:
         self.min_replan_time_s = 2.0 * period if min_replan_time_s is None else min_replan_time_s
         self.period = 1.0 / control_rate_hz
         self.fallback = ZemZevPolicy(problem=problem)
-        self.plan = initial_solution if initial_solution is not None and initial_solution.converged else None
+        self.plan: OptimalSolution | None = None
+        self._dense: tuple | None = None  # the plan's dense trajectory
+        self._schedule: tuple[np.ndarray, np.ndarray] | None = None  # the plan's control: times [s], controls
+        if initial_solution is not None and initial_solution.converged:
+            self._adopt(initial_solution)
         self.plan_start_tick = 0
         self.tick = 0
         self.solve_times_s: list[float] = []
@@ -59,12 +66,21 @@ class MpcGuidance:
         self.falling_back = self.plan is None  # flying the fallback law (no plan, or the last re-plan failed)
         self.fallback_ticks = 0
 
+    def _adopt(self, plan: OptimalSolution) -> None:
+        """Fly ``plan`` from now: its dense trajectory and the control along it."""
+        self.plan = plan
+        self._dense = self.solver.dense_trajectory(plan)
+        if plan.arcs:
+            self._schedule = (plan.times, plan.controls)
+        else:
+            self._schedule = (self._dense[0], self.solver.shooting.dense_controls(self._dense[1]))
+
     def _warm_start(self) -> OptimalSolution:
         """The plan's tail from the time flown on it (the plan itself at its start)."""
         elapsed = (self.tick - self.plan_start_tick) * self.period
         if elapsed <= 0.0:
             return self.plan
-        dense = self.solver.dense_trajectory(self.plan)
+        dense = self._dense
         times = dense[0]
         last = int(np.searchsorted(times, (1.0 - SHORTEST_TAIL) * self.plan.final_time, side='right')) - 1
         index = min(int(np.searchsorted(times, elapsed)), max(last, 0))
@@ -84,7 +100,8 @@ class MpcGuidance:
             reason = f'{type(error).__name__}: {error}'
         self.solve_times_s.append(time.perf_counter() - start)
         if reason is None:
-            self.plan, self.plan_start_tick, self.falling_back = solution, self.tick, False
+            self._adopt(solution)
+            self.plan_start_tick, self.falling_back = self.tick, False
         else:
             self.failed_replans += 1
             self.falling_back = True
@@ -103,5 +120,5 @@ class MpcGuidance:
         if self.plan is None or self.falling_back or elapsed >= self.plan.final_time:
             self.fallback_ticks += 1
             return self.fallback(x)
-        times, controls = self.plan.times, self.plan.controls
+        times, controls = self._schedule
         return np.array([np.interp(elapsed, times, controls[:, j]) for j in range(controls.shape[1])])
