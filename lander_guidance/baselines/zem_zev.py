@@ -17,7 +17,8 @@ The command to controls, by model: the thrust fraction is a's component along th
 u2 = the direction of a from the vertical. QUAD and RWSC steer the pitch rate, u2 = k_θ (θ_d - θ) / (rate bound),
 θ_d the direction of a. TVR steers by the gimbal torque: the angular acceleration k_p (θ_d - θ) - k_d ω is asked of
 ω̇ = -(c1 u1 / (m R)) sin u2, and θ_d is held at 0 within ``upright_within_s`` of the target (time to go), so
-that the slow attitude arrives upright.
+that the slow attitude arrives upright. On TVR this does not land (docs/robustness.md says why: the lateral
+acceleration it asks near the end needs a tilt the gimbal cannot make and take back within TVR's 0.02° tolerance).
 """
 from __future__ import annotations
 
