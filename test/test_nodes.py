@@ -200,16 +200,19 @@ def test_sim_node_rejects_a_malformed_dispersion_file(tmp_path, domain_id):
     assert result.returncode == 2 and 'navigation_sigma.x must be a finite number >= 0' in result.stderr
 
 
-@pytest.mark.parametrize('law', ['zem-zev'])
-def test_a_baseline_law_through_the_nodes_lands_and_equals_its_offline_flight(tmp_path, domain_id, law):
-    """The guidance node with ``law`` flies the nominal SSC-MOC landing from the problem's fixed state: it lands,
-    and the recording is the offline flight of the same law (lander_guidance.baselines.laws) from the same state,
-    tick by tick (the same stepping and the same arithmetic: 1e-12 relative)."""
+@pytest.mark.parametrize('law, problem_name', [('zem-zev', 'ssc-moc'), ('mpc', 'quad-qc')])
+def test_a_baseline_law_through_the_nodes_lands_and_equals_its_offline_flight(tmp_path, domain_id, law,
+                                                                              problem_name):
+    """The guidance node with ``law`` flies the nominal landing from the problem's fixed state: it lands, and the
+    recording is the offline flight of the same law (lander_guidance.baselines.laws, started as the node starts it)
+    from the same state, tick by tick (the same stepping and the same arithmetic: 1e-12 relative). MPC keeps a
+    plan and counts its calls: its first solve, in the node's first callback, may outlast the simulator's control
+    timeout, and a re-sent state is answered without a new step, so the plan's clock stays the offline one's."""
     from lander_guidance.baselines.laws import make_policy
 
-    problem = get_problem('ssc-moc')
+    problem = get_problem(problem_name)
     x0 = problem.default_initial_state
-    path = run_landing(problem='ssc-moc', initial_state=x0, out_dir=tmp_path / 'run', domain_id=domain_id,
+    path = run_landing(problem=problem_name, initial_state=x0, out_dir=tmp_path / 'run', domain_id=domain_id,
                        timeout_s=120.0, law=law)
     run = read_run(path)
     offline = fly(problem=problem, initial_state=x0,
@@ -217,5 +220,9 @@ def test_a_baseline_law_through_the_nodes_lands_and_equals_its_offline_flight(tm
     assert run.episode['reason'] == offline.end_reason == 'target'
     assert run.states.shape == offline.states.shape
     np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
-    np.testing.assert_allclose(run.controls[:len(offline.controls)], offline.controls, rtol=1e-12, atol=1e-12)
-    assert 'law zem-zev' in (tmp_path / 'run' / 'dnn_node.log').read_text()
+    # a re-sent state's answer is recorded again with its stamp: the same control both times
+    again = np.flatnonzero(np.diff(run.control_times) == 0.0) + 1
+    np.testing.assert_array_equal(run.controls[again], run.controls[again - 1])
+    controls = np.delete(run.controls, again, axis=0)
+    np.testing.assert_allclose(controls[:len(offline.controls)], offline.controls, rtol=1e-12, atol=1e-12)
+    assert f'law {law}' in (tmp_path / 'run' / 'dnn_node.log').read_text()
