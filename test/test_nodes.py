@@ -124,6 +124,17 @@ def test_missing_model_is_a_clear_start_error(tmp_path, domain_id):
     assert 'cannot start' in result.stderr and str(missing) in result.stderr
 
 
+@pytest.mark.parametrize('parameters, message', [
+    (['law:=pid'], "unknown guidance law 'pid'"),
+    (['law:=convex', 'problem:=quad-qc'], 'the convex law is for ssc-moc only, not quad-qc'),
+])
+def test_an_unknown_law_or_one_outside_its_problem_is_a_clear_start_error(domain_id, parameters, message):
+    arguments = [part for parameter in parameters for part in ('-p', parameter)]
+    result = subprocess.run([sys.executable, '-m', 'lander_guidance.nodes.dnn_node', '--ros-args', *arguments],
+                            env=ros_env(domain_id), cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert result.returncode == 1 and 'cannot start' in result.stderr and message in result.stderr
+
+
 def test_dnn_node_does_not_import_torch(domain_id):
     code = ('import sys, lander_guidance.nodes.dnn_node; '
             'sys.exit(1 if "torch" in sys.modules else 0)')
