@@ -79,20 +79,22 @@ def test_lander_run_refuses_a_malformed_state(tmp_path):
     assert result.returncode == 2 and 'comma-separated' in result.stderr
 
 
-def test_a_campaign_flies_every_landing_through_the_same_nodes_and_matches_offline(tmp_path):
+@pytest.mark.parametrize('law', ['dnn', 'mpc'])
+def test_a_campaign_flies_every_landing_through_the_same_nodes_and_matches_offline(tmp_path, law):
     """`lander campaign`: one start of the three nodes for three landings; the recording cut into landings
     (each from its own initial state, times from 0) evaluates exactly as the offline flights of the same states
-    (same stepping: the same successes, optimality within 1e-6)."""
+    (same stepping: the same successes, optimality within 1e-6). With `--law mpc` the guidance node keeps a plan:
+    it must start a fresh one for each landing (at each /lander/episode), as the offline flights do."""
     from lander_guidance.evaluation.offline import draw_initial_states
     from lander_guidance.nodes.run_record import read_run, split_landings
 
     with reserve_domain_id(None) as domain:
         result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'campaign', '--problem', 'quad-qc',
-                                 '--n', '3', '--seed', '4', '--workers', '1', '--out', str(tmp_path)],
+                                 '--n', '3', '--seed', '4', '--workers', '1', '--law', law, '--out', str(tmp_path)],
                                 env=ros_env(domain), capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
     summary = json.loads((tmp_path / 'campaign.json').read_text())
-    assert summary['success_disagreements'] == [] and summary['ros']['n'] == 3
+    assert summary['success_disagreements'] == [] and summary['ros']['n'] == 3 and summary['law'] == law
     assert abs(summary['optimality_error_difference']) < 1e-6
     assert summary['throughput']['ticks'] > 300 and summary['throughput']['ticks_per_s'] > 0
     assert (tmp_path / 'sim_node.log').read_text().count('landing ') == 2  # two hand-overs, one process
