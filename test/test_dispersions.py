@@ -6,7 +6,8 @@ import pytest
 from lander_guidance.evaluation.closed_loop import fly
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_sim.dispersions import (DEFAULT_SETS, DispersedPlant, DispersionError, DispersionSet,
-                                    default_dispersions, landing_seed, landing_streams, read_dispersions, resolve_dispersions)
+                                    default_dispersions, landing_seed, landing_streams, read_dispersions, resolve_dispersions,
+                                    tick_noise)
 from lander_sim.integrator import Propagator
 from lander_sim.models.moon import C1_N, C2_M_S, GRAVITY_M_S2
 from lander_sim.problems import get_problem
@@ -26,21 +27,64 @@ def test_the_same_seed_gives_the_same_errors_and_noise_and_another_seed_others()
     dispersions = default_dispersions(SSC_MOC)
     a, b, c = _plant(SSC_MOC, dispersions, 7), _plant(SSC_MOC, dispersions, 7), _plant(SSC_MOC, dispersions, 8)
     assert a.errors == b.errors and a.errors != c.errors
-    seen_a = [a.observation() for _ in range(5)]
-    seen_b = [b.observation() for _ in range(5)]
+    seen_a, seen_b, seen_c = (_observations(plant, 5) for plant in (a, b, c))
     assert np.array_equal(seen_a, seen_b)
-    assert not np.array_equal(seen_a, [c.observation() for _ in range(5)])
+    assert not np.array_equal(seen_a, seen_c)
     # landing 1 of seed 7 is not landing 0 of seed 8 (no overlap between neighbouring seeds)
     assert DispersedPlant(problem=SSC_MOC, dispersions=dispersions, seed=landing_seed(7, 1),
                           initial_state=SSC_MOC.default_initial_state, control_rate_hz=RATE_HZ,
                           physics_dt_s=0.001).errors != c.errors
 
 
+def _observations(plant, ticks, *, looks=1):
+    """What ``plant`` shows over ``ticks`` ticks under a fixed command, looking ``looks`` times a tick (the last look
+    kept)."""
+    seen = []
+    for _ in range(ticks):
+        for _ in range(looks):
+            shown = plant.observation()
+        seen.append(shown)
+        plant.advance(np.array([0.5, 0.0]))
+    return np.array(seen)
+
+
+def test_a_state_shown_again_within_a_tick_is_the_same_observation_and_the_flight_does_not_change():
+    """The noise is a function of (landing seed, tick): looking three times a tick (a simulator re-sending the
+    state while its controller is out) gives the observations and true states of looking once; each tick's noise
+    is ``tick_noise`` of the landing's noise stream times σ, and consecutive ticks differ."""
+    dispersions = default_dispersions(SSC_MOC)
+    once, thrice = _plant(SSC_MOC, dispersions, 7), _plant(SSC_MOC, dispersions, 7)
+    seen_once, seen_thrice = _observations(once, 20), _observations(thrice, 20, looks=3)
+    assert np.array_equal(seen_once, seen_thrice) and np.array_equal(once.state, thrice.state)
+    assert once.tick == 20
+    fresh = _plant(SSC_MOC, dispersions, 7)
+    sigma = np.array([dispersions.navigation_sigma.get(name, 0.0) for name in SSC_MOC.model.state_names])
+    noise = tick_noise(landing_streams(landing_seed(7))[1], tick=0, n_state=5)
+    np.testing.assert_array_equal(fresh.observation(), fresh.state * [1, 1, 1, 1, fresh.errors.mass_ratio] + sigma * noise)
+    assert np.all(np.abs(np.diff(seen_once[:, :4], axis=0)) > 0)  # noise on x, z, vx, vz changes from tick to tick
+
+
+def test_a_dispersed_offline_flight_does_not_depend_on_how_often_the_policy_looks():
+    """fly() looks once a tick; a policy that reads the plant again gets the same state, so a flight whose every
+    tick is shown twice (as through a simulator that re-sends) is the same flight, bit for bit."""
+    policy = load_policy(default_model_dir('quad-qc'))
+    dispersions = default_dispersions(QUAD_QC).scaled(2.0)
+    x0 = QUAD_QC.default_initial_state
+    run = fly(problem=QUAD_QC, policy=policy, initial_state=x0, dispersions=dispersions,
+              dispersion_seed=landing_seed(9))
+    plant = DispersedPlant(problem=QUAD_QC, dispersions=dispersions, seed=landing_seed(9), initial_state=x0,
+                           control_rate_hz=RATE_HZ, physics_dt_s=0.001)
+    for k, command in enumerate(run.controls):
+        plant.observation()
+        np.testing.assert_array_equal(plant.observation(), run.observations[k])
+        np.testing.assert_array_equal(QUAD_QC.model.clip_control(policy(plant.observation())), command)
+        np.testing.assert_array_equal(plant.advance(command), run.states[k + 1])
+
+
 def test_the_constant_errors_do_not_depend_on_how_many_noise_draws_came_first():
     dispersions = default_dispersions(QUAD_QC)
     a = _plant(QUAD_QC, dispersions, 3)
-    for _ in range(100):
-        a.observation()
+    _observations(a, 100)
     assert a.errors == _plant(QUAD_QC, dispersions, 3).errors
 
 
@@ -191,3 +235,54 @@ def test_a_seed_sequence_gives_the_same_landing_however_often_it_is_used():
 def _plant_from(seed):
     return DispersedPlant(problem=SSC_MOC, dispersions=default_dispersions(SSC_MOC), seed=seed,
                           initial_state=SSC_MOC.default_initial_state, control_rate_hz=RATE_HZ, physics_dt_s=0.001)
+
+
+def test_a_delay_of_a_fraction_of_a_period_splits_the_period_between_two_commands():
+    """D = 1.5 periods at 100 Hz: over period k the actuators apply command k-2 for its first half and command k-1
+    for its second (the reference: the nominal propagator over each half, the same RK4 arithmetic, to 1e-12); the
+    period's recorded applied control is their mean."""
+    plant = _plant(SSC_MOC, DispersionSet(control_delay_s=0.015))
+    assert (plant.delay_ticks, plant.delay_fraction) == (1, pytest.approx(0.5, abs=1e-12))
+    half = Propagator(model=SSC_MOC.model, duration=0.005, physics_dt=0.001)
+    hold = SSC_MOC.model.clip_control(np.zeros(2))
+    commands = [np.array([0.3 + 0.2 * k, 0.05 * k]) for k in range(4)]
+    due = [hold, hold] + commands  # what acts from the start of period k on: command k-2 (hold before)
+    x = plant.state
+    for k, command in enumerate(commands):
+        x = half(half(x, due[k]), due[k + 1])
+        np.testing.assert_allclose(plant.advance(command), x, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(plant.last_applied, 0.5 * (due[k] + due[k + 1]), rtol=0, atol=1e-15)
+
+
+def test_a_latency_of_a_fraction_of_a_period_shows_the_state_between_two_ticks():
+    plant = _plant(SSC_MOC, DispersionSet(state_latency_s=0.025))  # 2.5 periods
+    assert (plant.latency_ticks, plant.latency_fraction) == (2, pytest.approx(0.5, abs=1e-12))
+    states = [plant.state]
+    for k in range(6):
+        seen = plant.observation()
+        before, after = states[max(0, k - 3)], states[max(0, k - 2)]
+        np.testing.assert_allclose(seen, 0.5 * before + 0.5 * after, rtol=1e-14, atol=1e-9)
+        states.append(plant.advance(np.array([0.9, 0.01 * k])))
+    assert not np.allclose(states[3], states[2])  # the states do move: the interpolation is tested
+
+
+def test_a_half_period_delay_changes_the_quad_flight_and_its_level_zero_does_not():
+    """The QUAD default set at ×0.5: 5 ms of latency and delay at 100 Hz, half a control period, which used to
+    round to none. Now they change the flight (the controls differ from the undispersed ones by more than 1e-6),
+    and the same set at ×0 is the undispersed flight bit for bit."""
+    policy = load_policy(default_model_dir('quad-qc'))
+    x0 = QUAD_QC.default_initial_state
+    plain = fly(problem=QUAD_QC, policy=policy, initial_state=x0)
+    timing = DispersionSet(state_latency_s=QUAD_QC_HALF, control_delay_s=QUAD_QC_HALF)
+    assert default_dispersions(QUAD_QC).scaled(0.5).control_delay_s == pytest.approx(QUAD_QC_HALF, rel=1e-12)
+    delayed = fly(problem=QUAD_QC, policy=policy, initial_state=x0, dispersions=timing,
+                  dispersion_seed=landing_seed(1))
+    steps = min(len(plain.controls), len(delayed.controls))
+    assert np.max(np.abs(plain.controls[:steps] - delayed.controls[:steps])) > 1e-6
+    assert np.max(np.abs(plain.states[1:steps] - delayed.states[1:steps])) > 1e-6
+    zero = fly(problem=QUAD_QC, policy=policy, initial_state=x0, dispersions=timing.scaled(0.0),
+               dispersion_seed=landing_seed(1))
+    assert np.array_equal(zero.states, plain.states) and np.array_equal(zero.controls, plain.controls)
+
+
+QUAD_QC_HALF = 0.005  # [s], half of the 100 Hz control period

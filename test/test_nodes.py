@@ -124,6 +124,17 @@ def test_missing_model_is_a_clear_start_error(tmp_path, domain_id):
     assert 'cannot start' in result.stderr and str(missing) in result.stderr
 
 
+@pytest.mark.parametrize('parameters, message', [
+    (['law:=pid'], "unknown guidance law 'pid'"),
+    (['law:=convex', 'problem:=quad-qc'], 'the convex law is for ssc-moc only, not quad-qc'),
+])
+def test_an_unknown_law_or_one_outside_its_problem_is_a_clear_start_error(domain_id, parameters, message):
+    arguments = [part for parameter in parameters for part in ('-p', parameter)]
+    result = subprocess.run([sys.executable, '-m', 'lander_guidance.nodes.dnn_node', '--ros-args', *arguments],
+                            env=ros_env(domain_id), cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert result.returncode == 1 and 'cannot start' in result.stderr and message in result.stderr
+
+
 def test_dnn_node_does_not_import_torch(domain_id):
     code = ('import sys, lander_guidance.nodes.dnn_node; '
             'sys.exit(1 if "torch" in sys.modules else 0)')
@@ -198,3 +209,31 @@ def test_sim_node_rejects_a_malformed_dispersion_file(tmp_path, domain_id):
         [sys.executable, '-m', 'lander_sim.sim_node', '--ros-args', '-p', f'dispersions:={bad}'],
         env=ros_env(domain_id), cwd=ROOT, capture_output=True, text=True, timeout=30)
     assert result.returncode == 2 and 'navigation_sigma.x must be a finite number >= 0' in result.stderr
+
+
+@pytest.mark.parametrize('law, problem_name', [('zem-zev', 'ssc-moc'), ('mpc', 'quad-qc')])
+def test_a_baseline_law_through_the_nodes_lands_and_equals_its_offline_flight(tmp_path, domain_id, law,
+                                                                              problem_name):
+    """The guidance node with ``law`` flies the nominal landing from the problem's fixed state: it lands, and the
+    recording is the offline flight of the same law (lander_guidance.baselines.laws, started as the node starts it)
+    from the same state, tick by tick (the same stepping and the same arithmetic: 1e-12 relative). MPC keeps a
+    plan and counts its calls: its first solve, in the node's first callback, may outlast the simulator's control
+    timeout, and a re-sent state is answered without a new step, so the plan's clock stays the offline one's."""
+    from lander_guidance.baselines.laws import make_policy
+
+    problem = get_problem(problem_name)
+    x0 = problem.default_initial_state
+    path = run_landing(problem=problem_name, initial_state=x0, out_dir=tmp_path / 'run', domain_id=domain_id,
+                       timeout_s=120.0, law=law)
+    run = read_run(path)
+    offline = fly(problem=problem, initial_state=x0,
+                  policy=make_policy(law=law, problem=problem, dnn=None, optimal=None, control_rate_hz=100.0))
+    assert run.episode['reason'] == offline.end_reason == 'target'
+    assert run.states.shape == offline.states.shape
+    np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
+    # a re-sent state's answer is recorded again with its stamp: the same control both times
+    again = np.flatnonzero(np.diff(run.control_times) == 0.0) + 1
+    np.testing.assert_array_equal(run.controls[again], run.controls[again - 1])
+    controls = np.delete(run.controls, again, axis=0)
+    np.testing.assert_allclose(controls[:len(offline.controls)], offline.controls, rtol=1e-12, atol=1e-12)
+    assert f'law {law}' in (tmp_path / 'run' / 'dnn_node.log').read_text()
