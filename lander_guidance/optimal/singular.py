@@ -79,6 +79,7 @@ class SingularArcSettings:
     singular_tolerance: float = 1e-6  # max |σ|, |σ̇| on the singular arc
     sign_tolerance: float = 1e-9  # how far σ may cross to the wrong side of 0 on a bang arc
     samples: int = 100  # stored samples, uniform in time
+    fit_evaluations_per_unknown: int = 100  # residual evaluations of the Levenberg-Marquardt start, per unknown
 
 
 @lru_cache(maxsize=None)
@@ -262,7 +263,8 @@ class ArcShooting:
             raise ValueError('arc durations must be positive')
         steps = self._steps(z[self.n:])
         fit = root(self._reflected_residual, z, args=(x0, steps), method='lm',
-                   options={'xtol': 1e-14, 'ftol': 1e-14, 'maxiter': 100 * z.shape[0]})
+                   options={'xtol': 1e-14, 'ftol': 1e-14,
+                            'maxiter': self.settings.fit_evaluations_per_unknown * z.shape[0]})
         z = fit.x if np.all(np.isfinite(fit.x)) else z
         r = self._reflected_residual(z, x0, steps)
         iterations, message = fit.nfev, 'maximum iterations reached'  # residual evaluations, then Newton steps

@@ -39,6 +39,7 @@ class StateContinuationSettings:
     time_budget_s: float = 240.0
     coarse_steps_per_unit: int = 500
     coarse_tolerance_factor: float = 100.0  # the acceptance limits of a coarse step, in multiples of the solver's
+    fit_evaluations_per_unknown: int = 20  # of a coarse step's Levenberg-Marquardt start: its guess is close
     repairs_per_structure: int = 2
 
 
@@ -101,7 +102,8 @@ def continue_in_state(*, solver, target_state: np.ndarray, start: OptimalSolutio
     x_a = np.asarray(start.initial_state, dtype=float)
     fine = SingularArcSettings()
     coarse = replace(fine, steps_per_unit=settings.coarse_steps_per_unit,
-                     singular_tolerance=fine.singular_tolerance * 10.0 * factor)
+                     singular_tolerance=fine.singular_tolerance * 10.0 * factor,
+                     fit_evaluations_per_unknown=settings.fit_evaluations_per_unknown)
 
     def shoot(structure, z, state, arc_settings):
         if np.any(z[n:] <= 0.0) or not np.all(np.isfinite(z)):
