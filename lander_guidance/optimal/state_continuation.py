@@ -39,7 +39,8 @@ class StateContinuationSettings:
     time_budget_s: float = 240.0
     coarse_steps_per_unit: int = 500
     coarse_tolerance_factor: float = 100.0  # the acceptance limits of a coarse step, in multiples of the solver's
-    fit_evaluations_per_unknown: int = 20  # of a coarse step's Levenberg-Marquardt start: its guess is close
+    fit_evaluations_per_unknown: int = 20  # of the Levenberg-Marquardt start on the last structure (a close guess);
+    # a structure just born, or mended, keeps the shooting's own default
     repairs_per_structure: int = 2
 
 
@@ -101,9 +102,9 @@ def continue_in_state(*, solver, target_state: np.ndarray, start: OptimalSolutio
         return result
     x_a = np.asarray(start.initial_state, dtype=float)
     fine = SingularArcSettings()
-    coarse = replace(fine, steps_per_unit=settings.coarse_steps_per_unit,
-                     singular_tolerance=fine.singular_tolerance * 10.0 * factor,
-                     fit_evaluations_per_unknown=settings.fit_evaluations_per_unknown)
+    coarse_new = replace(fine, steps_per_unit=settings.coarse_steps_per_unit,
+                         singular_tolerance=fine.singular_tolerance * 10.0 * factor)
+    coarse = replace(coarse_new, fit_evaluations_per_unknown=settings.fit_evaluations_per_unknown)
 
     def shoot(structure, z, state, arc_settings):
         if np.any(z[n:] <= 0.0) or not np.all(np.isfinite(z)):
@@ -142,7 +143,7 @@ def continue_in_state(*, solver, target_state: np.ndarray, start: OptimalSolutio
                 z = z2 + (z2 - z1) * (s_next - s2) / (s2 - s1)
             queue = [(structure, z)] + structure_births(structure=structure, unknowns=z, n_state=n)
             for candidate, guess in queue:
-                shooting, trial = shoot(candidate, guess, state, coarse)
+                shooting, trial = shoot(candidate, guess, state, coarse if candidate == structure else coarse_new)
                 if trial is None:
                     continue
                 if loose.rejects(trial) is None:
@@ -152,7 +153,7 @@ def continue_in_state(*, solver, target_state: np.ndarray, start: OptimalSolutio
                 if trial.arcs:  # shot, but against the minimum principle: mend it
                     for mended, mended_guess in shooting.repaired(trial)[:settings.repairs_per_structure]:
                         _, again = shoot(mended, np.concatenate((mended_guess.costate, mended_guess.durations)),
-                                         state, coarse)
+                                         state, coarse_new)
                         if again is not None and loose.rejects(again) is None:
                             accepted = again
                             break
