@@ -2,25 +2,50 @@
 
 Both backends take a module-level function and keyword arguments (``submit``), hand back finished futures
 (``wait_first``) and their results (``result``). A worker only computes; the submitting process writes
-every file, so remote workers need no shared file system. Used by ``lander generate`` (random walks) and
-``lander aggregate`` (flights and their optimal labels).
+every file, so remote workers need no shared file system. Used by ``lander generate`` (random walks),
+``lander aggregate`` (flights and their optimal labels) and the landings of ``lander evaluate``/``report``.
+
+A local worker process exits on its own within ``PARENT_POLL_S`` once the process that started it is gone
+(``process_pool``): a job killed with SIGKILL, which cannot shut its pool down, leaves no orphan behind.
 """
 from __future__ import annotations
 
 import os
+import threading
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Callable, Iterable
 
 IN_FLIGHT_PER_WORKER = 2  # tasks submitted per worker process (local) or worker thread (Dask)
 CONNECT_TIMEOUT_S = 10.0
+PARENT_POLL_S = 0.2  # how often a local worker checks that its parent is alive
+
+
+def _exit_with_parent(parent: int) -> None:
+    while os.getppid() == parent:  # an orphan is adopted by another process: its parent id changes
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)  # noqa: SLF001 (no clean-up: the parent that would collect the results is gone)
+
+
+def _start_worker(parent: int, initializer: Callable | None, initargs: tuple) -> None:
+    threading.Thread(target=_exit_with_parent, args=(parent,), name='exit-with-parent', daemon=True).start()
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def process_pool(*, workers: int, initializer: Callable | None = None, initargs: tuple = ()) -> ProcessPoolExecutor:
+    """A pool of ``workers`` local processes, each running ``initializer(*initargs)`` first, that exit by themselves
+    when this process dies (even by SIGKILL)."""
+    return ProcessPoolExecutor(max_workers=workers, initializer=_start_worker,
+                               initargs=(os.getpid(), initializer, tuple(initargs)))
 
 
 class LocalBackend:
-    """A process pool on this machine."""
+    """A process pool on this machine (``process_pool``: each worker runs ``initializer(*initargs)`` first)."""
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, *, initializer: Callable | None = None, initargs: tuple = ()) -> None:
         self.workers = workers
-        self.pool = ProcessPoolExecutor(max_workers=workers)
+        self.pool = process_pool(workers=workers, initializer=initializer, initargs=initargs)
 
     def describe(self) -> dict:
         return {'kind': 'local processes', 'workers': self.workers}

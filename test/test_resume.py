@@ -1,6 +1,6 @@
 """Long jobs killed with SIGKILL resume: ``lander train`` loses at most the epoch in progress and ends with the model
-of an uninterrupted run; ``lander study`` at most the cell in progress; ``lander report`` at most the summary (set
-of landings) in progress. (``lander aggregate``: test_aggregation.py.)"""
+of an uninterrupted run; ``lander study`` at most the cell in progress; ``lander report`` at most the landing in
+progress, and its worker processes do not outlive it. (``lander aggregate``: test_aggregation.py.)"""
 from __future__ import annotations
 
 import contextlib
@@ -128,7 +128,64 @@ def test_a_killed_study_resumes_with_the_cells_not_yet_done(tmp_path):
     assert (out / 'nonlinearity_table.md').is_file()
 
 
-def test_a_killed_report_resumes_with_the_landings_not_yet_summarised(tmp_path):
+def _live_group_members(group: int) -> list[int]:
+    """The processes of process group ``group`` that still run (zombies left out), from /proc."""
+    members = []
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        with contextlib.suppress(OSError):
+            fields = stat.read_text().rsplit(')', 1)[1].split()  # after "pid (name)": state, ppid, pgrp, ...
+            if int(fields[2]) == group and fields[0] != 'Z':
+                members.append(int(stat.parent.name))
+    return members
+
+
+ORPHAN_EXIT_S = 3.0  # a worker polls its parent every 0.2 s (parallel.PARENT_POLL_S); the rest is slack on a busy machine
+
+
+def test_a_killed_report_resumes_losing_only_the_landing_in_progress_and_leaves_no_worker(tmp_path):
+    """SIGKILL of the ``lander report`` process alone (not its group): its worker exits by itself, the finished
+    landings are kept whole, and the resumed report flies only the others and writes the summary of an
+    uninterrupted evaluation (the reference: ``evaluate_policy`` in this process, same seed)."""
+    from lander_guidance.evaluation.offline import evaluate_policy
+    from lander_guidance.learning.policy import default_model_dir
+
+    n = 10
+    command = [sys.executable, '-m', 'lander_guidance.cli', 'report', '--problems', 'quad-qc', '--n', str(n),
+               '--workers', '1', '--out', str(tmp_path)]
+    parts = tmp_path / 'trajectories' / 'quad-qc.parts'
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180.0
+        while len(list(parts.glob('0*.json'))) < 3 and process.poll() is None:
+            assert time.monotonic() < deadline, 'three landings not done within 180 s'
+            time.sleep(0.02)
+        assert len(_live_group_members(process.pid)) >= 2  # the job and its worker
+        process.kill()
+        process.wait()
+        assert process.returncode == -signal.SIGKILL, 'the report ended before it was killed: make it longer'
+        deadline = time.monotonic() + ORPHAN_EXIT_S
+        while _live_group_members(process.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _live_group_members(process.pid) == [], f'a worker outlived the killed report by {ORPHAN_EXIT_S} s'
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+    kept = {path.name: json.loads(path.read_text()) for path in parts.glob('0*.json')}  # whole records only
+    assert 3 <= len(kept) < n and all('success' in record for record in kept.values())
+    assert not (tmp_path / 'trajectories' / 'quad-qc.json').exists()
+
+    resumed = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f'{len(kept)} landings kept' in resumed.stderr
+    assert f'| {len(kept)}/{n} ' in resumed.stderr and f'| 0/{n} ' not in resumed.stderr  # the progress bar
+    assert not parts.exists()  # removed once the summary is written
+    summary = json.loads((tmp_path / 'trajectories' / 'quad-qc.json').read_text())
+    reference, _ = evaluate_policy(problem='quad-qc', model_dir=default_model_dir('quad-qc'), n=n, seed=0, workers=1,
+                                   progress=False)
+    assert summary == json.loads(json.dumps(reference, default=float))
+
+
+def test_a_killed_report_resumes_with_the_sets_of_landings_not_yet_summarised(tmp_path):
     command = [sys.executable, '-m', 'lander_guidance.cli', 'report', '--problems', 'quad-qc', '--n', '2',
                '--workers', '1', '--out', str(tmp_path), '--areas', 'A,A1']
     summaries = tmp_path / 'trajectories'

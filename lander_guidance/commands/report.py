@@ -2,8 +2,9 @@
 its generalisation table (QUAD-QC, SSC-MOC, RWSC-MOC from the extensions A1 and A2 of A), regenerated.
 
 Each set of landings is evaluated once (``lander evaluate``'s evaluation) and its summary kept in
-``OUT/trajectories/<problem>[_<area>].json`` (written, then renamed): an interrupted report resumes with what
-is not yet done, and ``--force`` evaluates again. The tables are rewritten from every summary in the folder
+``OUT/trajectories/<problem>[_<area>].json`` (written, then renamed); until then each finished landing is kept
+in ``OUT/trajectories/<problem>[_<area>].parts/`` (``files.RecordParts``). An interrupted report, even by
+SIGKILL, resumes with the landings not yet done, and ``--force`` evaluates again. The tables are rewritten from every summary in the folder
 (so runs for different problems, or with different ``--n``, add up; each row gives its landing count):
 ``OUT/trajectory_table.md`` and ``OUT/generalisation_table.md``. ``--after-target``, ``--study`` and
 ``--figures`` add the after-target table and PNGs, the nonlinearity and depth tables (from the cells of
@@ -17,7 +18,7 @@ import sys
 from pathlib import Path
 
 from lander_guidance.commands.common import add_arc_structures_option, positive_int
-from lander_guidance.files import write_json
+from lander_guidance.files import RecordParts, write_json
 from lander_sim.problems import AREA_LEVELS, PROBLEMS
 
 
@@ -86,14 +87,24 @@ def run(args: argparse.Namespace) -> int:
                 summaries[name, area] = summary
                 print(f'{name} {area}: kept {path}', file=sys.stderr)
                 continue
+        request = {'problem': name, 'area': area, 'model': str(model_dir), 'n': args.n, 'seed': args.seed,
+                   'arc_structures': args.arc_structures}
+        if args.force:
+            RecordParts(folder=path.with_suffix('.parts'), request=request).remove()
+        parts = RecordParts(folder=path.with_suffix('.parts'), request=request)
+        kept = parts.kept()
+        if parts.discarded or kept:
+            print(f'{name} {area}: {len(kept)} landings kept in {parts.folder}'
+                  + (f' ({parts.discarded} of another request removed)' if parts.discarded else ''), file=sys.stderr)
         try:
             summary, _ = evaluate_policy(problem=name, model_dir=model_dir, n=args.n, seed=args.seed,
                                          workers=args.workers, area_level=AREA_LEVELS[area],
-                                         arc_structures=args.arc_structures)
+                                         arc_structures=args.arc_structures, kept=kept, on_record=parts.keep)
         except PolicyLoadError as error:
             print(f'lander report: {name}: {error}', file=sys.stderr)
             return 2
         write_json(path, summary)
+        parts.remove()
         summaries[name, area] = summary
     for path in sorted((out / 'trajectories').glob('*.json')):  # earlier runs' summaries into the same folder
         summary = json.loads(path.read_text())

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -125,11 +125,13 @@ def summarise(records: list[dict]) -> dict:
 
 def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, workers: int | None = None,
                     progress: bool = True, area_level: int = 0, states_from: str | Path | None = None,
-                    arc_structures: bool = True) -> tuple[dict, list[dict]]:
+                    arc_structures: bool = True, kept: dict[int, dict] | None = None,
+                    on_record: Callable[[int, dict], None] | None = None) -> tuple[dict, list[dict]]:
     """Evaluate the model on ``n`` landings from A (or from A_level less A_(level-1)), or with ``states_from``
     from the initial states of that dataset's validation walks (``walk_initial_states``); returns (summary,
     per-landing records). ``arc_structures`` False leaves the arc-structure shooting out of the optimal
-    solves (``IndirectSolver``): faster where many of them fail (TVR-MOC from A), fewer of them solved."""
+    solves (``IndirectSolver``): faster where many of them fail (TVR-MOC from A), fewer of them solved.
+    ``kept``, ``on_record``: landings already evaluated, and each landing as it finishes (``evaluate_states``)."""
     if states_from is not None and area_level:
         raise ValueError('initial states from a dataset or from an area, not both')
     if states_from is not None:
@@ -139,7 +141,8 @@ def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, w
         states = draw_initial_states(problem_name=problem, n=n, seed=seed, area_level=area_level)
         where = {'area': f'A{area_level}' if area_level else 'A'}
     records = evaluate_states(problem=problem, model_dir=model_dir, states=states, workers=workers,
-                              progress=progress, area_level=area_level, arc_structures=arc_structures)
+                              progress=progress, area_level=area_level, arc_structures=arc_structures, kept=kept,
+                              on_record=on_record)
     summary = summarise(records)
     summary.update(problem=problem, model=str(model_dir), seed=seed, arc_structures=arc_structures, **where)
     return summary, records
@@ -149,23 +152,40 @@ def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, 
                     progress: bool = True, area_level: int = 0,
                     recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] | None = None,
                     arc_structures: bool = True, dispersions: DispersionSet | None = None,
-                    dispersion_seed: int = 0) -> list[dict]:
-    """``evaluate_state`` of every initial state in worker processes, in order (``recorded``: one per state;
-    ``arc_structures``: as in ``evaluate_policy``; ``dispersions``: landing i under that set with the errors of
-    ``landing_seed(dispersion_seed, i)``)."""
+                    dispersion_seed: int = 0, kept: dict[int, dict] | None = None,
+                    on_record: Callable[[int, dict], None] | None = None) -> list[dict]:
+    """``evaluate_state`` of every initial state in worker processes; the records in the order of ``states``
+    (``recorded``: one per state; ``arc_structures``: as in ``evaluate_policy``; ``dispersions``: landing i under
+    that set with the errors of ``landing_seed(dispersion_seed, i)``). ``kept``: records of landings already
+    evaluated, by index, not flown again; ``on_record(i, record)`` in this process as each landing finishes (in
+    any order), so that a caller can keep it."""
     from tqdm import tqdm
+
+    from lander_guidance.parallel import LocalBackend, run_tasks
 
     load_policy(model_dir)  # fail early, in this process, on a bad model
     n = len(states)
-    workers = max(1, min(workers or os.cpu_count() or 1, n))
-    records = []
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init,
-                             initargs=(problem, str(model_dir), area_level, arc_structures)) as pool:
-        per_landing = ([None] * n if dispersions is None
-                       else [(dispersions, landing_seed(dispersion_seed, i)) for i in range(n)])
-        iterator = pool.map(evaluate_state, states, [None] * n, recorded or [None] * n, per_landing,
-                            chunksize=max(1, min(16, n // (4 * workers) or 1)))
-        for record in tqdm(iterator, total=n, desc=f'{problem} landings', unit='landing', file=sys.stderr,
-                           disable=not progress):
-            records.append(record)
-    return records
+    records: dict[int, dict] = {i: record for i, record in (kept or {}).items() if 0 <= i < n}
+    todo = [i for i in range(n) if i not in records]
+    if not todo:
+        return [records[i] for i in range(n)]
+    backend = LocalBackend(max(1, min(workers or os.cpu_count() or 1, len(todo))), initializer=_init,
+                           initargs=(problem, str(model_dir), area_level, arc_structures))
+    tasks = [(i, {'initial_state': states[i], 'recorded': recorded[i] if recorded else None,
+                  'dispersion': None if dispersions is None else (dispersions, landing_seed(dispersion_seed, i))})
+             for i in todo]
+    failed = True
+    with tqdm(total=n, initial=n - len(todo), desc=f'{problem} landings', unit='landing', file=sys.stderr,
+              disable=not progress) as bar:
+        def done(i: int, record: dict) -> None:
+            records[i] = record
+            if on_record is not None:
+                on_record(i, record)
+            bar.update()
+
+        try:
+            run_tasks(backend=backend, function=evaluate_state, tasks=tasks, done=done)
+            failed = False
+        finally:
+            backend.close(failed=failed)
+    return [records[i] for i in range(n)]
