@@ -38,6 +38,7 @@ setup(
             'sim_node = lander_sim.sim_node:main',
             'dnn_node = lander_guidance.nodes.dnn_node:main',
             'recorder_node = lander_guidance.nodes.recorder_node:main',
+            'link_node = lander_guidance.nodes.link_node:main',  # a lossy relay (docs/links.md)
             'lander = lander_guidance.cli:main',
         ],
     },

@@ -66,6 +66,7 @@ def test_parameter_and_launch_files_are_installed_in_the_share_directory(install
     ('dnn_node', []),
     ('sim_node', ['-p', 'startup_timeout_s:=30.0']),
     ('recorder_node', ['-p', 'output:={tmp}/run.mcap']),
+    ('link_node', []),  # no file of its own: the relay is set with -p (docs/links.md)
 ])
 def test_executables_are_found_and_start(install, tmp_path, executable, parameters):
     """As `ros2 run lander_guidance EXE --ros-args --params-file <share>/config/quad_qc.yaml -p ...` would."""

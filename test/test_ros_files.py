@@ -94,6 +94,20 @@ def _launch_constants() -> dict:
             for target in node.targets if isinstance(target, ast.Name)}
 
 
+def test_every_node_module_is_a_console_script_named_as_its_node():
+    """Each module that starts a ROS node (``rclpy.init`` in a ``main``) is an executable of setup.py, under the
+    name that the node gives itself: ``ros2 run lander_guidance <node>`` finds every node."""
+    modules = sorted('.'.join(path.relative_to(ROOT).with_suffix('').parts)
+                     for folder in ('lander_guidance/nodes', 'lander_sim') for path in (ROOT / folder).glob('*.py')
+                     if 'rclpy.init(' in path.read_text() and 'def main(' in path.read_text())
+    assert len(modules) >= 4, modules  # sim, guidance, recorder, link
+    scripts = {target.split(':')[0]: executable for executable, target in _console_scripts().items()}
+    for module in modules:
+        assert module in scripts, f'{module} has no console script in setup.py'
+        assert _console_scripts()[scripts[module]] == f'{module}:main'
+        assert _declared(scripts[module])[0] == scripts[module], module
+
+
 def test_launch_file_names_the_installed_executables():
     constants = _launch_constants()
     assert constants['PACKAGE'] == 'lander_guidance'
