@@ -1,5 +1,5 @@
 """Long jobs killed with SIGKILL resume: ``lander train`` loses at most the epoch in progress and ends with the model
-of an uninterrupted run; ``lander study`` at most the cell in progress; ``lander report`` at most the landing in
+of an uninterrupted run; ``lander study`` at most the epoch of the cell in progress; ``lander report`` at most the landing in
 progress, and its worker processes do not outlive it. (``lander aggregate``: test_aggregation.py.)"""
 from __future__ import annotations
 
@@ -108,24 +108,56 @@ def _files(folder: Path, pattern: str) -> dict[str, tuple[int, bytes]]:
     return {path.name: (path.stat().st_mtime_ns, path.read_bytes()) for path in sorted(folder.glob(pattern))}
 
 
-def test_a_killed_study_resumes_with_the_cells_not_yet_done(tmp_path):
+def _epoch_in_training(cells: Path) -> tuple[str, int] | None:
+    """(cell name, epoch) of a cell checkpointed after an epoch and not finished; None when there is none."""
+    for path in cells.glob('*.checkpoint/*.pt'):
+        with contextlib.suppress(Exception):  # removed meanwhile (the cell finished)
+            saved = torch.load(path, weights_only=True)
+            if not saved['finished'] and saved['epoch'] >= 2:
+                return path.parent.name.removesuffix('.checkpoint'), int(saved['epoch'])
+    return None
+
+
+def test_a_killed_study_resumes_losing_only_the_epoch_in_progress(tmp_path):
+    """SIGKILL while a cell is between epochs (after >= 3 whole cells): the kept cells are not trained again, and the
+    cell in training resumes from its last epoch to the record of an uninterrupted training of that cell (the
+    reference: ``train_cell`` in this process, one thread; all but the wall time equal)."""
+    from lander_guidance.learning.study import StudyBudget, StudyCell, dataset_path, train_cell
     from test_study import STUDY_PROBLEMS, write_synthetic
-    for name in STUDY_PROBLEMS:
-        write_synthetic(tmp_path / 'data', name)
+    for name in STUDY_PROBLEMS:  # 60 pairs a trajectory: an epoch lasts long enough to be caught between two
+        write_synthetic(tmp_path / 'data', name, per_trajectory=60)
     out = tmp_path / 'study'
+    cells = out / 'cells'
     command = [sys.executable, '-m', 'lander_guidance.cli', 'study', '--tables', 'nonlinearity', '--data',
-               str(tmp_path / 'data'), '--out', str(out), '--train-trajectories', '30', '--max-epochs', '4',
+               str(tmp_path / 'data'), '--out', str(out), '--train-trajectories', '30', '--max-epochs', '6',
                '--workers', '1']
-    _kill_when(command, lambda: len(list((out / 'cells').glob('*.json'))) >= 3)
-    kept = _files(out / 'cells', '*.json')
-    assert 3 <= len(kept) < 36
+    caught = []
+    _kill_when(command, lambda: len(list(cells.glob('*.json'))) >= 3 and caught.append(_epoch_in_training(cells))
+               is None and caught[-1] is not None)
+    name = caught[-1][0]
+    [network] = (cells / f'{name}.checkpoint').glob('*.pt')  # one network per cell
+    killed_at = int(torch.load(network, weights_only=True)['epoch'])
+    kept = _files(cells, '*.json')
+    assert 3 <= len(kept) < 36 and f'{name}.json' not in kept
     assert all(json.loads(data)['cell'] for _, data in kept.values())  # whole records only (written, renamed)
     resumed = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    after = _files(out / 'cells', '*.json')
+    after = _files(cells, '*.json')
     assert len(after) == 36 and all(after[name] == kept[name] for name in kept)  # the kept cells not trained again
     assert f'[{len(kept) + 1}/36]' in resumed.stderr and '[1/36]' not in resumed.stderr
-    assert (out / 'nonlinearity_table.md').is_file()
+    assert (out / 'nonlinearity_table.md').is_file() and not list(cells.glob('*.checkpoint'))
+    record = json.loads((cells / f'{name}.json').read_text())
+    assert record['resumed_from_epoch'] == killed_at >= 2
+    threads = torch.get_num_threads()
+    try:
+        reference = train_cell(cell=StudyCell(**record['cell']), budget=StudyBudget(**record['budget']),
+                               data_path=dataset_path(tmp_path / 'data', record['cell']['problem']))
+    finally:
+        torch.set_num_threads(threads)
+    assert reference['resumed_from_epoch'] == 0
+    ignored = ('train_time_s', 'resumed_from_epoch')
+    assert {k: v for k, v in record.items() if k not in ignored} == \
+        json.loads(json.dumps({k: v for k, v in reference.items() if k not in ignored}))
 
 
 def _live_group_members(group: int) -> list[int]:

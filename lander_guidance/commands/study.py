@@ -2,7 +2,8 @@
 
 Every cell trains one control's network on a random subset of the train split's trajectories for at most
 ``--max-epochs`` epochs, and its MAE is taken on the whole validation split. Cells are kept in
-``OUT/cells`` as they finish: an interrupted study resumes, and the tables (``OUT/nonlinearity_table.md``,
+``OUT/cells`` as they finish, the cell in training checkpointed every epoch: an interrupted study (SIGKILL
+included) resumes losing at most that epoch, and the tables (``OUT/nonlinearity_table.md``,
 ``OUT/depth_table.md``) are rewritten from the cells of the same budget.
 """
 from __future__ import annotations

@@ -29,6 +29,11 @@ def checkpoint_dir(out_dir: str | Path) -> Path:
     return out_dir.with_name(out_dir.name + '.checkpoint')
 
 
+def remove_checkpoint(out_dir: str | Path) -> None:
+    """Remove the checkpoint directory of the model directory ``out_dir``, if any."""
+    shutil.rmtree(checkpoint_dir(out_dir), ignore_errors=True)
+
+
 def _replace_file(path: Path, write) -> None:
     tmp = path.with_name(f'.{path.name}.tmp')
     with open(tmp, 'wb') as stream:

@@ -20,13 +20,14 @@ split's trajectories, an epoch cap, the training preset, a seed); its MAE is in 
 whole validation split, the prediction clipped to the control bounds (as ``lander train`` reports it).
 A cell's result is kept in ``<out>/cells/<cell>.json`` (written, then renamed) with its budget, so an
 interrupted study resumes with the cells not yet done, and a cell trained under another budget is
-trained again.
+trained again. The cell in training is checkpointed after every epoch in ``<out>/cells/<cell>.checkpoint/``
+(``learning.checkpoint``; removed once its record is written): a study killed even by SIGKILL loses at most the
+epoch in progress, and the resumed cell ends with the record of an uninterrupted one (but its time).
 """
 from __future__ import annotations
 
 import json
 import math
-from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -35,6 +36,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from lander_guidance.files import write_json
+from lander_guidance.parallel import process_pool
 
 TABLES = ('nonlinearity', 'depth')
 STUDY_CONTROLS = (('ssc-moc', 'u2'), ('quad-qc', 'u2'), ('rwsc-moc', 'u1'), ('rwsc-moc', 'u2'))
@@ -149,10 +151,14 @@ def _cell_data(*, path: Path, problem: str, budget: StudyBudget) -> dict:
     return _DATA_CACHE[key]
 
 
-def train_cell(*, cell: StudyCell, data_path: str | Path, budget: StudyBudget, threads: int = 1) -> dict:
-    """Train the network of ``cell`` under ``budget``; its record (MAE, epochs, time, parameter count)."""
+def train_cell(*, cell: StudyCell, data_path: str | Path, budget: StudyBudget, threads: int = 1,
+               checkpoint_beside: str | Path | None = None) -> dict:
+    """Train the network of ``cell`` under ``budget``; its record (MAE, epochs, time, parameter count, the epoch it
+    resumed from). ``checkpoint_beside``: checkpoint every epoch in ``<checkpoint_beside>.checkpoint`` and resume
+    from there (a checkpoint of another budget or dataset is removed and the cell trained afresh)."""
     import torch
 
+    from lander_guidance.learning.checkpoint import CheckpointError, TrainingCheckpoint, remove_checkpoint
     from lander_guidance.learning.train import PRESETS, fit_control, validation_mae
     from lander_sim.problems import get_problem
 
@@ -164,9 +170,18 @@ def train_cell(*, cell: StudyCell, data_path: str | Path, budget: StudyBudget, t
     index = model.control_names.index(cell.control)
     data = _cell_data(path=Path(data_path), problem=cell.problem, budget=budget)
     fit_data = {**data, 'val_x': data['history_val_x'], 'val_u': data['history_val_u']}
+    checkpoint = None
+    if checkpoint_beside is not None:
+        run = {'cell': asdict(cell), 'budget': asdict(budget), 'data_sha256': data['record']['sha256']}
+        try:
+            checkpoint = TrainingCheckpoint(out_dir=checkpoint_beside, run=run)
+        except CheckpointError:
+            remove_checkpoint(checkpoint_beside)  # another budget's or dataset's: trained afresh
+            checkpoint = TrainingCheckpoint(out_dir=checkpoint_beside, run=run)
     net, record = fit_control(problem=problem, data=fit_data, index=index, layers=cell.hidden_layers, units=cell.units,
                               hidden=cell.hidden, output=cell.output, settings=PRESETS[budget.preset],
-                              epoch_cap=budget.max_epochs, time_limit_s=None, seed=budget.seed, progress=False)
+                              epoch_cap=budget.max_epochs, time_limit_s=None, seed=budget.seed, progress=False,
+                              checkpoint=checkpoint)
     if record['interrupted']:
         raise KeyboardInterrupt
     mae = validation_mae(net, data['val_x'], data['val_u'][:, index], net.bounds)
@@ -177,13 +192,18 @@ def train_cell(*, cell: StudyCell, data_path: str | Path, budget: StudyBudget, t
         'parameters': parameter_count(n_inputs=model.n_state, hidden_layers=cell.hidden_layers, units=cell.units),
         'n_fit_pairs': data['record']['n_fit_pairs'], 'n_validation_pairs': data['record']['n_validation_pairs'],
         'data_sha256': data['record']['sha256'], 'threads': threads,
+        'resumed_from_epoch': record['resumed_from_epoch'],
     }
 
 
 def _run_cell(args: tuple[StudyCell, str, StudyBudget, str]) -> tuple[StudyCell, dict]:
+    from lander_guidance.learning.checkpoint import remove_checkpoint
+
     cell, data_path, budget, out_path = args
-    record = train_cell(cell=cell, data_path=data_path, budget=budget)
+    beside = Path(out_path).with_suffix('')  # <out>/cells/<cell>: its checkpoints in <cell>.checkpoint
+    record = train_cell(cell=cell, data_path=data_path, budget=budget, checkpoint_beside=beside)
     write_json(out_path, record)
+    remove_checkpoint(beside)  # after the record: a kill in between leaves a finished checkpoint, resumed at once
     return cell, record
 
 
@@ -221,7 +241,7 @@ def run_study(*, tables: Iterable[str], data_dir: str | Path, out_dir: str | Pat
     jobs = [(cell, str(dataset_path(data_dir, cell.problem)), budget, str(Path(out_dir) / 'cells' / f'{cell.name}.json'))
             for cell in todo]
     done = len(cells) - len(todo)
-    with ProcessPoolExecutor(max_workers=workers) if workers > 1 else nullcontext() as pool:
+    with process_pool(workers=workers) if workers > 1 else nullcontext() as pool:
         for cell, record in (pool.map if pool else map)(_run_cell, jobs):
             kept[cell] = record
             done += 1
