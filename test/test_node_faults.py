@@ -288,17 +288,19 @@ def test_realtime_dnn_node_killed_and_restarted_the_simulator_holds_the_last_con
     assert 'no control for' in started.log('sim') and 'controls again after' in started.log('sim')
 
 
-def test_realtime_recorder_killed_and_restarted_the_two_files_hold_every_tick_but_the_gap(tmp_path, udp_nodes):
-    """The recorder is not in the loop: the vehicle sees nothing. Killed at t >= 3 s and restarted at once, its
-    first file (recovered) ends at most one chunk before the kill (the 32 KiB chunk in memory: about a second of
-    this 100 Hz run) and the second starts with the first state after the restart; together they hold every tick
-    but that gap."""
-    started, watch = udp_nodes
+FLUSH_PERIOD_S = 0.25  # recorder_node's default: a chunk is written once its oldest message is this old
+
+
+def _recorder_killed_and_restarted(started: Nodes, watch: Watch, tmp_path: Path, *, clock_mode: str) -> dict:
+    """Fly a landing with the recorder SIGKILLed at t >= 3 s and restarted at once, the controller answering at
+    100 Hz of wall time (trigger 'timer': in lockstep it paces the simulator, which waits for each control). Checks
+    that the recovered first file is a gap-free prefix from tick 0 and the second a gap-free rest to the last tick;
+    returns the measured gaps [s]."""
     model_dir = write_pd_model(tmp_path / 'model')
     first, second, fixed = tmp_path / 'first.mcap', tmp_path / 'second.mcap', tmp_path / 'first_fixed.mcap'
     recorder = started.start('recorder_1', RECORDER, {'output': str(first)})
     started.start('dnn', DNN, {'model_dir': str(model_dir), 'trigger': 'timer'})
-    sim = started.start('sim', SIM, {'initial_state': X0, 'clock_mode': 'realtime'})
+    sim = started.start('sim', SIM, {'initial_state': X0, 'clock_mode': clock_mode})
     watch.spin_until(lambda: watch.t_sim >= 3.0, timeout_s=60, what='the landing reaching t = 3 s')
     killed_ns = int(started.kill(recorder) * 1e9)
     started.start('recorder_2', RECORDER, {'output': str(second)})
@@ -307,26 +309,46 @@ def test_realtime_recorder_killed_and_restarted_the_two_files_hold_every_tick_bu
     assert recover_mcap(first, fixed) > 0
     a, b = read_run(fixed), read_run(second)
     ticks = b.episode['ticks']
-    assert b.episode['reason'] == 'target'
+    assert b.episode['reason'] == 'target' and b.episode['clock_mode'] == clock_mode
     tick_a, tick_b = np.round(a.state_times * RATE_HZ).astype(int), np.round(b.state_times * RATE_HZ).astype(int)
     np.testing.assert_array_equal(tick_a, np.arange(len(tick_a)))  # a gap-free prefix from tick 0
     np.testing.assert_array_equal(tick_b, np.arange(tick_b[0], ticks + 1))  # a gap-free rest to the last tick
     from mcap_ros2.reader import read_ros2_messages
-    last_a_ns = max(m.log_time_ns for m in read_ros2_messages(str(fixed), topics=['/lander/state']))
+    log_a = np.array([m.log_time_ns for m in read_ros2_messages(str(fixed), topics=['/lander/state'])])
     first_b_ns = min(m.log_time_ns for m in read_ros2_messages(str(second), topics=['/lander/state']))
-    from mcap.reader import make_reader
-    with open(fixed, 'rb') as stream:
-        recorded = [message for _, _, message in make_reader(stream).iter_messages()]
-    # time to fill a chunk with this run's messages (their payloads alone: an upper bound, records add headers)
-    chunk_fill_ns = 32 * 1024 / sum(len(m.data) for m in recorded) * (recorded[-1].log_time - recorded[0].log_time)
-    print(f'recorder killed: {(killed_ns - last_a_ns) / 1e9:.2f} s lost from the first file (a chunk fills in '
-          f'{chunk_fill_ns / 1e9:.2f} s), {(first_b_ns - killed_ns) / 1e9:.2f} s until the second recorded')
-    assert killed_ns - last_a_ns < chunk_fill_ns + 0.2e9  # lost from the killed file: the chunk in memory
-    lost_s = (tick_b[0] - tick_a[-1] - 1) / RATE_HZ
-    print(f'recorder killed: ticks {tick_a[-1] + 1}..{tick_b[0] - 1} ({lost_s:.2f} s) in neither file')
-    # the ticks in neither file were published between the last one of the first file and the first one of the
-    # second (the second recorder may take its first messages late: its log times bound the gap from above)
-    assert 0 < lost_s <= (first_b_ns - last_a_ns) / 1e9 + 0.1
+    gaps = {'file_s': (killed_ns - log_a.max()) / 1e9, 'restart_s': (first_b_ns - killed_ns) / 1e9,
+            'ticks_lost_s': (tick_b[0] - tick_a[-1] - 1) / RATE_HZ,
+            'wall_s_per_tick': float(np.median(np.diff(log_a))) / 1e9}
+    print(f'{clock_mode}, recorder killed at t = {tick_a[-1] / RATE_HZ:.2f} s: {gaps["file_s"]:.2f} s lost from the '
+          f'first file, {gaps["restart_s"]:.2f} s until the second recorded; ticks {tick_a[-1] + 1}..{tick_b[0] - 1} '
+          f'({gaps["ticks_lost_s"]:.2f} s of simulated time) in neither file')
+    return gaps
+
+
+def test_realtime_recorder_killed_and_restarted_the_two_files_hold_every_tick_but_the_gap(tmp_path, udp_nodes):
+    """The recorder is not in the loop: the vehicle sees nothing. Its first file (recovered) ends at most
+    1.25 flush periods before the kill (the partly filled chunk in memory: 0.31 s; a 32 KiB chunk alone took 1.6 s
+    of this 100 Hz run to fill), and together the two files hold every tick but those published between the last
+    one of the first file and the first one of the second (measured in one run: 0.87 s, 0.62 s of it the restart)."""
+    started, watch = udp_nodes
+    gaps = _recorder_killed_and_restarted(started, watch, tmp_path, clock_mode='realtime')
+    assert -0.05 < gaps['file_s'] < 1.25 * FLUSH_PERIOD_S + 0.2  # + slack: the kill and the timer on a busy machine
+    # realtime: simulated time is wall time, so the ticks lost span the wall-time gap between the files
+    assert 0 < gaps['ticks_lost_s'] <= gaps['file_s'] + gaps['restart_s'] + 0.1
+
+
+def test_lockstep_recorder_killed_and_restarted_the_two_files_hold_every_tick_but_the_gap(tmp_path, nodes):
+    """Lockstep does not wait for a recorder once the run has started: the vehicle sees nothing, and the ticks
+    stepped while no recorder ran are in neither file. With the controller pacing the simulator at 100 Hz of wall
+    time, that is the same fraction of a second from the killed file (at most 1.25 flush periods) plus the
+    restart, in simulated time (measured in one run: 0.80 s). A faster controller loses more ticks in the same wall
+    time."""
+    started, watch = nodes
+    gaps = _recorder_killed_and_restarted(started, watch, tmp_path, clock_mode='lockstep')
+    assert -0.05 < gaps['file_s'] < 1.25 * FLUSH_PERIOD_S + 0.2
+    # the ticks lost were stepped in the wall-time gap between the files, at the pace the first file shows
+    wall_gap_s = gaps['file_s'] + gaps['restart_s']
+    assert 0 < gaps['ticks_lost_s'] <= wall_gap_s / gaps['wall_s_per_tick'] / RATE_HZ + 0.1
 
 
 STATE_TIMEOUT_S = 0.5  # dnn_node's state_timeout_s in the simulator-kill test [s]

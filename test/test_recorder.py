@@ -154,6 +154,34 @@ def test_killed_writer_leaves_a_recoverable_file(tmp_path):
     assert run.recovered and run.states.shape == (count, 5)
 
 
+def test_a_partly_filled_chunk_is_written_once_its_oldest_message_is_old_enough(tmp_path):
+    """Ten states (under 2 KiB, far from a 32 KiB chunk) logged 10 ms apart: ``flush_older_than`` writes nothing
+    while the oldest is younger than the age, then the whole chunk; a copy of the file as a kill would leave it (no
+    footer) then recovers all ten. Without it the file holds no message until 32 KiB have come."""
+    path = tmp_path / 'live.mcap'
+    recorder = McapRecorder(path)
+    recorder.register('/lander/state', JOINT_STATE)
+    t0 = 1_000_000_000_000
+    for k in range(10):
+        recorder.write('/lander/state', _state(k), t0 + k * 10_000_000, t0 + k * 10_000_000)
+    age_ns, last_ns = 250_000_000, t0 + 90_000_000
+    assert recorder.pending_since_ns == t0
+    assert not recorder.flush_older_than(age_ns=age_ns, now_ns=t0 + age_ns - 1)
+    copy = tmp_path / 'copy.mcap'
+    copy.write_bytes(path.read_bytes())
+    assert recover_mcap(copy, tmp_path / 'none.mcap') == 0  # the chunk is still in memory
+    assert recorder.flush_older_than(age_ns=age_ns, now_ns=t0 + age_ns)
+    assert recorder.pending_since_ns is None and not recorder.flush_older_than(age_ns=age_ns, now_ns=last_ns + age_ns)
+    copy.write_bytes(path.read_bytes())
+    assert recover_mcap(copy, tmp_path / 'fixed.mcap') == 10
+    values = [m.ros_msg.position[0] for m in read_ros2_messages(str(tmp_path / 'fixed.mcap'))]
+    assert values == [float(k) for k in range(10)]
+    recorder.write('/lander/state', _state(10), last_ns + 10_000_000, last_ns + 10_000_000)
+    assert recorder.pending_since_ns == last_ns + 10_000_000  # a new chunk begins with the next message
+    recorder.close()
+    assert sum(1 for _ in read_ros2_messages(str(path))) == 11
+
+
 def test_a_campaign_recording_is_cut_at_its_episode_stamps_and_a_gap_is_refused():
     """split_landings: landing i is the states stamped start_t_i ... start_t_i + ticks_i / rate (all three from
     its episode message), times from 0;

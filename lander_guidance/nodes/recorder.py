@@ -6,8 +6,12 @@ zstd-compressed chunks of ``chunk_size`` bytes.
 
 Crash behaviour: the recorder writes straight to the final path, unbuffered at the OS level, one chunk at a time.
 A recording whose process was killed has no footer (the usual readers refuse it) but every completed chunk is on
-disk; :func:`recover_mcap` copies those into a valid file. What is lost is the chunk in memory
-(with 32 KiB chunks, a fraction of a second of a 100 Hz run).
+disk; :func:`recover_mcap` copies those into a valid file. What is lost is the chunk in memory: at most 32 KiB, and
+no older than the age after which its owner writes a partly filled chunk (:meth:`McapRecorder.flush_older_than`;
+``recorder_node``: ``flush_period_s``).
+
+Memory: the writer keeps one chunk index per written chunk for the file's summary (written at ``close``), so a
+recorder's memory grows with the number of chunks written (docs/soak.md gives the measured bytes per chunk).
 """
 from __future__ import annotations
 
@@ -208,6 +212,7 @@ class McapRecorder:
         self._sequences: dict[str, int] = {}
         self._closed = False
         self.message_count = 0
+        self.pending_since_ns: int | None = None  # log time of the oldest message not yet in a written chunk
 
     def register(self, topic: str, msg_type_name: str, schema_text: str | None = None) -> None:
         """Declare ``topic`` with type ``msg_type_name`` ('pkg/msg/Type'); schema from the .msg files if None."""
@@ -235,10 +240,24 @@ class McapRecorder:
             channel_id = self._channels[topic]
         except KeyError:
             raise ValueError(f'topic {topic} not registered') from None
+        written = self._file.tell()
         self._writer.add_message(channel_id=channel_id, log_time=int(log_time_ns), data=bytes(data),
                                  publish_time=int(publish_time_ns), sequence=self._sequences[topic])
         self._sequences[topic] += 1
         self.message_count += 1
+        if self._file.tell() != written:  # the chunk filled up and was written, this message with it
+            self.pending_since_ns = None
+        elif self.pending_since_ns is None:
+            self.pending_since_ns = int(log_time_ns)
+
+    def flush_older_than(self, *, age_ns: int, now_ns: int) -> bool:
+        """Write the chunk in progress when its oldest message was logged ``age_ns`` or more before ``now_ns``
+        (ns, the log-time clock), so that a kill loses no message older than that; whether it wrote one."""
+        if self._closed or self.pending_since_ns is None or now_ns - self.pending_since_ns < age_ns:
+            return False
+        self._writer.flush()
+        self.pending_since_ns = None
+        return True
 
     def close(self) -> None:
         """Write the last chunk, summary and footer; a second call does nothing."""

@@ -1,6 +1,9 @@
 """``recorder_node``: records topics, as raw CDR, to an MCAP file (see lander_guidance.nodes.recorder).
 
-Parameters: ``output`` (file path), ``topics`` (default /lander/state, /lander/control, /clock, /lander/episode).
+Parameters: ``output`` (file path), ``topics`` (default /lander/state, /lander/control, /clock, /lander/episode),
+``flush_period_s`` (wall time [s], default 0.25: a chunk that has not filled up is written once its oldest message
+is that old, checked four times a period, so that a SIGKILL loses at most about 1.25 periods of messages; 0: only
+full chunks are written).
 The types of the default topics are known; any other topic is subscribed once a publisher shows its type.
 
 Times: ``log_time`` = wall (system) time of reception [ns since the Unix epoch]; ``publish_time`` = the message's
@@ -33,6 +36,7 @@ KNOWN_TYPES = {
 }
 DEFAULT_TOPICS = [STATE_TOPIC, CONTROL_TOPIC, CLOCK_TOPIC, EPISODE_TOPIC]
 _QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+FLUSH_PERIOD_S = 0.25  # default: a kill loses at most about 0.31 s of messages (not counting the restart)
 
 
 def message_class(type_name: str):
@@ -51,8 +55,16 @@ class RecorderNode(Node):
             read_only=True))
         self.declare_parameter('topics', DEFAULT_TOPICS, ParameterDescriptor(
             description='topics to record', type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
+        self.declare_parameter('flush_period_s', FLUSH_PERIOD_S, ParameterDescriptor(
+            description='wall time [s] after which a partly filled chunk is written (0: only full chunks)',
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True))
         self.output = self.get_parameter('output').value
+        flush_period_s = float(self.get_parameter('flush_period_s').value)
+        if not flush_period_s >= 0.0:
+            raise ValueError(f'flush_period_s must be >= 0 s, got {flush_period_s}')
         self.recorder = McapRecorder(self.output)
+        self._flush_age_ns = int(flush_period_s * 1e9)
+        self.flush_timer = self.create_timer(flush_period_s / 4, self._on_flush) if flush_period_s > 0 else None
         self._pending = list(dict.fromkeys(self.get_parameter('topics').value))
         self._stamped: dict[str, bool] = {}
         self._raw_subscriptions = []
@@ -83,6 +95,12 @@ class RecorderNode(Node):
                 self.discovery_timer.cancel()
         except Exception as error:  # noqa: BLE001 (a callback must never end spinning)
             self.get_logger().error(f'discovery failed: {error!r}', throttle_duration_sec=5.0)
+
+    def _on_flush(self) -> None:
+        try:
+            self.recorder.flush_older_than(age_ns=self._flush_age_ns, now_ns=time.time_ns())
+        except Exception as error:  # noqa: BLE001 (a callback must never end spinning)
+            self.get_logger().error(f'cannot write a chunk: {error!r}', throttle_duration_sec=1.0)
 
     def _on_message(self, topic: str, data: bytes) -> None:
         try:
