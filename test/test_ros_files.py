@@ -2,6 +2,7 @@
 the names the nodes give themselves; launch/landing.launch.py names the installed executables and parameter
 files that exist. Both read as text (ast, yaml): `launch` is not installed here and is never imported."""
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -129,3 +130,31 @@ def test_launch_file_reads_parameter_files_that_exist():
                     and getattr(n.func, 'id', '') == 'DeclareLaunchArgument')
     default = next(ast.literal_eval(k.value) for k in argument.keywords if k.arg == 'default_value')
     assert (config / f'{default}.yaml').is_file()
+
+
+def _declared_default(executable: str, parameter: str):
+    """The default value that the node's module gives ``parameter`` in its ``declare_parameter`` call."""
+    module = _console_scripts()[executable].split(':')[0]
+    source = (ROOT / (module.replace('.', '/') + '.py')).read_text()
+    tree = ast.parse(source)
+    constants = {target.id: node.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
+                 for target in node.targets if isinstance(target, ast.Name)}
+    call = next(node for node in ast.walk(tree) if isinstance(node, ast.Call)
+                and getattr(node.func, 'attr', '') == 'declare_parameter' and ast.literal_eval(node.args[0]) == parameter)
+    value = call.args[1]
+    return ast.literal_eval(constants[value.id] if isinstance(value, ast.Name) else value)
+
+
+@pytest.mark.parametrize('executable, parameter', [
+    ('sim_node', 'control_timeout_s'), ('sim_node', 'control_timeout_action'),
+    ('dnn_node', 'state_timeout_s'), ('recorder_node', 'flush_period_s'),
+])
+def test_readme_gives_each_fallback_parameter_with_its_declared_default(executable, parameter):
+    """README's "When something fails" names the parameters that set the fallbacks, with the nodes' own defaults."""
+    readme = (ROOT / 'README.md').read_text()
+    section = readme.split('## When something fails', 1)[1].split('\n## ', 1)[0]
+    default = _declared_default(executable, parameter)
+    if isinstance(default, str):
+        assert f'`{parameter}: {default}` (the default)' in section
+    else:  # "`name` of wall time, default 1 s"
+        assert re.search(rf'`{parameter}`[^;`]{{0,40}}, default {default:g} s', section), (parameter, default)
