@@ -1,9 +1,9 @@
 """``recorder_node``: records topics, as raw CDR, to an MCAP file (see lander_guidance.nodes.recorder).
 
 Parameters: ``output`` (file path), ``topics`` (default /lander/state, /lander/control, /clock, /lander/episode),
-``flush_period_s`` (wall time [s], default 0.25: a chunk that has not filled up is written once its oldest message
-is that old, checked four times a period, so that a SIGKILL loses at most about 1.25 periods of messages; 0: only
-full chunks are written).
+``flush_period_s`` (wall time [s], default 0.25: the chunk in progress is written once its oldest message is that
+old, checked four times a period, so that a SIGKILL loses at most about 1.25 periods of messages; chunks are then
+capped at 1 MiB. 0: only full chunks of 32 KiB are written).
 The types of the default topics are known; any other topic is subscribed once a publisher shows its type.
 
 Times: ``log_time`` = wall (system) time of reception [ns since the Unix epoch]; ``publish_time`` = the message's
@@ -37,6 +37,8 @@ KNOWN_TYPES = {
 DEFAULT_TOPICS = [STATE_TOPIC, CONTROL_TOPIC, CLOCK_TOPIC, EPISODE_TOPIC]
 _QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 FLUSH_PERIOD_S = 0.25  # default: a kill loses at most about 0.31 s of messages (not counting the restart)
+CHUNK_BYTES = 32 * 1024  # chunks cut by size alone (flush_period_s 0)
+CHUNK_CAP_BYTES = 1024 * 1024  # chunks cut by age: the size only a cap
 
 
 def message_class(type_name: str):
@@ -62,7 +64,9 @@ class RecorderNode(Node):
         flush_period_s = float(self.get_parameter('flush_period_s').value)
         if not flush_period_s >= 0.0:
             raise ValueError(f'flush_period_s must be >= 0 s, got {flush_period_s}')
-        self.recorder = McapRecorder(self.output)
+        # cut by age, a chunk needs no small size to bound the loss: a larger cap writes fewer chunks, and the writer
+        # keeps an index entry of about 0.5 KiB per chunk in memory until the close (docs/soak.md)
+        self.recorder = McapRecorder(self.output, chunk_size=CHUNK_CAP_BYTES if flush_period_s > 0 else CHUNK_BYTES)
         self._flush_age_ns = int(flush_period_s * 1e9)
         self.flush_timer = self.create_timer(flush_period_s / 4, self._on_flush) if flush_period_s > 0 else None
         self._pending = list(dict.fromkeys(self.get_parameter('topics').value))
