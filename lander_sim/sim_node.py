@@ -1,6 +1,6 @@
 """``sim_node``: simulates one landing run of a problem's model and publishes its state.
 
-Topics (all reliable):
+Topics (all reliable; /lander/state and /lander/control as ``qos_reliable``/``qos_depth`` say: ``lander_sim.qos``):
 
 - ``/lander/state`` (out, ``sensor_msgs/JointState``): ``header.stamp`` = simulated time t_k = k / control_rate_hz,
   ``header.frame_id`` = 'landing_site', ``name`` = the model's state names (quad: x, z, vx, vz, theta),
@@ -84,6 +84,7 @@ from lander_sim.dispersions import DispersedPlant, DispersionError, landing_seed
 from lander_sim.episode import EpisodeMonitor
 from lander_sim.integrator import Propagator
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
+from lander_sim.qos import declare_loop_qos
 from lander_sim.problems import get_problem
 from lander_sim.spinning import spin_until
 
@@ -211,13 +212,14 @@ class SimNode(Node):
         self._ready_since: float | None = None
         self._start_wall = time.monotonic()
 
-        self.state_pub = self.create_publisher(JointState, STATE_TOPIC, _QOS)
+        loop_qos = declare_loop_qos(self)  # /lander/state and /lander/control (lander_sim.qos)
+        self.state_pub = self.create_publisher(JointState, STATE_TOPIC, loop_qos)
         self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, _QOS) if gp('publish_clock').value else None
         self.episode_pub = self.create_publisher(String, EPISODE_TOPIC, _QOS)
         self._state_layout = JointStateLayout(frame_id=FRAME_ID, name=self.model.state_names, field='position',
                                               n_values=self.model.n_state)
         self._read_control = JointStateReader('effort')
-        self.control_sub = self.create_subscription(JointState, CONTROL_TOPIC, self._on_control, _QOS, raw=True)
+        self.control_sub = self.create_subscription(JointState, CONTROL_TOPIC, self._on_control, loop_qos, raw=True)
         self.startup_timer = self.create_timer(0.02, self._on_startup)
         self.tick_timer = None
         self._wall_clock = None  # realtime: the timer that steps, started by the first control

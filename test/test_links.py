@@ -97,3 +97,47 @@ def test_the_relay_node_drops_exactly_the_messages_its_seed_says(tmp_path):
             relay.wait(timeout=15)
     assert received == expected
     assert f'400 received, {400 - len(expected)} dropped' in (tmp_path / 'link.log').read_text()
+
+
+def test_a_best_effort_loop_of_depth_one_lands_as_the_offline_loop_and_a_bad_depth_is_refused(tmp_path):
+    """Lockstep with /lander/state and /lander/control best-effort, depth 1 on both nodes (``qos_reliable``,
+    ``qos_depth``): a state or control lost on the way is made good by the simulator's re-send (``wait``), so the
+    landing ends where the offline closed loop does (final state to 1e-12; the reference: ``fly`` of the same
+    model and state). ``qos_depth`` 0 is refused at start with a clear message."""
+    from lander_guidance.evaluation.closed_loop import fly
+    from lander_guidance.learning.policy import load_policy
+    from lander_guidance.nodes.run_record import read_run
+    from lander_sim.problems import get_problem
+    from ros_helpers import write_pd_model
+
+    x0 = [2.0, 10.0, 0.0, 0.0, 0.0]
+    model_dir = write_pd_model(tmp_path / 'model')
+    loop = {'qos_reliable': False, 'qos_depth': 1}
+    recording = tmp_path / 'episode.mcap'
+    with reserve_domain_id(None) as domain:
+        started = [
+            start_module('lander_guidance.nodes.recorder_node', {'output': str(recording),
+                                                                  'topics': ['/lander/episode']},
+                         domain_id=domain, log=tmp_path / 'recorder.log'),
+            start_module('lander_guidance.nodes.dnn_node', {'model_dir': str(model_dir), 'trigger': 'state', **loop},
+                         domain_id=domain, log=tmp_path / 'dnn.log'),
+        ]
+        sim = start_module('lander_sim.sim_node', {'initial_state': x0, 'control_timeout_s': 0.2,
+                                                   'min_episode_subscribers': 1, 'publish_clock': False, **loop},
+                           domain_id=domain, log=tmp_path / 'sim.log')
+        try:
+            assert sim.wait(timeout=120) == 0, (tmp_path / 'sim.log').read_text()[-3000:]
+        finally:
+            for process in started:
+                process.send_signal(signal.SIGINT)
+            for process in started:
+                process.wait(timeout=15)
+        bad = start_module('lander_sim.sim_node', {'qos_depth': 0}, domain_id=domain, log=tmp_path / 'bad.log')
+        assert bad.wait(timeout=60) != 0
+    assert 'qos_depth must be >= 1 message, got 0' in (tmp_path / 'bad.log').read_text()
+    for log in ('sim.log', 'dnn.log'):
+        assert '/lander/state and /lander/control: best-effort, depth 1' in (tmp_path / log).read_text()
+    episode = read_run(recording).episode
+    offline = fly(problem=get_problem('quad-qc'), policy=load_policy(model_dir), initial_state=np.array(x0))
+    assert episode['reason'] == offline.end_reason == 'target'
+    np.testing.assert_allclose(episode['state'], offline.states[-1], rtol=0, atol=1e-12)

@@ -1,6 +1,6 @@
 """``dnn_node``: the trained policy as a ROS 2 node (numpy only: torch is never imported).
 
-Topics (reliable):
+Topics (reliable, depth 1000 unless ``qos_reliable``/``qos_depth`` say otherwise: ``lander_sim.qos``):
 
 - ``/lander/state`` (in, ``sensor_msgs/JointState``): ``name`` = the model's state names (an empty list is read
   positionally), ``position`` = the state in SI units (quad: x [m], z [m], vx [m/s], vz [m/s], theta [rad]).
@@ -43,12 +43,12 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
 from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, check_control, check_state, outside
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
+from lander_sim.qos import declare_loop_qos
 from lander_sim.problems import Problem, get_problem
 from lander_sim.spinning import spin_until
 
@@ -57,7 +57,6 @@ CONTROL_TOPIC = '/lander/control'
 DEFAULT_PROBLEM = 'quad-qc'
 TRIGGERS = ('state', 'timer')
 REJECTION_LOG_PERIOD_S = 1.0  # wall time [s] between two warnings of one kind of refused state
-_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def state_envelope(problem: Problem, policy, *, scale: float, sigmas: float) -> tuple[np.ndarray, np.ndarray]:
@@ -125,7 +124,8 @@ class DnnNode(Node):
         self.rejected_states = 0
         self._rejection_logged: dict[str, float] = {}  # kind of refusal -> wall time [s] it was last logged
         self.watch = StaleStateWatch(timeout_s=self.state_timeout_s, now=time.monotonic())
-        self.control_pub = self.create_publisher(JointState, CONTROL_TOPIC, _QOS)
+        self.loop_qos = declare_loop_qos(self)  # /lander/state and /lander/control (lander_sim.qos)
+        self.control_pub = self.create_publisher(JointState, CONTROL_TOPIC, self.loop_qos)
         # The state subscription waits for the control readers (e.g. simulator and recorder): a simulator that
         # sees this node on its state topic then knows that every control it answers reaches them all.
         self.min_control_subscribers = int(gp('min_control_subscribers').value)
@@ -140,7 +140,8 @@ class DnnNode(Node):
     def _on_subscribe_check(self) -> None:
         try:
             if self.state_sub is None and self.control_pub.get_subscription_count() >= self.min_control_subscribers:
-                self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, _QOS, raw=True)
+                self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, self.loop_qos,
+                                                          raw=True)
                 self.subscribe_timer.cancel()
         except Exception as error:  # noqa: BLE001
             self.get_logger().error(f'subscription check failed: {error!r}', throttle_duration_sec=1.0)

@@ -71,10 +71,10 @@ def _decode_run(path: Path, *, recovered: bool) -> RunRecord:
     n_control = len(controls[0]) if controls else 2
     return RunRecord(
         state_times=np.asarray(state_t, dtype=float),
-        states=np.asarray(states, dtype=float).reshape(-1, n_state),
+        states=np.asarray(states, dtype=float).reshape(len(states), n_state),  # no state: (0, 0)
         state_names=state_names,
         control_times=np.asarray(control_t, dtype=float),
-        controls=np.asarray(controls, dtype=float).reshape(-1, n_control),
+        controls=np.asarray(controls, dtype=float).reshape(len(controls), n_control),
         control_names=control_names,
         episode=episodes[-1] if episodes else {},
         episodes=tuple(episodes),
