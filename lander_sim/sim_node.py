@@ -1,6 +1,7 @@
 """``sim_node``: simulates one landing run of a problem's model and publishes its state.
 
-Topics (all reliable; /lander/state and /lander/control as ``qos_reliable``/``qos_depth`` say: ``lander_sim.qos``):
+Topics (all reliable; /lander/state and /lander/control as ``qos_reliable``/``qos_depth`` say,
+``lander_sim.qos``):
 
 - ``/lander/state`` (out, ``sensor_msgs/JointState``): ``header.stamp`` = simulated time t_k = k / control_rate_hz,
   ``header.frame_id`` = 'landing_site', ``name`` = the model's state names (quad: x, z, vx, vz, theta),

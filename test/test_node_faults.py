@@ -329,7 +329,8 @@ def test_realtime_recorder_killed_and_restarted_the_two_files_hold_every_tick_bu
     """The recorder is not in the loop: the vehicle sees nothing. Its first file (recovered) ends at most
     1.25 flush periods before the kill (the partly filled chunk in memory: 0.31 s; a 32 KiB chunk alone took 1.6 s
     of this 100 Hz run to fill), and together the two files hold every tick but those published between the last
-    one of the first file and the first one of the second (measured in one run: 0.87 s, 0.62 s of it the restart)."""
+    one of the first file and the first one of the second (measured: 0.6-3.0 s in three runs, most of it the
+    restart)."""
     started, watch = udp_nodes
     gaps = _recorder_killed_and_restarted(started, watch, tmp_path, clock_mode='realtime')
     assert -0.05 < gaps['file_s'] < 1.25 * FLUSH_PERIOD_S + 0.2  # + slack: the kill and the timer on a busy machine
@@ -341,8 +342,8 @@ def test_lockstep_recorder_killed_and_restarted_the_two_files_hold_every_tick_bu
     """Lockstep does not wait for a recorder once the run has started: the vehicle sees nothing, and the ticks
     stepped while no recorder ran are in neither file. With the controller pacing the simulator at 100 Hz of wall
     time, that is the same fraction of a second from the killed file (at most 1.25 flush periods) plus the
-    restart, in simulated time (measured in one run: 0.80 s). A faster controller loses more ticks in the same wall
-    time."""
+    restart, in simulated time (measured: 0.5-3.6 s in three runs). A faster controller loses more ticks in the same
+    wall time."""
     started, watch = nodes
     gaps = _recorder_killed_and_restarted(started, watch, tmp_path, clock_mode='lockstep')
     assert -0.05 < gaps['file_s'] < 1.25 * FLUSH_PERIOD_S + 0.2

@@ -1,6 +1,6 @@
 """Long jobs killed with SIGKILL resume: ``lander train`` loses at most the epoch in progress and ends with the model
-of an uninterrupted run; ``lander study`` at most the epoch of the cell in progress; ``lander report`` at most the landing in
-progress, and its worker processes do not outlive it. (``lander aggregate``: test_aggregation.py.)"""
+of an uninterrupted run; ``lander study`` at most the epoch of the cell in progress; ``lander report`` at most the
+landing in progress, and its worker processes do not outlive it. (``lander aggregate``: test_aggregation.py.)"""
 from __future__ import annotations
 
 import contextlib
@@ -171,7 +171,7 @@ def _live_group_members(group: int) -> list[int]:
     return members
 
 
-ORPHAN_EXIT_S = 3.0  # a worker polls its parent every 0.2 s (parallel.PARENT_POLL_S); the rest is slack on a busy machine
+ORPHAN_EXIT_S = 3.0  # a worker polls its parent every 0.2 s (parallel.PARENT_POLL_S); the rest: a busy machine
 
 
 def test_a_killed_report_resumes_losing_only_the_landing_in_progress_and_leaves_no_worker(tmp_path):

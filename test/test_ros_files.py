@@ -140,7 +140,8 @@ def _declared_default(executable: str, parameter: str):
     constants = {target.id: node.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
                  for target in node.targets if isinstance(target, ast.Name)}
     call = next(node for node in ast.walk(tree) if isinstance(node, ast.Call)
-                and getattr(node.func, 'attr', '') == 'declare_parameter' and ast.literal_eval(node.args[0]) == parameter)
+                and getattr(node.func, 'attr', '') == 'declare_parameter'
+                and ast.literal_eval(node.args[0]) == parameter)
     value = call.args[1]
     return ast.literal_eval(constants[value.id] if isinstance(value, ast.Name) else value)
 

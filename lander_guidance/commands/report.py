@@ -4,8 +4,9 @@ its generalisation table (QUAD-QC, SSC-MOC, RWSC-MOC from the extensions A1 and 
 Each set of landings is evaluated once (``lander evaluate``'s evaluation) and its summary kept in
 ``OUT/trajectories/<problem>[_<area>].json`` (written, then renamed); until then each finished landing is kept
 in ``OUT/trajectories/<problem>[_<area>].parts/`` (``files.RecordParts``). An interrupted report, even by
-SIGKILL, resumes with the landings not yet done, and ``--force`` evaluates again. The tables are rewritten from every summary in the folder
-(so runs for different problems, or with different ``--n``, add up; each row gives its landing count):
+SIGKILL, resumes with the landings not yet done, and ``--force`` evaluates again. The tables are rewritten
+from every summary in the folder (so runs for different problems, or with different ``--n``, add up; each row
+gives its landing count):
 ``OUT/trajectory_table.md`` and ``OUT/generalisation_table.md``. ``--after-target``, ``--study`` and
 ``--figures`` add the after-target table and PNGs, the nonlinearity and depth tables (from the cells of
 ``lander study``) and the figures (``OUT/figures``).
