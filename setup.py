@@ -41,6 +41,7 @@ setup(
             'mpc_node = lander_guidance.nodes.dnn_node:main_mpc',
             'convex_node = lander_guidance.nodes.dnn_node:main_convex',
             'recorder_node = lander_guidance.nodes.recorder_node:main',
+            'link_node = lander_guidance.nodes.link_node:main',  # a lossy relay (docs/links.md)
             'lander = lander_guidance.cli:main',
         ],
     },
