@@ -12,6 +12,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 DEFAULT_DEPTH = 1000
+# /clock and /lander/episode: always reliable, depth DEFAULT_DEPTH
+RELIABLE_QOS = QoSProfile(depth=DEFAULT_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def declare_loop_qos(node: Node) -> QoSProfile:

@@ -76,7 +76,6 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -85,7 +84,7 @@ from lander_sim.dispersions import DispersedPlant, DispersionError, landing_seed
 from lander_sim.episode import EpisodeMonitor
 from lander_sim.integrator import Propagator
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
-from lander_sim.qos import declare_loop_qos
+from lander_sim.qos import RELIABLE_QOS, declare_loop_qos
 from lander_sim.problems import get_problem
 from lander_sim.spinning import spin_until
 
@@ -100,7 +99,6 @@ DEFAULT_INITIAL_STATE = [float('nan')]  # NaN: the problem's default_initial_sta
 STARTUP_SETTLE_S = 0.3  # wall time [s] between the graph being ready and tick 0, so both ends finish matching
 ACK_TIMEOUT_S = 2.0  # wall time [s] to wait for the final episode and clock messages to be acknowledged
 STATE_ACK_TIMEOUT_S = 0.3  # the same for the final state [s]
-_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _descriptor(description: str, kind: int) -> ParameterDescriptor:
@@ -215,8 +213,8 @@ class SimNode(Node):
 
         loop_qos = declare_loop_qos(self)  # /lander/state and /lander/control (lander_sim.qos)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, loop_qos)
-        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, _QOS) if gp('publish_clock').value else None
-        self.episode_pub = self.create_publisher(String, EPISODE_TOPIC, _QOS)
+        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, RELIABLE_QOS) if gp('publish_clock').value else None
+        self.episode_pub = self.create_publisher(String, EPISODE_TOPIC, RELIABLE_QOS)
         self._state_layout = JointStateLayout(frame_id=FRAME_ID, name=self.model.state_names, field='position',
                                               n_values=self.model.n_state)
         self._read_control = JointStateReader('effort')

@@ -59,7 +59,7 @@ from lander_guidance.baselines.laws import LAWS, STATEFUL_LAWS, check_law, make_
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
 from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, check_control, check_state, outside
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
-from lander_sim.qos import declare_loop_qos
+from lander_sim.qos import RELIABLE_QOS, declare_loop_qos
 from lander_sim.problems import Problem, get_problem
 from lander_sim.spinning import spin_until
 
@@ -146,7 +146,7 @@ class DnnNode(Node):
         self.envelope = state_envelope(self.problem, network, scale=float(gp('envelope_scale').value),
                                        sigmas=float(gp('envelope_sigmas').value))
         self._answered: tuple[tuple[int, int], list[float]] | None = None  # the last stamp answered, its control
-        self.episode_sub = (self.create_subscription(String, EPISODE_TOPIC, self._on_episode, _QOS)
+        self.episode_sub = (self.create_subscription(String, EPISODE_TOPIC, self._on_episode, RELIABLE_QOS)
                             if self.law in STATEFUL_LAWS else None)
 
         self._latest: JointStateData | None = None  # the last valid state message
