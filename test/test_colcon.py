@@ -96,6 +96,6 @@ def test_executables_are_found_and_start(install, tmp_path, executable, paramete
         assert process.returncode in (0, -signal.SIGINT, 130), output
         if executable == 'dnn_node':  # it loaded the shipped model from the install's share directory
             assert 'Traceback' not in output
-        if executable.endswith('_node') and executable not in ('dnn_node', 'sim_node', 'recorder_node'):
+        if executable in ('zem_zev_node', 'mpc_node', 'convex_node'):
             law = executable[:-len('_node')].replace('_', '-')  # a baseline's executable flies its law by default
             assert f'law {law}, model none' in output and 'Traceback' not in output, output
