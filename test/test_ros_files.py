@@ -102,10 +102,11 @@ def test_every_node_module_is_a_console_script_named_as_its_node():
                      for folder in ('lander_guidance/nodes', 'lander_sim') for path in (ROOT / folder).glob('*.py')
                      if 'rclpy.init(' in path.read_text() and 'def main(' in path.read_text())
     assert len(modules) >= 4, modules  # sim, guidance, recorder, link
-    scripts = {target.split(':')[0]: executable for executable, target in _console_scripts().items()}
+    # the executable of a module's main (the guidance node's module also starts the baseline laws' executables)
+    scripts = {target.split(':')[0]: executable for executable, target in _console_scripts().items()
+               if target.endswith(':main')}
     for module in modules:
         assert module in scripts, f'{module} has no console script in setup.py'
-        assert _console_scripts()[scripts[module]] == f'{module}:main'
         assert _declared(scripts[module])[0] == scripts[module], module
 
 
