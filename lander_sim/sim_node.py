@@ -70,11 +70,9 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -86,7 +84,7 @@ from lander_sim.integrator import Propagator
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
 from lander_sim.qos import RELIABLE_QOS, declare_loop_qos
 from lander_sim.problems import get_problem
-from lander_sim.spinning import spin_until
+from lander_sim.spinning import run_node
 
 STATE_TOPIC = '/lander/state'
 CONTROL_TOPIC = '/lander/control'
@@ -451,25 +449,8 @@ class SimNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run one landing; exit status 0 at the end of a run, 1 on a startup timeout, 2 on bad parameters."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        try:
-            node = SimNode()
-        except ValueError as error:
-            print(f'sim_node: {error}', file=sys.stderr)
-            code = 2
-        else:
-            spin_until(node, lambda: node.done)
-            code = node.exit_code
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(name='sim_node', make_node=SimNode, args=args, interrupted_status=130,
+                    done=lambda node: node.done, exit_status=lambda node: node.exit_code)
 
 
 if __name__ == '__main__':

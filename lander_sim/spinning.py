@@ -12,10 +12,11 @@ as with ``rclpy.spin``. (Its ``spin()`` in the Jazzy wheel (rclpy 7.1) ran no ca
 from __future__ import annotations
 
 import os
+import sys
 from typing import Callable
 
 import rclpy
-from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 EXECUTOR_ENV = 'LANDER_EXECUTOR'
@@ -56,3 +57,36 @@ def spin_until(node: Node, done: Callable[[], bool] = lambda: False, *, timeout_
             executor.spin_once(timeout_sec=timeout_sec)
     finally:
         executor.remove_node(node)
+
+
+def run_node(*, name: str, make_node: Callable[[], Node], args: list[str] | None = None,
+             startup_errors: tuple[type[Exception], ...] = (ValueError,), startup_status: int = 2,
+             interrupted_status: int = 0, done: Callable[[Node], bool] | None = None,
+             exit_status: Callable[[Node], int] | None = None,
+             on_exit: Callable[[Node], None] | None = None) -> int:
+    """A node's ``main``: init, build the node, spin it until ``done(node)`` or SIGINT, tear down; the exit status.
+
+    A ``startup_errors`` exception from ``make_node`` is printed as '``name``: cannot start: ...' and gives
+    ``startup_status``; a SIGINT gives ``interrupted_status``; a finished spin ``exit_status(node)`` (default 0).
+    ``on_exit(node)`` runs before the node is destroyed, however the spin ended."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        try:
+            node = make_node()
+        except startup_errors as error:
+            print(f'{name}: cannot start: {error}', file=sys.stderr)
+            code = startup_status
+        else:
+            spin_until(node, (lambda: done(node)) if done is not None else (lambda: False))
+            code = exit_status(node) if exit_status is not None else 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = interrupted_status
+    finally:
+        if node is not None:
+            if on_exit is not None:
+                on_exit(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

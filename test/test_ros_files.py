@@ -96,11 +96,12 @@ def _launch_constants() -> dict:
 
 
 def test_every_node_module_is_a_console_script_named_as_its_node():
-    """Each module that starts a ROS node (``rclpy.init`` in a ``main``) is an executable of setup.py, under the
+    """Each module that starts a ROS node (``rclpy.init`` or ``spinning.run_node`` in a ``main``) is an executable of setup.py, under the
     name that the node gives itself: ``ros2 run lander_guidance <node>`` finds every node."""
     modules = sorted('.'.join(path.relative_to(ROOT).with_suffix('').parts)
                      for folder in ('lander_guidance/nodes', 'lander_sim') for path in (ROOT / folder).glob('*.py')
-                     if 'rclpy.init(' in path.read_text() and 'def main(' in path.read_text())
+                     if ('rclpy.init(' in path.read_text() or 'run_node(' in path.read_text())
+                     and 'def main(' in path.read_text() and path.name != 'spinning.py')
     assert len(modules) >= 4, modules  # sim, guidance, recorder, link
     # the executable of a module's main (the guidance node's module also starts the baseline laws' executables)
     scripts = {target.split(':')[0]: executable for executable, target in _console_scripts().items()

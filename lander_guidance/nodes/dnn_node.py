@@ -48,9 +48,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -61,7 +59,7 @@ from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, c
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
 from lander_sim.qos import RELIABLE_QOS, declare_loop_qos
 from lander_sim.problems import Problem, get_problem
-from lander_sim.spinning import spin_until
+from lander_sim.spinning import run_node
 
 STATE_TOPIC = '/lander/state'
 CONTROL_TOPIC = '/lander/control'
@@ -263,24 +261,8 @@ class DnnNode(Node):
 
 def main(args: list[str] | None = None, *, default_law: str = 'dnn') -> int:
     """Spin the node; exit status 1 when the model cannot be loaded or a parameter is bad."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        try:
-            node = DnnNode(default_law=default_law)
-        except (PolicyLoadError, ValueError) as error:
-            print(f'dnn_node: cannot start: {error}', file=sys.stderr)
-            code = 1
-        else:
-            spin_until(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(name='dnn_node', make_node=lambda: DnnNode(default_law=default_law), args=args,
+                    startup_errors=(PolicyLoadError, ValueError), startup_status=1)
 
 
 def main_zem_zev(args: list[str] | None = None) -> int:

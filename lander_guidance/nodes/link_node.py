@@ -15,15 +15,13 @@ from __future__ import annotations
 import sys
 import time
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from lander_guidance.nodes.lossy_link import LossyLink
-from lander_sim.spinning import spin_until
+from lander_sim.spinning import run_node
 
 
 def _descriptor(description: str, kind: int) -> ParameterDescriptor:
@@ -83,29 +81,14 @@ class LinkNode(Node):
             self.get_logger().error(f'relay failed: {error!r}', throttle_duration_sec=1.0)
 
 
+def _print_counts(node: 'LinkNode') -> None:
+    link = node.link
+    print(f'link_node: {link.received} received, {link.dropped} dropped, {link.delivered} delivered', file=sys.stderr)
+
+
 def main(args: list[str] | None = None) -> int:
     """Relay until SIGINT; exit status 2 on bad parameters."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        try:
-            node = LinkNode()
-        except ValueError as error:
-            print(f'link_node: {error}', file=sys.stderr)
-            code = 2
-        else:
-            spin_until(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            link = node.link
-            print(f'link_node: {link.received} received, {link.dropped} dropped, {link.delivered} delivered',
-                  file=sys.stderr)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(name='link_node', make_node=LinkNode, args=args, on_exit=_print_counts)
 
 
 if __name__ == '__main__':
