@@ -12,8 +12,10 @@ import pytest
 
 from lander_guidance.optimal.direct import solve_direct
 from lander_guidance.optimal.singular import LOWER, SINGULAR, UPPER, ArcShooting, bang_bang_arcs, structure_births
+from lander_guidance.optimal.solution import OptimalSolution
 from lander_guidance.optimal.solve import IndirectSolver
-from lander_guidance.optimal.state_continuation import continue_in_state, walk_start_of
+from lander_guidance.optimal.state_continuation import (StateContinuationResult, continue_in_state,
+                                                        nearest_extremals, walk_start_of)
 from lander_guidance.optimal.verify import arc_reference_check
 from lander_sim.problems import get_problem
 
@@ -131,3 +133,60 @@ def test_verify_draws_uniform_states_in_all_of_a_on_request():
     assert np.all(states[:, theta] != 0.0)  # not the vertical descents the walks start from
     with pytest.raises(ValueError, match='one of auto, uniform, walks'):
         attempt_solves(solver=recorder, n=1, rng=np.random.default_rng(0), states='everywhere')
+
+
+def test_a_stored_extremal_is_a_start_for_a_neighbouring_state(solver, continued):
+    """From the extremal at UNIFORM_A to a state 0.1 of A's width away in x and vx (outside the walk start):
+    the continuation from the stored extremal reaches it and passes the solver's acceptance criteria."""
+    names = PROBLEM.model.state_names
+    neighbour = UNIFORM_A.copy()
+    neighbour[names.index('x')] -= 2.0  # m: 0.1 of A's 20 m
+    neighbour[names.index('vx')] += 0.1  # m/s: 0.1 of A's 1 m/s
+    result = continue_in_state(solver=solver, target_state=neighbour, start=continued.solution)
+    assert result.solution is not None, (result.message, result.last_failures)
+    assert solver.criteria.rejects(result.solution) is None
+    np.testing.assert_allclose(result.solution.initial_state, neighbour, rtol=0, atol=0)
+
+
+def _extremal_at(state):
+    return OptimalSolution(problem=PROBLEM.name, converged=True, message='converged',
+                           initial_state=np.asarray(state, dtype=float), final_time=1.0,
+                           nodes=np.zeros((1, 14)), iterations=0, alpha=1.0)
+
+
+def test_the_nearest_stored_extremals_are_nearest_in_the_widths_of_a():
+    # 1 m in x is 1/20 of A's width, 1 m/s in vz 1/40, 1e-4 rad in theta 1/20: x and theta tie, vz is nearest
+    steps = {'x': 1.0, 'vz': 1.0, 'theta': 1e-4}
+    names = PROBLEM.model.state_names
+    archive = []
+    for name, step in steps.items():
+        state = UNIFORM_A.copy()
+        state[names.index(name)] += step
+        archive.append(_extremal_at(state))
+    nearest = nearest_extremals(problem=PROBLEM, archive=archive, state=UNIFORM_A, count=2)
+    assert [id(extremal) for extremal in nearest] == [id(archive[1]), id(archive[0])]
+    assert nearest_extremals(problem=PROBLEM, archive=archive, state=UNIFORM_A, count=0) == []
+    assert nearest_extremals(problem=PROBLEM, archive=[], state=UNIFORM_A, count=3) == []
+
+
+def test_the_solver_retries_from_a_stored_extremal_and_keeps_what_it_finds(monkeypatch):
+    """The path from the walk start stops; the one from the nearest stored extremal is taken next, and its
+    result is stored, the archive keeping its newest ``archive_size`` extremals."""
+    from lander_guidance.optimal import state_continuation
+
+    solver = IndirectSolver(problem=PROBLEM, archive_size=2)
+    stored = [_extremal_at(UNIFORM_A + k) for k in (3.0, 1.0)]
+    solver.extremal_archive.extend(stored)
+    starts = []
+    found = _extremal_at(UNIFORM_A)
+    found.final_state_error = found.max_state_defect = found.max_costate_defect = 0.0
+    found.max_abs_hamiltonian = found.transversality_error = 0.0
+
+    def fake_continuation(*, solver, target_state, start, settings):
+        starts.append(start)
+        return StateContinuationResult(solution=None if start is None else found, reached=1.0)
+
+    monkeypatch.setattr(state_continuation, 'continue_in_state', fake_continuation)
+    assert solver.solve_by_state_continuation(UNIFORM_A) is found
+    assert [id(start) for start in starts] == [id(None), id(stored[1])]  # the walk start, then the nearer one
+    assert [id(extremal) for extremal in solver.extremal_archive] == [id(stored[1]), id(found)]

@@ -105,29 +105,35 @@ def _arc_propagator(model):
 
     @numba.njit
     def rate(y, mode, alpha, out, u):
-        arc_control(y[:dim], mode, alpha, u)
-        rhs_at(y[:dim], u, alpha, out[:dim])
+        arc_control(y, mode, alpha, u)  # the model functions read y[:dim] and write out[:dim] only
+        rhs_at(y, u, alpha, out)
         out[dim] = cost_rate(u, alpha)
 
     @numba.njit
     def propagate(y0, duration, steps, mode, alpha):
+        size = dim + 1
         y = y0.copy()
         dt = duration / steps
-        k1 = np.empty(dim + 1)
-        k2 = np.empty(dim + 1)
-        k3 = np.empty(dim + 1)
-        k4 = np.empty(dim + 1)
-        tmp = np.empty(dim + 1)
+        half, sixth = 0.5 * dt, dt / 6.0
+        k1 = np.empty(size)
+        k2 = np.empty(size)
+        k3 = np.empty(size)
+        k4 = np.empty(size)
+        tmp = np.empty(size)
         u = np.empty(n_control)
-        for _ in range(steps):
+        for _ in range(steps):  # element loops: no temporary arrays inside the step
             rate(y, mode, alpha, k1, u)
-            tmp[:] = y + 0.5 * dt * k1
+            for i in range(size):
+                tmp[i] = y[i] + half * k1[i]
             rate(tmp, mode, alpha, k2, u)
-            tmp[:] = y + 0.5 * dt * k2
+            for i in range(size):
+                tmp[i] = y[i] + half * k2[i]
             rate(tmp, mode, alpha, k3, u)
-            tmp[:] = y + dt * k3
+            for i in range(size):
+                tmp[i] = y[i] + dt * k3[i]
             rate(tmp, mode, alpha, k4, u)
-            y += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            for i in range(size):
+                y[i] += sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         return y
 
     @numba.njit

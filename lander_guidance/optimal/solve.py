@@ -2,7 +2,7 @@
 and, for α > 0, continuation from the quadratic extremal (``homotopy``)."""
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -59,7 +59,7 @@ class IndirectSolver:
                  criteria: AcceptanceCriteria | None = None, direct_intervals: int = 60,
                  homotopy: HomotopySettings | None = None, arc_structures: bool = True,
                  arc_direct_intervals: int = 300, arc_attempts: int = 8,
-                 state_continuation: 'StateContinuationSettings | None' = None) -> None:
+                 state_continuation: 'StateContinuationSettings | None' = None, archive_size: int = 64) -> None:
         self.problem = problem
         self.config = config or ShootingConfig(segments=problem.shooting_segments,
                                                  steps_per_segment=problem.shooting_steps_per_segment,
@@ -78,6 +78,8 @@ class IndirectSolver:
                     or np.any(walk_upper != np.asarray(problem.model.initial_area_upper)))
         self.state_continuation = self.arc_structures and bool(narrower)
         self.state_continuation_settings = state_continuation
+        self.extremal_archive: list[OptimalSolution] = []  # extremals found by the state continuation
+        self.archive_size = archive_size
         self.last_path = ''
         self.last_homotopy = None
 
@@ -200,6 +202,26 @@ class IndirectSolver:
                 queue = shooting.repaired(last) + queue
         return last
 
+    def solve_by_state_continuation(self, initial_state: np.ndarray) -> OptimalSolution | None:
+        """The continuation in the initial state (``state_continuation``) from the walk start nearest
+        ``initial_state``, and when that path stops, from the nearest extremals this solver has found by it
+        before (``extremal_archive``; at most ``neighbours`` of them, each within the time budget). An accepted
+        extremal joins the archive (the oldest leaves it beyond ``archive_size``). None when every path stops."""
+        from lander_guidance.optimal.state_continuation import (StateContinuationSettings, continue_in_state,
+                                                                nearest_extremals)
+
+        settings = self.state_continuation_settings or StateContinuationSettings()
+        x0 = np.asarray(initial_state, dtype=float)
+        starts = [None] + nearest_extremals(problem=self.problem, archive=self.extremal_archive, state=x0,
+                                            count=settings.neighbours)
+        for start in starts:
+            result = continue_in_state(solver=self, target_state=x0, start=start, settings=settings)
+            if result.solution is not None and self.criteria.rejects(result.solution) is None:
+                self.extremal_archive.append(result.solution)
+                del self.extremal_archive[:-self.archive_size]
+                return result.solution
+        return None
+
     def _inside_walk_start(self, x0: np.ndarray) -> bool:
         lower, upper = self.problem.walk_start_area
         return bool(np.all(x0 >= np.asarray(lower)) and np.all(x0 <= np.asarray(upper)))
@@ -244,12 +266,9 @@ class IndirectSolver:
             if shot is not None and self.criteria.rejects(shot) is None:
                 return self._checked(shot, 'arcs')
         if self.state_continuation and homotopy and not self._inside_walk_start(x0):
-            from lander_guidance.optimal.state_continuation import continue_in_state
-
-            continued_in_state = continue_in_state(solver=self, target_state=x0,
-                                                   settings=self.state_continuation_settings)
-            if continued_in_state.solution is not None:
-                return self._checked(continued_in_state.solution, 'state continuation')
+            continued_in_state = self.solve_by_state_continuation(x0)
+            if continued_in_state is not None:
+                return self._checked(continued_in_state, 'state continuation')
         if continued is not None:
             return self._checked(continued, 'homotopy')
         if solution is not None:

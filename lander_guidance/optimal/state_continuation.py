@@ -42,6 +42,7 @@ class StateContinuationSettings:
     fit_evaluations_per_unknown: int = 20  # of the Levenberg-Marquardt start on the last structure (a close guess);
     # a structure just born, or mended, keeps the shooting's own default
     repairs_per_structure: int = 2
+    neighbours: int = 1  # archived extremals to continue from when the path from the walk start stops
 
 
 @dataclass(kw_only=True)
@@ -63,6 +64,19 @@ def walk_start_of(*, problem, state: np.ndarray) -> np.ndarray:
     """The nearest state a walk of ``problem`` may start from: ``state`` clipped to its walk-start box (SI)."""
     lower, upper = problem.walk_start_area
     return np.clip(np.asarray(state, dtype=float), lower, upper)
+
+
+def nearest_extremals(*, problem, archive: list[OptimalSolution], state: np.ndarray,
+                      count: int) -> list[OptimalSolution]:
+    """The ``count`` extremals of ``archive`` whose initial states lie nearest ``state`` [SI], in the widths
+    of the problem's initial area A (each state's range counts as 1)."""
+    if count <= 0 or not archive:
+        return []
+    model = problem.model
+    widths = np.asarray(model.initial_area_upper, dtype=float) - np.asarray(model.initial_area_lower, dtype=float)
+    distances = [float(np.linalg.norm((np.asarray(extremal.initial_state) - state) / widths))
+                 for extremal in archive]
+    return [archive[k] for k in np.argsort(distances, kind='stable')[:count]]
 
 
 def _unknowns(solver, solution: OptimalSolution) -> tuple[tuple[str, ...], np.ndarray]:
@@ -103,7 +117,8 @@ def continue_in_state(*, solver, target_state: np.ndarray, start: OptimalSolutio
     x_a = np.asarray(start.initial_state, dtype=float)
     fine = SingularArcSettings()
     coarse_new = replace(fine, steps_per_unit=settings.coarse_steps_per_unit,
-                         singular_tolerance=fine.singular_tolerance * 10.0 * factor)
+                         singular_tolerance=fine.singular_tolerance * 10.0 * factor,
+                         sign_tolerance=fine.sign_tolerance * factor)
     coarse = replace(coarse_new, fit_evaluations_per_unknown=settings.fit_evaluations_per_unknown)
 
     def shoot(structure, z, state, arc_settings):
