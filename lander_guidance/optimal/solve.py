@@ -79,6 +79,7 @@ class IndirectSolver:
         self.state_continuation = self.arc_structures and bool(narrower)
         self.state_continuation_settings = state_continuation
         self.extremal_archive: list[OptimalSolution] = []  # extremals found by the state continuation
+        self.last_state_continuation = None
         self.archive_size = archive_size
         self.last_path = ''
         self.last_homotopy = None
@@ -206,7 +207,8 @@ class IndirectSolver:
         """The continuation in the initial state (``state_continuation``) from the walk start nearest
         ``initial_state``, and when that path stops, from the nearest extremals this solver has found by it
         before (``extremal_archive``; at most ``neighbours`` of them, each within the time budget). An accepted
-        extremal joins the archive (the oldest leaves it beyond ``archive_size``). None when every path stops."""
+        extremal joins the archive (the oldest leaves it beyond ``archive_size``). None when every path stops;
+        ``last_state_continuation`` holds the last path's ``StateContinuationResult`` and where it started."""
         from lander_guidance.optimal.state_continuation import (StateContinuationSettings, continue_in_state,
                                                                 nearest_extremals)
 
@@ -216,6 +218,7 @@ class IndirectSolver:
                                             count=settings.neighbours)
         for start in starts:
             result = continue_in_state(solver=self, target_state=x0, start=start, settings=settings)
+            self.last_state_continuation = (result, 'walk start' if start is None else 'stored extremal')
             if result.solution is not None and self.criteria.rejects(result.solution) is None:
                 self.extremal_archive.append(result.solution)
                 del self.extremal_archive[:-self.archive_size]
