@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from lander_guidance.cli import build_parser, parse_arguments
+from lander_guidance.cli import build_parser, main, parse_arguments
 from lander_guidance.commands.common import attach_negative_values
 from lander_sim.problems import PROBLEMS, get_problem
 
@@ -96,13 +96,15 @@ def _walk_start_centre(problem) -> str:
 
 
 @pytest.mark.parametrize('name', list(PROBLEMS))
-def test_solve_works_for_every_problem(name):
+def test_solve_works_for_every_problem(name, capsys):
     """From the centre of the walk-start area (inside A; TVR: a vertical descent), every problem is
-    solved and accepted; a mass-optimal landing reports its thrust switches, inside (0, t_f)."""
+    solved and accepted; a mass-optimal landing reports its thrust switches, inside (0, t_f). Run in this
+    process (its kernels compiled once for the session; ``quad_qc_solve`` runs the command as a process)."""
     problem = get_problem(name)
-    result = _lander('solve', '--problem', name, f'--x0={_walk_start_centre(problem)}', '--json', timeout=300)
-    assert result.returncode == 0, result.stderr
-    summary = json.loads(result.stdout)
+    status = main(['solve', '--problem', name, f'--x0={_walk_start_centre(problem)}', '--json'])
+    printed = capsys.readouterr()
+    assert status == 0, printed.err
+    summary = json.loads(printed.out)
     assert summary['problem'] == name and summary['alpha'] == problem.alpha
     assert summary['converged'] is True and summary['rejected_because'] is None
     assert summary['final_state_error'] < 1e-6 and summary['max_abs_hamiltonian'] < 1e-6

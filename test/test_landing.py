@@ -79,28 +79,29 @@ def test_lander_run_refuses_a_malformed_state(tmp_path):
     assert result.returncode == 2 and 'comma-separated' in result.stderr
 
 
-@pytest.mark.parametrize('law', ['dnn', 'mpc'])
-def test_a_campaign_flies_every_landing_through_the_same_nodes_and_matches_offline(tmp_path, law):
-    """`lander campaign`: one start of the three nodes for three landings; the recording cut into landings
+@pytest.mark.parametrize('law, n', [('dnn', 3), ('mpc', 2)])
+def test_a_campaign_flies_every_landing_through_the_same_nodes_and_matches_offline(tmp_path, law, n):
+    """`lander campaign`: one start of the three nodes for n landings; the recording cut into landings
     (each from its own initial state, times from 0) evaluates exactly as the offline flights of the same states
     (same stepping: the same successes, optimality within 1e-6). With `--law mpc` the guidance node keeps a plan:
-    it must start a fresh one for each landing (at each /lander/episode), as the offline flights do."""
+    it must start a fresh one for each landing (at each /lander/episode), as the offline flights do; one
+    hand-over shows it (the MPC landing costs a re-plan a period)."""
     from lander_guidance.evaluation.offline import draw_initial_states
     from lander_guidance.nodes.run_record import read_run, split_landings
 
     with reserve_domain_id(None) as domain:
         result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'campaign', '--problem', 'quad-qc',
-                                 '--n', '3', '--seed', '4', '--workers', '1', '--law', law, '--out', str(tmp_path)],
+                                 '--n', str(n), '--seed', '4', '--workers', '1', '--law', law, '--out', str(tmp_path)],
                                 env=ros_env(domain), capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
     summary = json.loads((tmp_path / 'campaign.json').read_text())
-    assert summary['success_disagreements'] == [] and summary['ros']['n'] == 3 and summary['law'] == law
+    assert summary['success_disagreements'] == [] and summary['ros']['n'] == n and summary['law'] == law
     assert abs(summary['optimality_error_difference']) < 1e-6
-    assert summary['throughput']['ticks'] > 300 and summary['throughput']['ticks_per_s'] > 0
-    assert (tmp_path / 'sim_node.log').read_text().count('landing ') == 2  # two hand-overs, one process
+    assert summary['throughput']['ticks'] > 100 * n and summary['throughput']['ticks_per_s'] > 0
+    assert (tmp_path / 'sim_node.log').read_text().count('landing ') == n - 1  # the hand-overs, one process
     landings = split_landings(read_run(tmp_path / 'landing.mcap'))
-    starts = draw_initial_states(problem_name='quad-qc', n=3, seed=4)
-    assert [landing.episode['episode'] for landing in landings] == [0, 1, 2]
+    starts = draw_initial_states(problem_name='quad-qc', n=n, seed=4)
+    assert [landing.episode['episode'] for landing in landings] == list(range(n))
     for landing, x0 in zip(landings, starts):
         np.testing.assert_allclose(landing.states[0], x0, atol=1e-12)
         assert landing.state_times[0] == pytest.approx(0.0, abs=1e-9)
