@@ -67,7 +67,8 @@ def run_node(*, name: str, make_node: Callable[[], Node], args: list[str] | None
     """A node's ``main``: init, build the node, spin it until ``done(node)`` or SIGINT, tear down; the exit status.
 
     A ``startup_errors`` exception from ``make_node`` is printed as '``name``: cannot start: ...' and gives
-    ``startup_status``; a SIGINT gives ``interrupted_status``; a finished spin ``exit_status(node)`` (default 0).
+    ``startup_status``; a SIGINT gives ``interrupted_status``, also one that arrives while ``make_node`` runs (the
+    context it shuts down makes the constructor fail); a finished spin ``exit_status(node)`` (default 0).
     ``on_exit(node)`` runs before the node is destroyed, however the spin ended."""
     rclpy.init(args=args)
     node = None
@@ -75,9 +76,17 @@ def run_node(*, name: str, make_node: Callable[[], Node], args: list[str] | None
     try:
         try:
             node = make_node()
-        except startup_errors as error:
-            print(f'{name}: cannot start: {error}', file=sys.stderr)
-            code = startup_status
+        except (KeyboardInterrupt, ExternalShutdownException):
+            raise
+        except Exception as error:
+            if rclpy.ok() and not isinstance(error, startup_errors):
+                raise
+            if rclpy.ok():
+                print(f'{name}: cannot start: {error}', file=sys.stderr)
+                code = startup_status
+            else:  # shut down (SIGINT) while starting: whatever the constructor raised on the way out
+                print(f'{name}: interrupted while starting', file=sys.stderr)
+                code = interrupted_status
         else:
             spin_until(node, (lambda: done(node)) if done is not None else (lambda: False))
             code = exit_status(node) if exit_status is not None else 0

@@ -4,6 +4,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import pytest
 from ros_helpers import ROOT, ros_env
 
 VENV_BIN = Path(sys.executable).parent
+STARTUP_WAIT_S = 60.0  # [s] for a node to log that it is built (a slow, loaded machine takes seconds)
 
 
 @pytest.fixture(scope='module')
@@ -84,14 +86,22 @@ def test_executables_are_found_and_start(install, tmp_path, executable, paramete
                    *[p.format(tmp=tmp_path) for p in parameters]]
         process = subprocess.Popen(command, env=env, cwd=tmp_path, stdout=subprocess.PIPE,
                                    stderr=subprocess.STDOUT, text=True)
-        time.sleep(4.0)
+        lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.extend(iter(process.stdout.readline, '')), daemon=True)
+        reader.start()
+        started = time.monotonic()  # every node logs one line when it is built: wait for it, not a fixed time
+        while not lines and process.poll() is None and time.monotonic() - started < STARTUP_WAIT_S:
+            time.sleep(0.1)
+        time.sleep(1.0)  # then spin a moment
         alive = process.poll() is None
         process.send_signal(signal.SIGINT)
         try:
-            output, _ = process.communicate(timeout=15)
+            process.wait(timeout=15)
         except subprocess.TimeoutExpired:
             process.kill()
-            output, _ = process.communicate()
+            process.wait()
+        reader.join(timeout=5)
+        output = ''.join(lines)
         assert alive, f'{executable} exited early:\n{output}'
         assert process.returncode in (0, -signal.SIGINT, 130), output
         if executable == 'dnn_node':  # it loaded the shipped model from the install's share directory

@@ -49,3 +49,44 @@ def test_spin_until_delivers_every_message_in_order_then_stops(kind, monkeypatch
             node.destroy_node()
         finally:
             rclpy.try_shutdown()
+
+
+def test_a_sigint_while_a_node_is_built_exits_as_an_interrupt_not_a_traceback(monkeypatch, capsys):
+    """rclpy's SIGINT handler shuts the context down; a constructor still running then fails ('rcl node's
+    context is invalid', as `test_colcon` saw under load when its SIGINT came 4 s after a slow start). That is an
+    interrupt: ``run_node`` returns its interrupted status, says so, and raises nothing."""
+    import rclpy
+    from std_msgs.msg import UInt32
+
+    from lander_sim.spinning import run_node
+
+    def build_while_interrupted():
+        node = rclpy.create_node('interrupted_while_starting')
+        rclpy.shutdown()  # what the SIGINT handler does to the context
+        node.create_subscription(UInt32, '/never', lambda _msg: None, 1)  # fails: the context is gone
+        return node
+
+    with reserve_domain_id(None) as domain:
+        monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+        monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        assert run_node(name='builder', make_node=build_while_interrupted, interrupted_status=130) == 130
+    assert 'builder: interrupted while starting' in capsys.readouterr().err
+    assert not rclpy.ok()
+
+
+def test_a_startup_error_is_reported_and_anything_else_is_raised(monkeypatch, capsys):
+    from lander_sim.spinning import run_node
+
+    def refuse():
+        raise ValueError('no model here')
+
+    def break_down():
+        raise RuntimeError('a bug')
+
+    with reserve_domain_id(None) as domain:
+        monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+        monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        assert run_node(name='refuser', make_node=refuse) == 2
+        assert 'refuser: cannot start: no model here' in capsys.readouterr().err
+        with pytest.raises(RuntimeError, match='a bug'):
+            run_node(name='broken', make_node=break_down)
