@@ -33,15 +33,24 @@ def parse_laws(text: str, *, problem: str) -> tuple[str, ...]:
     return laws
 
 
-def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float) -> Callable:
+def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float,
+                thrust_margin: float = 0.0) -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
-    there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at."""
+    there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
+    ``thrust_margin`` (a fraction of the thrust): the DNN flown with that margin on its final burn
+    (``learning.margin.ThrustMarginPolicy``; 0: the network itself); ValueError for a margin on another law."""
     check_law(law, problem=problem.name)
+    if thrust_margin and law != 'dnn':
+        raise ValueError(f'a thrust margin is a setting of the dnn law, not of {law}')
     if law == 'dnn':
         if dnn is None:
             raise ValueError('the dnn law needs its loaded network')
-        return dnn
+        if not thrust_margin:
+            return dnn
+        from lander_guidance.learning.margin import ThrustMarginPolicy
+
+        return ThrustMarginPolicy(policy=dnn, model=problem.model, margin=thrust_margin)
     if law == 'zem-zev':
         from lander_guidance.baselines.zem_zev import ZemZevPolicy
 

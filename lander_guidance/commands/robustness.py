@@ -34,6 +34,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_dispersions_option(parser)
     parser.add_argument('--laws', default='dnn,zem-zev,mpc', help='comma-separated: dnn, zem-zev, mpc, convex')
     parser.add_argument('--model', default=None, help='model directory of the DNN (default: the shipped model)')
+    parser.add_argument('--thrust-margin', type=float, default=0.0, metavar='FRACTION',
+                        help='the DNN flown with this fraction of the thrust in reserve for its final burn (landers; '
+                             '0: off; docs/robustness.md)')
     parser.add_argument('--out', default='runs/robustness', help='folder for the JSON, the records and the PNG')
     parser.add_argument('--workers', type=positive_int, default=None,
                         help='local processes (default: all cores); not with --scheduler')
@@ -59,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     from lander_guidance.baselines.laws import parse_laws
     from lander_guidance.evaluation.offline import draw_initial_states
     from lander_guidance.evaluation.robustness import plot_levels, run_robustness, summarise
+    from lander_guidance.learning.margin import check_thrust_margin
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
     from lander_sim.dispersions import DISPERSION_LEVELS, DispersionError, resolve_dispersions
     from lander_sim.problems import get_problem
@@ -74,6 +78,9 @@ def run(args: argparse.Namespace) -> int:
         dispersions = resolve_dispersions(args.dispersions, problem=problem)
         if 'dnn' in laws:
             load_policy(model_dir)
+        check_thrust_margin(model=problem.model, margin=args.thrust_margin)
+        if args.thrust_margin and 'dnn' not in laws:
+            raise ValueError('--thrust-margin is a setting of the dnn law, which --laws does not fly')
         if args.seed < 0:
             raise ValueError(f'--seed must be >= 0, got {args.seed}')
     except (DispersionError, PolicyLoadError, ValueError) as error:
@@ -84,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         records = run_robustness(problem=args.problem, model_dir=model_dir, states=states, seed=args.seed,
                                  dispersions=dispersions, laws=laws, workers=args.workers, scheduler=args.scheduler,
-                                 progress=not args.json)
+                                 progress=not args.json, thrust_margin=args.thrust_margin)
     except ValueError as error:  # an unreachable scheduler, a worker without the package
         print(f'lander robustness: {error}', file=sys.stderr)
         return 2
@@ -92,7 +99,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = {'problem': args.problem, 'dispersions': dispersions.as_dict(), 'n': args.n, 'seed': args.seed,
-              'levels': list(levels), 'model': str(model_dir) if 'dnn' in laws else None, 'laws': summary}
+              'levels': list(levels), 'model': str(model_dir) if 'dnn' in laws else None,
+              'thrust_margin': args.thrust_margin,
+              'laws': summary}
     write_json(out / 'robustness.json', result)
     with open(out / 'records.jsonl', 'w') as f:
         for record in records:

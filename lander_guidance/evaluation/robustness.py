@@ -38,8 +38,10 @@ class TimedPolicy:
 
 
 def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, index: int, seed: int,
-              dispersions: DispersionSet, levels: tuple[float, ...], laws: tuple[str, ...]) -> list[dict]:
-    """One initial state: its undispersed optimum, then every law at every level; one record per flight."""
+              dispersions: DispersionSet, levels: tuple[float, ...], laws: tuple[str, ...],
+              thrust_margin: float = 0.0) -> list[dict]:
+    """One initial state: its undispersed optimum, then every law at every level; one record per flight. The DNN
+    is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``)."""
     from lander_guidance.learning.policy import load_policy
     from lander_guidance.optimal.solve import IndirectSolver
 
@@ -50,13 +52,15 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
     accepted = solver.criteria.rejects(optimal) is None
     dense = solver.dense_trajectory(optimal) if accepted else None
     dnn = load_policy(model_dir) if 'dnn' in laws else None
+    margin = {'thrust_margin': thrust_margin}
     records = []
     for level in levels:
         scaled = dispersions.scaled(level)
         for law in laws:
             policy = TimedPolicy(make_policy(law=law, problem=problem, dnn=dnn,
                                              optimal=optimal if accepted else None,
-                                             control_rate_hz=settings.control_rate_hz))
+                                             control_rate_hz=settings.control_rate_hz,
+                                             **(margin if law == 'dnn' else {})))
             start = time.perf_counter()
             run = fly(problem=problem, policy=policy, initial_state=initial_state, settings=settings,
                       dispersions=scaled, dispersion_seed=landing_seed(seed, index))
@@ -108,8 +112,9 @@ def summarise(*, records: list[dict], laws: tuple[str, ...], levels: tuple[float
 
 def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, seed: int,
                    dispersions: DispersionSet, laws: tuple[str, ...], workers: int | None = None,
-                   scheduler: str | None = None, progress: bool = True) -> list[dict]:
-    """``fly_state`` of every initial state on the backend (``open_backend``), in index order."""
+                   scheduler: str | None = None, progress: bool = True, thrust_margin: float = 0.0) -> list[dict]:
+    """``fly_state`` of every initial state on the backend (``open_backend``), in index order; the DNN with that
+    thrust margin (``learning.margin``)."""
     from tqdm import tqdm
 
     from lander_guidance.parallel import open_backend, run_tasks
@@ -119,7 +124,8 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
     results: dict[int, list[dict]] = {}
     tasks = ((index, {'problem_name': problem, 'model_dir': str(model_dir),
                       'initial_state': np.asarray(x0, dtype=float), 'index': index, 'seed': seed,
-                      'dispersions': dispersions, 'levels': levels, 'laws': laws}) for index, x0 in enumerate(states))
+                      'dispersions': dispersions, 'levels': levels, 'laws': laws, 'thrust_margin': thrust_margin})
+             for index, x0 in enumerate(states))
     failed = True
     try:
         with tqdm(total=len(states), desc=f'{problem} robustness', unit='state', file=sys.stderr,

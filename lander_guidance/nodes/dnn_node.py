@@ -54,6 +54,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from lander_guidance.baselines.laws import LAWS, STATEFUL_LAWS, check_law, make_policy
+from lander_guidance.learning.margin import check_thrust_margin
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
 from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, check_control, check_state, outside
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
@@ -110,6 +111,7 @@ class DnnNode(Node):
         self.declare_parameter('envelope_scale', 3.0, _descriptor('envelope half-size [multiples of the initial-area reach from the target]', p.PARAMETER_DOUBLE))
         self.declare_parameter('min_control_subscribers', 0, _descriptor('matched readers [count] of /lander/control needed before states are taken', p.PARAMETER_INTEGER))
         self.declare_parameter('envelope_sigmas', 4.0, _descriptor('envelope: also mean ± this many standard deviations of the training states', p.PARAMETER_DOUBLE))
+        self.declare_parameter('thrust_margin', 0.0, _descriptor('dnn law: thrust held in reserve for the final burn [fraction of the maximum thrust c1, 0 = off; landers only] (lander_guidance.learning.margin)', p.PARAMETER_DOUBLE))
 
         gp = self.get_parameter
         problem_name = gp('problem').value
@@ -138,8 +140,12 @@ class DnnNode(Node):
             self.policy = network = None
             model_dir = 'none'
         self.model = self.problem.model
+        self.thrust_margin = float(gp('thrust_margin').value)
+        check_thrust_margin(model=self.model, margin=self.thrust_margin)
+        if self.thrust_margin and self.law != 'dnn':
+            raise ValueError(f'thrust_margin is a parameter of the dnn law, not of {self.law}')
         self._new_policy = lambda: make_policy(law=self.law, problem=self.problem, dnn=network, optimal=None,
-                                               control_rate_hz=self.rate_hz)
+                                               control_rate_hz=self.rate_hz, thrust_margin=self.thrust_margin)
         self.policy = self._new_policy()
         self.envelope = state_envelope(self.problem, network, scale=float(gp('envelope_scale').value),
                                        sigmas=float(gp('envelope_sigmas').value))
@@ -166,7 +172,9 @@ class DnnNode(Node):
         self.timeout_timer = self.create_timer(min(self.state_timeout_s / 4.0, 0.25), self._on_timeout_check)
         self.rate_timer = (self.create_timer(1.0 / self.rate_hz, self._on_rate_timer)
                            if self.trigger == 'timer' else None)
-        self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}')
+        margin = f', thrust margin {self.thrust_margin:g}' if self.thrust_margin else ''
+        self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}'
+                               f'{margin}')
 
     def _on_subscribe_check(self) -> None:
         try:
