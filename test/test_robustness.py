@@ -55,6 +55,8 @@ def test_robustness_writes_every_law_at_every_level_and_its_nominal_row_is_the_p
     (('--laws', 'dnn,pid'), 'unknown guidance law(s) pid'),
     (('--laws', 'convex'), 'convex law is for ssc-moc only'),
     (('--dispersions', 'DISPERSION_FILE'), 'unknown key(s) thrust_sigma'),
+    (('--thrust-margin', '0.03'), 'not quad (no mass state)'),
+    (('--thrust-margin', '0.6'), 'thrust margin must be a fraction in [0, 0.5)'),
 ])
 def test_robustness_refuses_bad_input_clearly(tmp_path, arguments, message):
     bad = tmp_path / 'bad.yaml'
