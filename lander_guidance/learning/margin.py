@@ -88,9 +88,30 @@ class ThrustMarginPolicy:
         u = self.policy(state)
         if self.margin == 0.0:
             return u
+        if np.ndim(state) == 1:
+            return self._one(state, u)
         u_stop = self.stopping_throttle(state, u)
         on_curve = u_stop >= 1.0 - self.margin  # NaN (the rule does not apply) compares False
         if np.any(on_curve):
             u = np.array(u, dtype=float)
             u[..., 0] = np.where(on_curve, np.minimum(1.0, u_stop), u[..., 0])
+        return u
+
+    def _one(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``__call__`` for one state, on floats: the same operations as ``stopping_throttle`` (np.cos on a scalar
+        there too), a few µs instead of tens."""
+        vz = float(state[self._vz])
+        if not vz < 0.0:
+            return u
+        kind = self._axis
+        axis = u[1] if kind == 'u2' else state[self._theta] if kind == 'theta' else state[self._theta] + u[1]
+        cos_axis = float(np.cos(axis))
+        if not cos_axis > MIN_COS_AXIS:
+            return u
+        height = max(float(state[self._z]) - self._z_target, MIN_HEIGHT_M)
+        u_stop = float(state[self._m]) * (self._g + vz * vz / (2.0 * height)) / (self._c1 * cos_axis)
+        if not u_stop >= 1.0 - self.margin:
+            return u
+        u = np.array(u, dtype=float)
+        u[0] = min(1.0, u_stop)
         return u
