@@ -4,7 +4,9 @@ never imported).
 Laws (parameter ``law``, ``lander_guidance.baselines.laws``): 'dnn' (the default: the network of ``model_dir``),
 'zem-zev', 'mpc' and 'convex' (SSC-MOC only); the executables ``zem_zev_node``, ``mpc_node`` and ``convex_node`` are
 this node with that law as the default, under the same node name, so the problems' parameter files apply to each.
-A baseline loads no model: ``problem`` names its problem ('' = quad-qc). The laws that keep a plan ('mpc',
+A baseline loads no model: ``problem`` names its problem ('' = quad-qc). ``thrust_margin`` (a fraction of the
+maximum thrust, 0 = off; the 'dnn' law on a lander only) flies the network with that reserve on its final burn
+(``lander_guidance.learning.margin``). The laws that keep a plan ('mpc',
 'convex') count calls in control periods of ``rate_hz`` [Hz] (the simulator's control rate in lockstep) and start
 a fresh plan at each /lander/episode message (the next landing of a campaign). A state sent again with the stamp
 just answered (a lockstep simulator re-sending it) is answered with the same control, without a new guidance step.
