@@ -34,23 +34,32 @@ def parse_laws(text: str, *, problem: str) -> tuple[str, ...]:
 
 
 def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float,
-                thrust_margin: float = 0.0) -> Callable:
+                thrust_margin: float = 0.0, compensated_delay_s: float = 0.0) -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
     there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
     ``thrust_margin`` (a fraction of the thrust): the DNN flown with that margin on its final burn
-    (``learning.margin.ThrustMarginPolicy``; 0: the network itself); ValueError for a margin on another law."""
+    (``learning.margin.ThrustMarginPolicy``; 0: the network itself); ``compensated_delay_s`` [s], the known state
+    latency plus control delay: the DNN asked at the state predicted that far ahead
+    (``learning.prediction.DelayCompensatedPolicy``, a fresh one per landing; 0: off). ValueError for either on
+    another law."""
     check_law(law, problem=problem.name)
-    if thrust_margin and law != 'dnn':
-        raise ValueError(f'a thrust margin is a setting of the dnn law, not of {law}')
+    if (thrust_margin or compensated_delay_s) and law != 'dnn':
+        raise ValueError(f'a thrust margin and a compensated delay are settings of the dnn law, not of {law}')
     if law == 'dnn':
         if dnn is None:
             raise ValueError('the dnn law needs its loaded network')
-        if not thrust_margin:
-            return dnn
-        from lander_guidance.learning.margin import ThrustMarginPolicy
+        policy = dnn
+        if thrust_margin:
+            from lander_guidance.learning.margin import ThrustMarginPolicy
 
-        return ThrustMarginPolicy(policy=dnn, model=problem.model, margin=thrust_margin)
+            policy = ThrustMarginPolicy(policy=policy, model=problem.model, margin=thrust_margin)
+        if compensated_delay_s:
+            from lander_guidance.learning.prediction import DelayCompensatedPolicy
+
+            policy = DelayCompensatedPolicy(policy=policy, model=problem.model, delay_s=compensated_delay_s,
+                                            control_rate_hz=control_rate_hz)
+        return policy
     if law == 'zem-zev':
         from lander_guidance.baselines.zem_zev import ZemZevPolicy
 

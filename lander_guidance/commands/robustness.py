@@ -37,6 +37,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--thrust-margin', type=float, default=0.0, metavar='FRACTION',
                         help='the DNN flown with this fraction of the thrust in reserve for its final burn (landers; '
                              '0: off; docs/robustness.md)')
+    parser.add_argument('--compensate-delay', action='store_true',
+                        help="the DNN asked at its state predicted over each level's state latency plus control delay "
+                             '(known to the guidance; whole control periods)')
     parser.add_argument('--out', default='runs/robustness', help='folder for the JSON, the records and the PNG')
     parser.add_argument('--workers', type=positive_int, default=None,
                         help='local processes (default: all cores); not with --scheduler')
@@ -63,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
     from lander_guidance.evaluation.offline import draw_initial_states
     from lander_guidance.evaluation.robustness import plot_levels, run_robustness, summarise
     from lander_guidance.learning.margin import check_thrust_margin
+    from lander_guidance.evaluation.closed_loop import LoopSettings
+    from lander_guidance.learning.prediction import delay_periods
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
     from lander_sim.dispersions import DISPERSION_LEVELS, DispersionError, resolve_dispersions
     from lander_sim.problems import get_problem
@@ -76,22 +81,30 @@ def run(args: argparse.Namespace) -> int:
     try:
         laws = parse_laws(args.laws, problem=args.problem)
         dispersions = resolve_dispersions(args.dispersions, problem=problem)
+        levels = (0.0,) if dispersions.is_zero else DISPERSION_LEVELS
         if 'dnn' in laws:
             load_policy(model_dir)
         check_thrust_margin(model=problem.model, margin=args.thrust_margin)
         if args.thrust_margin and 'dnn' not in laws:
             raise ValueError('--thrust-margin is a setting of the dnn law, which --laws does not fly')
+        if args.compensate_delay:
+            if 'dnn' not in laws:
+                raise ValueError('--compensate-delay is a setting of the dnn law, which --laws does not fly')
+            for level in levels:
+                scaled = dispersions.scaled(level)
+                delay_periods(delay_s=scaled.state_latency_s + scaled.control_delay_s,
+                              control_rate_hz=LoopSettings().control_rate_hz)
         if args.seed < 0:
             raise ValueError(f'--seed must be >= 0, got {args.seed}')
     except (DispersionError, PolicyLoadError, ValueError) as error:
         print(f'lander robustness: {error}', file=sys.stderr)
         return 2
     states = draw_initial_states(problem_name=args.problem, n=args.n, seed=args.seed)
-    levels = (0.0,) if dispersions.is_zero else DISPERSION_LEVELS
     try:
         records = run_robustness(problem=args.problem, model_dir=model_dir, states=states, seed=args.seed,
                                  dispersions=dispersions, laws=laws, workers=args.workers, scheduler=args.scheduler,
-                                 progress=not args.json, thrust_margin=args.thrust_margin)
+                                 progress=not args.json, thrust_margin=args.thrust_margin,
+                                 compensate_delay=args.compensate_delay)
     except ValueError as error:  # an unreachable scheduler, a worker without the package
         print(f'lander robustness: {error}', file=sys.stderr)
         return 2
@@ -100,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result = {'problem': args.problem, 'dispersions': dispersions.as_dict(), 'n': args.n, 'seed': args.seed,
               'levels': list(levels), 'model': str(model_dir) if 'dnn' in laws else None,
-              'thrust_margin': args.thrust_margin,
+              'thrust_margin': args.thrust_margin, 'compensate_delay': args.compensate_delay,
               'laws': summary}
     write_json(out / 'robustness.json', result)
     with open(out / 'records.jsonl', 'w') as f:

@@ -39,9 +39,10 @@ class TimedPolicy:
 
 def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, index: int, seed: int,
               dispersions: DispersionSet, levels: tuple[float, ...], laws: tuple[str, ...],
-              thrust_margin: float = 0.0) -> list[dict]:
+              thrust_margin: float = 0.0, compensate_delay: bool = False) -> list[dict]:
     """One initial state: its undispersed optimum, then every law at every level; one record per flight. The DNN
-    is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``)."""
+    is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``) and, with ``compensate_delay``,
+    its state predicted over the level's latency plus delay (``learning.prediction``)."""
     from lander_guidance.learning.policy import load_policy
     from lander_guidance.optimal.solve import IndirectSolver
 
@@ -56,11 +57,13 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
     records = []
     for level in levels:
         scaled = dispersions.scaled(level)
+        known_delay = scaled.state_latency_s + scaled.control_delay_s if compensate_delay else 0.0
         for law in laws:
             policy = TimedPolicy(make_policy(law=law, problem=problem, dnn=dnn,
                                              optimal=optimal if accepted else None,
                                              control_rate_hz=settings.control_rate_hz,
-                                             **(margin if law == 'dnn' else {})))
+                                             **({**margin, 'compensated_delay_s': known_delay}
+                                                if law == 'dnn' else {})))
             start = time.perf_counter()
             run = fly(problem=problem, policy=policy, initial_state=initial_state, settings=settings,
                       dispersions=scaled, dispersion_seed=landing_seed(seed, index))
@@ -112,7 +115,8 @@ def summarise(*, records: list[dict], laws: tuple[str, ...], levels: tuple[float
 
 def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, seed: int,
                    dispersions: DispersionSet, laws: tuple[str, ...], workers: int | None = None,
-                   scheduler: str | None = None, progress: bool = True, thrust_margin: float = 0.0) -> list[dict]:
+                   scheduler: str | None = None, progress: bool = True, thrust_margin: float = 0.0,
+                   compensate_delay: bool = False) -> list[dict]:
     """``fly_state`` of every initial state on the backend (``open_backend``), in index order; the DNN with that
     thrust margin (``learning.margin``)."""
     from tqdm import tqdm
@@ -124,7 +128,7 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
     results: dict[int, list[dict]] = {}
     tasks = ((index, {'problem_name': problem, 'model_dir': str(model_dir),
                       'initial_state': np.asarray(x0, dtype=float), 'index': index, 'seed': seed,
-                      'dispersions': dispersions, 'levels': levels, 'laws': laws, 'thrust_margin': thrust_margin})
+                      'dispersions': dispersions, 'levels': levels, 'laws': laws, 'thrust_margin': thrust_margin, 'compensate_delay': compensate_delay})
              for index, x0 in enumerate(states))
     failed = True
     try:
