@@ -6,7 +6,10 @@ Laws (parameter ``law``, ``lander_guidance.baselines.laws``): 'dnn' (the default
 this node with that law as the default, under the same node name, so the problems' parameter files apply to each.
 A baseline loads no model: ``problem`` names its problem ('' = quad-qc). ``thrust_margin`` (a fraction of the
 maximum thrust, 0 = off; the 'dnn' law on a lander only) flies the network with that reserve on its final burn
-(``lander_guidance.learning.margin``). The laws that keep a plan ('mpc',
+(``lander_guidance.learning.margin``). ``compensated_delay_s`` [s] (the known state latency plus control delay,
+whole periods of ``rate_hz``; 0 = off; the 'dnn' law only) asks the network at its state predicted that far ahead
+with the commands in flight (``lander_guidance.learning.prediction``; it keeps them, and starts afresh at each
+/lander/episode). The laws that keep a plan ('mpc',
 'convex') count calls in control periods of ``rate_hz`` [Hz] (the simulator's control rate in lockstep) and start
 a fresh plan at each /lander/episode message (the next landing of a campaign). A state sent again with the stamp
 just answered (a lockstep simulator re-sending it) is answered with the same control, without a new guidance step.
@@ -57,6 +60,7 @@ from std_msgs.msg import String
 
 from lander_guidance.baselines.laws import LAWS, STATEFUL_LAWS, check_law, make_policy
 from lander_guidance.learning.margin import check_thrust_margin
+from lander_guidance.learning.prediction import delay_periods
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
 from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, check_control, check_state, outside
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
@@ -114,6 +118,7 @@ class DnnNode(Node):
         self.declare_parameter('min_control_subscribers', 0, _descriptor('matched readers [count] of /lander/control needed before states are taken', p.PARAMETER_INTEGER))
         self.declare_parameter('envelope_sigmas', 4.0, _descriptor('envelope: also mean ± this many standard deviations of the training states', p.PARAMETER_DOUBLE))
         self.declare_parameter('thrust_margin', 0.0, _descriptor('dnn law: thrust held in reserve for the final burn [fraction of the maximum thrust c1, 0 = off; landers only] (lander_guidance.learning.margin)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('compensated_delay_s', 0.0, _descriptor('dnn law: the known state latency plus control delay [s], whole periods of rate_hz; the network is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
 
         gp = self.get_parameter
         problem_name = gp('problem').value
@@ -143,17 +148,20 @@ class DnnNode(Node):
             model_dir = 'none'
         self.model = self.problem.model
         self.thrust_margin = float(gp('thrust_margin').value)
+        self.compensated_delay_s = float(gp('compensated_delay_s').value)
         check_thrust_margin(model=self.model, margin=self.thrust_margin)
-        if self.thrust_margin and self.law != 'dnn':
-            raise ValueError(f'thrust_margin is a parameter of the dnn law, not of {self.law}')
+        delay_periods(delay_s=self.compensated_delay_s, control_rate_hz=self.rate_hz)
+        if (self.thrust_margin or self.compensated_delay_s) and self.law != 'dnn':
+            raise ValueError(f'thrust_margin and compensated_delay_s are parameters of the dnn law, not of {self.law}')
         self._new_policy = lambda: make_policy(law=self.law, problem=self.problem, dnn=network, optimal=None,
-                                               control_rate_hz=self.rate_hz, thrust_margin=self.thrust_margin)
+                                               control_rate_hz=self.rate_hz, thrust_margin=self.thrust_margin,
+                                               compensated_delay_s=self.compensated_delay_s)
         self.policy = self._new_policy()
         self.envelope = state_envelope(self.problem, network, scale=float(gp('envelope_scale').value),
                                        sigmas=float(gp('envelope_sigmas').value))
         self._answered: tuple[tuple[int, int], list[float]] | None = None  # the last stamp answered, its control
         self.episode_sub = (self.create_subscription(String, EPISODE_TOPIC, self._on_episode, RELIABLE_QOS)
-                            if self.law in STATEFUL_LAWS else None)
+                            if self.law in STATEFUL_LAWS or self.compensated_delay_s else None)
 
         self._latest: JointStateData | None = None  # the last valid state message
         self._latest_x: np.ndarray | None = None
@@ -175,6 +183,8 @@ class DnnNode(Node):
         self.rate_timer = (self.create_timer(1.0 / self.rate_hz, self._on_rate_timer)
                            if self.trigger == 'timer' else None)
         margin = f', thrust margin {self.thrust_margin:g}' if self.thrust_margin else ''
+        if self.compensated_delay_s:
+            margin += f', state predicted {self.compensated_delay_s:g} s ahead'
         self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}'
                                f'{margin}')
 

@@ -1,0 +1,87 @@
+"""Delay compensation (lander_guidance.learning.prediction): the prediction is the true state the command will meet,
+bad delays are clear errors, and a dispersed QUAD-TOC landing that misses without it lands with it."""
+import numpy as np
+import pytest
+
+from lander_guidance.baselines.laws import make_policy
+from lander_guidance.evaluation.closed_loop import fly
+from lander_guidance.evaluation.metrics import evaluate_landing
+from lander_guidance.evaluation.offline import draw_initial_states
+from lander_guidance.learning.policy import default_model_dir, load_policy
+from lander_guidance.learning.prediction import DelayCompensatedPolicy, delay_periods
+from lander_sim.dispersions import DispersionSet, default_dispersions, landing_seed
+from lander_sim.problems import get_problem
+
+QUAD_TOC = get_problem('quad-toc')
+RATE_HZ = 100.0
+
+
+class _Recording:
+    """The network, keeping the states it was asked at."""
+
+    def __init__(self, policy):
+        self.policy, self.seen = policy, []
+
+    def __call__(self, state):
+        self.seen.append(np.array(state))
+        return self.policy(state)
+
+
+@pytest.mark.parametrize('latency_s, delay_s', [(0.02, 0.01), (0.0, 0.03), (0.01, 0.0)])
+def test_the_prediction_is_the_true_state_that_the_command_meets(latency_s, delay_s):
+    """With only a latency L and a delay D (no other error: the true dynamics are the nominal ones, bit for bit), the
+    state the network is asked at tick k >= L/T is the true state at t_k + D, states[k + D/T] of the flight, to
+    1e-12. (Over the first L/T ticks the plant shows x_0, the vehicle held still before t = 0, and the prediction
+    moves it: those differ.)"""
+    dnn = _Recording(load_policy(default_model_dir('quad-toc')))
+    dispersions = DispersionSet(name='latency and delay', state_latency_s=latency_s, control_delay_s=delay_s)
+    policy = DelayCompensatedPolicy(policy=dnn, model=QUAD_TOC.model, delay_s=latency_s + delay_s,
+                                    control_rate_hz=RATE_HZ)
+    x0 = draw_initial_states(problem_name='quad-toc', n=1, seed=0)[0]
+    run = fly(problem=QUAD_TOC, policy=policy, initial_state=x0, dispersions=dispersions,
+              dispersion_seed=landing_seed(0))
+    ahead, first = round(delay_s * RATE_HZ), round(latency_s * RATE_HZ)
+    seen = np.array(dnn.seen)
+    k = len(seen) - ahead
+    assert k > 100
+    np.testing.assert_allclose(seen[first:k], run.states[first + ahead:ahead + k], rtol=1e-12, atol=1e-12)
+    assert np.max(np.abs(run.observations[first:k] - seen[first:k])) > 1e-3  # not what the plant showed
+
+
+@pytest.mark.parametrize('delay_s, message', [(0.015, 'only whole periods'), (-0.01, '>= 0'),
+                                              (float('nan'), '>= 0')])
+def test_bad_delays_are_clear_errors(delay_s, message):
+    with pytest.raises(ValueError, match=message):
+        delay_periods(delay_s=delay_s, control_rate_hz=RATE_HZ)
+    assert delay_periods(delay_s=0.03, control_rate_hz=RATE_HZ) == 3
+
+
+def test_no_delay_is_the_network_itself_and_a_baseline_refuses_one():
+    dnn = load_policy(default_model_dir('quad-toc'))
+    assert make_policy(law='dnn', problem=QUAD_TOC, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                       compensated_delay_s=0.0) is dnn
+    with pytest.raises(ValueError, match='dnn law'):
+        make_policy(law='zem-zev', problem=QUAD_TOC, dnn=None, optimal=None, control_rate_hz=RATE_HZ,
+                    compensated_delay_s=0.02)
+
+
+# Landing 2 of `lander robustness --problem quad-toc --seed 0` under the default set (×1: 10 ms latency, 10 ms delay
+# and the rest): the network alone ends on the time limit 20 tolerance units away (RESULTS.md, issue 14).
+LANDING = 2
+
+
+def test_a_dispersed_quad_toc_landing_misses_without_the_compensation_and_lands_with_it():
+    dnn = load_policy(default_model_dir('quad-toc'))
+    dispersions = default_dispersions(QUAD_TOC)
+    x0 = draw_initial_states(problem_name='quad-toc', n=LANDING + 1, seed=0)[LANDING]
+    outcomes = []
+    for delay in (0.0, dispersions.state_latency_s + dispersions.control_delay_s):
+        policy = make_policy(law='dnn', problem=QUAD_TOC, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                             compensated_delay_s=delay)
+        run = fly(problem=QUAD_TOC, policy=policy, initial_state=x0, dispersions=dispersions,
+                  dispersion_seed=landing_seed(0, LANDING))
+        outcomes.append(evaluate_landing(problem=QUAD_TOC, times=run.times, states=run.states,
+                                         controls=run.applied_controls))
+    bare, compensated = outcomes
+    assert not bare.success and bare.distance_tolerance_units > 5.0
+    assert compensated.success
