@@ -57,11 +57,15 @@ def test_robustness_writes_every_law_at_every_level_and_its_nominal_row_is_the_p
     (('--dispersions', 'DISPERSION_FILE'), 'unknown key(s) thrust_sigma'),
     (('--thrust-margin', '0.03'), 'not quad (no mass state)'),
     (('--thrust-margin', '0.6'), 'thrust margin must be a fraction in [0, 0.5)'),
+    (('--laws', 'zem-zev', '--compensate-delay'), '--compensate-delay is a setting of the dnn law'),
+    (('--dispersions', 'HALF_PERIOD_FILE', '--compensate-delay'), 'only whole periods are compensated'),
 ])
 def test_robustness_refuses_bad_input_clearly(tmp_path, arguments, message):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('thrust_sigma: 0.03\n')
-    arguments = tuple(str(bad) if a == 'DISPERSION_FILE' else a for a in arguments)
+    half = tmp_path / 'half.yaml'
+    half.write_text('state_latency_s: 0.015\n')  # 1.5 control periods at 100 Hz
+    arguments = tuple({'DISPERSION_FILE': str(bad), 'HALF_PERIOD_FILE': str(half)}.get(a, a) for a in arguments)
     result = _lander('robustness', '--problem', 'quad-qc', '--n', '1', '--out', str(tmp_path), *arguments)
     assert result.returncode == 2
     assert message in result.stderr and 'Traceback' not in result.stderr
