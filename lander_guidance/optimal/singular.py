@@ -16,6 +16,13 @@ with backtracking (both on the durations' absolute values, so a step may take a 
 An extremal is checked against the minimum principle along every arc before it counts as converged: on a
 bang arc σ has the sign of its bound, on the singular arc |σ| and |σ̇| stay below a tolerance, the singular
 control lies within its bounds, and Kelley's condition ∂σ̈/∂u ≤ 0 (for a minimum) holds.
+
+A model whose law names a second bang-bang control without singular arcs (``SingularArcLaw.secondary_index``,
+QUAD-TOC's thrust next to its singular pitch rate) gives each arc a mode of that control as well, written
+'<mode>/<secondary mode>' (e.g. 'lower/upper': u2 at its lower bound, u1 at its upper one). Its switches are
+junctions like the others, each with the condition σ_s = 0 of the control that switches there, so no RK4 step
+straddles a switch and the residual stays smooth; on every arc σ_s must have the sign of its mode. An arc mode
+without a secondary part leaves that control to the model's own law, as TVR-MOC's gimbal is.
 """
 from __future__ import annotations
 
@@ -34,6 +41,19 @@ from lander_sim.problems import Problem
 UPPER, LOWER, SINGULAR = 'upper', 'lower', 'singular'
 MODES = (UPPER, LOWER, SINGULAR)
 BANG_SINGULAR_BANG = (UPPER, SINGULAR, UPPER)
+SECONDARY_MODES = (UPPER, LOWER)
+
+
+def split_mode(mode: str) -> tuple[str, str | None]:
+    """(mode of the singular-arc control, mode of the secondary bang-bang control or None) of an arc mode."""
+    primary, _, secondary = mode.partition('/')
+    return primary, secondary or None
+
+
+def _mode_codes(mode: str) -> tuple[int, int]:
+    """(0/1/2 for upper/lower/singular, 0/1 for a secondary upper/lower bound or -1: the model's law)."""
+    primary, secondary = split_mode(mode)
+    return MODES.index(primary), -1 if secondary is None else SECONDARY_MODES.index(secondary)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -84,7 +104,8 @@ class SingularArcSettings:
 
 @lru_cache(maxsize=None)
 def _arc_propagator(model):
-    """Compiled RK4 along one arc: (y (2n+1: x, λ, J), duration, steps, mode 0/1/2, alpha) -> y at its end."""
+    """Compiled RK4 along one arc: (y (2n+1: x, λ, J), duration, steps, mode 0/1/2, secondary mode -1/0/1, alpha)
+    -> y at its end (``_mode_codes``)."""
     law = model.singular_arc
     rhs_at = numba.njit(model.rhs_with_control)
     control_law = numba.njit(model.optimal_control)
@@ -92,25 +113,30 @@ def _arc_propagator(model):
     cost_rate = numba.njit(model.running_cost)
     index = law.control_index
     upper, lower = model.control_upper[index], model.control_lower[index]
+    second = -1 if law.secondary_index is None else law.secondary_index
+    second_upper = model.control_upper[second] if second >= 0 else 0.0
+    second_lower = model.control_lower[second] if second >= 0 else 0.0
     dim = 2 * model.n_state
     n_control = model.n_control
 
     @numba.njit
-    def arc_control(y, mode, alpha, u):
+    def arc_control(y, mode, secondary, alpha, u):
         if mode == 2:
             singular_control(y, alpha, u)
         else:
             control_law(y, alpha, u)
             u[index] = upper if mode == 0 else lower
+        if secondary >= 0 and second >= 0:
+            u[second] = second_upper if secondary == 0 else second_lower
 
     @numba.njit
-    def rate(y, mode, alpha, out, u):
-        arc_control(y[:dim], mode, alpha, u)
+    def rate(y, mode, secondary, alpha, out, u):
+        arc_control(y[:dim], mode, secondary, alpha, u)
         rhs_at(y[:dim], u, alpha, out[:dim])
         out[dim] = cost_rate(u, alpha)
 
     @numba.njit
-    def propagate(y0, duration, steps, mode, alpha):
+    def propagate(y0, duration, steps, mode, secondary, alpha):
         y = y0.copy()
         dt = duration / steps
         k1 = np.empty(dim + 1)
@@ -120,20 +146,20 @@ def _arc_propagator(model):
         tmp = np.empty(dim + 1)
         u = np.empty(n_control)
         for _ in range(steps):
-            rate(y, mode, alpha, k1, u)
+            rate(y, mode, secondary, alpha, k1, u)
             tmp[:] = y + 0.5 * dt * k1
-            rate(tmp, mode, alpha, k2, u)
+            rate(tmp, mode, secondary, alpha, k2, u)
             tmp[:] = y + 0.5 * dt * k2
-            rate(tmp, mode, alpha, k3, u)
+            rate(tmp, mode, secondary, alpha, k3, u)
             tmp[:] = y + dt * k3
-            rate(tmp, mode, alpha, k4, u)
+            rate(tmp, mode, secondary, alpha, k4, u)
             y += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         return y
 
     @numba.njit
-    def control(y, mode, alpha):
+    def control(y, mode, secondary, alpha):
         u = np.empty(n_control)
-        arc_control(y[:dim], mode, alpha, u)
+        arc_control(y[:dim], mode, secondary, alpha, u)
         return u
 
     return propagate, control
@@ -141,7 +167,8 @@ def _arc_propagator(model):
 
 class ArcShooting:
     """Solves ``problem`` (α = 1, a model with a ``singular_arc`` law) with the arcs of ``structure``: a sequence
-    of ``MODES``, singular arcs anywhere but first (a bang arc has to lead onto the singular surface)."""
+    of ``MODES`` (each with a secondary mode, 'upper/lower', where the law has a secondary control), singular
+    arcs anywhere but first (a bang arc has to lead onto the singular surface)."""
 
     def __init__(self, *, problem: Problem, structure: tuple[str, ...] = BANG_SINGULAR_BANG,
                  settings: SingularArcSettings | None = None) -> None:
@@ -150,10 +177,13 @@ class ArcShooting:
             raise ValueError(f'{model.name} has no singular-arc law')
         if problem.alpha != 1.0:
             raise ValueError(f'singular arcs belong to the bang-bang problem (alpha = 1), not alpha = {problem.alpha}')
-        unknown = [mode for mode in structure if mode not in MODES]
+        secondary_modes = SECONDARY_MODES if model.singular_arc.secondary_index is not None else ()
+        unknown = [mode for mode in structure if split_mode(mode)[0] not in MODES
+                   or split_mode(mode)[1] not in (None, *secondary_modes)]
         repeated = any(a == b for a, b in zip(structure, structure[1:]))
-        if not structure or unknown or repeated or structure[0] == SINGULAR:
-            raise ValueError(f'structure {structure}: modes from {MODES}, no two alike in a row, not singular first')
+        if not structure or unknown or repeated or split_mode(structure[0])[0] == SINGULAR:
+            raise ValueError(f'structure {structure}: modes from {MODES} (secondary {secondary_modes}), no two alike '
+                             'in a row, not singular first')
         self.problem = problem
         self.model = model
         self.structure = tuple(structure)
@@ -162,7 +192,7 @@ class ArcShooting:
         self.n = model.n_state
         self.alpha = 1.0
         self._propagate, self._control = _arc_propagator(model)
-        self._modes = [MODES.index(mode) for mode in self.structure]
+        self._modes = [_mode_codes(mode) for mode in self.structure]
         self.fixed = list(model.fixed_final_indices)
         self.free = list(model.free_final_indices)
         self.target = model.fixed_target_model_units
@@ -197,14 +227,14 @@ class ArcShooting:
         rows, _ = self._integrate_to(y0, durations, ends)
         index = self.law.control_index
         return [(float(t * self.model.time_scale_s),
-                 float(self._control(row[:2 * self.n], self._modes[k], self.alpha)[index]),
-                 float(self._control(row[:2 * self.n], self._modes[k + 1], self.alpha)[index]))
+                 float(self._control(row[:2 * self.n], *self._modes[k], self.alpha)[index]),
+                 float(self._control(row[:2 * self.n], *self._modes[k + 1], self.alpha)[index]))
                 for k, (t, row) in enumerate(zip(ends, rows))]
 
     def control(self, y: np.ndarray, mode: str) -> np.ndarray:
         """The control at ``y`` (x, λ; model units) on an arc of ``mode``: the bang-bang one at its bound, or
         the singular law; the other controls by the model's own law."""
-        return self._control(np.asarray(y, dtype=float), MODES.index(mode), self.alpha)
+        return self._control(np.asarray(y, dtype=float), *_mode_codes(mode), self.alpha)
 
     # --- the shooting map ------------------------------------------------------------------------------
     def _steps(self, durations: np.ndarray) -> list[int]:
@@ -215,7 +245,7 @@ class ArcShooting:
         y = np.concatenate((y0, [0.0]))
         ends = [y]
         for mode, duration, count in zip(self._modes, durations, steps):
-            y = self._propagate(y, float(duration), count, mode, self.alpha)
+            y = self._propagate(y, float(duration), count, *mode, self.alpha)
             ends.append(y)
         return ends
 
@@ -224,15 +254,18 @@ class ArcShooting:
         durations = z[n:]
         ends = self._junctions(np.concatenate((x0, z[:n])), durations, steps)
         final = ends[-1][:2 * n]
-        u_final = self._control(final, self._modes[-1], alpha)
+        u_final = self._control(final, *self._modes[-1], alpha)
         parts = [final[self.fixed] - self.target, final[[n + i for i in self.free]],
                  [self.model.hamiltonian(final, u_final, alpha)]]
         for k in range(1, len(self.structure)):
             y = ends[k][:2 * n]
-            if self.structure[k] == SINGULAR:
+            (before, second_before), (after, second_after) = map(split_mode, self.structure[k - 1:k + 1])
+            if after != before and after == SINGULAR:
                 parts.append([self.law.switching(y, alpha), self.law.switching_rate(y, alpha)])
-            elif self.structure[k - 1] != SINGULAR:
+            elif after != before and before != SINGULAR:
                 parts.append([self.law.switching(y, alpha)])
+            if second_after != second_before:
+                parts.append([self.law.secondary_switching(y, alpha)])
         return np.concatenate([np.asarray(p, dtype=float) for p in parts])
 
     def _reflected_residual(self, z: np.ndarray, x0: np.ndarray, steps: list[int]) -> np.ndarray:
@@ -324,11 +357,11 @@ class ArcShooting:
             while k < len(ends) - 1 and target >= ends[k]:
                 span = ends[k] - t
                 if span > 0.0:
-                    y = self._propagate(y, span, max(1, math.ceil(span * n_steps)), self._modes[k], self.alpha)
+                    y = self._propagate(y, span, max(1, math.ceil(span * n_steps)), *self._modes[k], self.alpha)
                 t, k = ends[k], k + 1
             span = target - t
             if span > 0.0:
-                y = self._propagate(y, span, max(1, math.ceil(span * n_steps)), self._modes[k], self.alpha)
+                y = self._propagate(y, span, max(1, math.ceil(span * n_steps)), *self._modes[k], self.alpha)
                 t = target
             rows.append(y.copy())
             arcs.append(k)
@@ -347,14 +380,14 @@ class ArcShooting:
         solution.times = sample_times * model.time_scale_s
         solution.states = model.to_si(rows[:-1, :n])
         solution.costates = rows[:-1, n:2 * n]
-        solution.controls = np.array([self._control(row[:2 * n], self._modes[k], alpha)
+        solution.controls = np.array([self._control(row[:2 * n], *self._modes[k], alpha)
                                       for row, k in zip(rows[:-1], arcs[:-1])])
         solution.cost = float(final[2 * n]) * model.time_scale_s
         solution.final_state_error = float(np.abs(final[self.fixed] - self.target).max())
         solution.transversality_error = float(np.abs(final[[n + i for i in self.free]]).max(initial=0.0))
         solution.max_state_defect = 0.0  # single shooting: no nodes to join
         solution.max_costate_defect = 0.0
-        hamiltonians = [model.hamiltonian(row[:2 * n], self._control(row[:2 * n], self._modes[k], alpha), alpha)
+        hamiltonians = [model.hamiltonian(row[:2 * n], self._control(row[:2 * n], *self._modes[k], alpha), alpha)
                         for row, k in zip(rows, arcs)]
         solution.max_abs_hamiltonian = float(np.abs(hamiltonians).max())
         bounds = np.concatenate(([0.0], np.cumsum(durations))) * model.time_scale_s
@@ -371,26 +404,34 @@ class ArcShooting:
         bounds = np.concatenate(([0.0], np.cumsum(durations)))
         grids = [np.linspace(bounds[k], bounds[k + 1], per_arc + 1)[1:-1] for k in range(len(self.structure))]
         rows, _ = self._integrate_to(y0, durations, np.concatenate(grids))  # one pass over the whole extremal
-        for k, (mode, times) in enumerate(zip(self.structure, grids)):
+        for k, (arc_mode, times) in enumerate(zip(self.structure, grids)):
             arc_rows = rows[k * (per_arc - 1):(k + 1) * (per_arc - 1), :2 * n]
             failing, message, better = [], None, ()
+            mode, secondary = split_mode(arc_mode)
+            tail = '' if secondary is None else f'/{secondary}'
+            flipped = None if secondary is None else f'{mode}/{LOWER if secondary == UPPER else UPPER}'
             for t, row in zip(times, arc_rows):
                 sigma = law.switching(row, alpha)
                 reason, modes = None, ()
                 if mode == UPPER and sigma > settings.sign_tolerance:
-                    reason, modes = f'{mode} arc {k}: sigma {sigma:.3g} > 0', (LOWER, SINGULAR)
+                    reason, modes = f'{arc_mode} arc {k}: sigma {sigma:.3g} > 0', (LOWER + tail, SINGULAR + tail)
                 elif mode == LOWER and sigma < -settings.sign_tolerance:
-                    reason, modes = f'{mode} arc {k}: sigma {sigma:.3g} < 0', (SINGULAR, UPPER)
+                    reason, modes = f'{arc_mode} arc {k}: sigma {sigma:.3g} < 0', (SINGULAR + tail, UPPER + tail)
                 elif mode == SINGULAR:
                     rate = law.switching_rate(row, alpha)
-                    u = self._control(row, MODES.index(SINGULAR), alpha)[index]
+                    u = self.control(row, arc_mode)[index]
                     if max(abs(sigma), abs(rate)) > settings.singular_tolerance:
                         reason = f'singular arc {k}: |sigma| {abs(sigma):.3g}, |sigma rate| {abs(rate):.3g}'
                     elif not lower <= u <= upper:
                         reason = f'singular arc {k}: control {u:.3g} outside [{lower}, {upper}]'
-                        modes = (LOWER,) if u < lower else (UPPER,)
-                    elif self.kelley_slope(row) > 0.0:
+                        modes = (LOWER + tail,) if u < lower else (UPPER + tail,)
+                    elif self.kelley_slope(row, secondary=secondary) > 0.0:
                         reason = f'singular arc {k}: Kelley\'s condition fails'
+                if reason is None and secondary is not None:
+                    second = law.secondary_switching(row, alpha)
+                    if (second > settings.sign_tolerance if secondary == UPPER
+                            else second < -settings.sign_tolerance):
+                        reason, modes = f'{arc_mode} arc {k}: secondary sigma {second:.3g}', (flipped,)
                 if reason is not None and message is None:
                     message, better = reason, modes
                 if reason is not None:
@@ -419,22 +460,23 @@ class ArcShooting:
             arcs = _merged([(m, d) for m, d in
                             list(zip(self.structure[:k], durations[:k])) + pieces
                             + list(zip(self.structure[k + 1:], durations[k + 1:])) if d > 0.0])
-            if arcs[0][0] == SINGULAR:
-                arcs = [(UPPER, 1e-3)] + [(arcs[0][0], max(arcs[0][1] - 1e-3, 1e-3))] + arcs[1:]
+            if split_mode(arcs[0][0])[0] == SINGULAR:
+                arcs = [(UPPER + arcs[0][0][len(SINGULAR):], 1e-3)] + [(arcs[0][0], max(arcs[0][1] - 1e-3, 1e-3))] + arcs[1:]
             structure = tuple(m for m, _ in arcs)
             if structure != self.structure:
                 out.append((structure, SingularArcGuess(costate=y0[self.n:].copy(),
                                                         durations=np.array([d for _, d in arcs]))))
         return out
 
-    def kelley_slope(self, y: np.ndarray, step: float = 1e-6) -> float:
+    def kelley_slope(self, y: np.ndarray, step: float = 1e-6, *, secondary: str | None = None) -> float:
         """∂σ̈/∂u of the singular control at ``y`` (≤ 0 for a minimum), by differences of σ̇ along the flow
-        at the control's two bounds (σ̈ is affine in it)."""
+        at the control's two bounds (σ̈ is affine in it); a secondary control at the bound ``secondary``
+        (None: the model's law)."""
         law, alpha, model = self.law, self.alpha, self.model
         index = law.control_index
         values = []
         for mode in (UPPER, LOWER):
-            u = self._control(y, MODES.index(mode), alpha)
+            u = self.control(y, mode if secondary is None else f'{mode}/{secondary}')
             flow = np.empty_like(y)
             model.rhs_with_control(y, u, alpha, flow)
             values.append((law.switching_rate(y + step * flow, alpha)
@@ -593,3 +635,83 @@ def structure_births(*, structure: tuple[str, ...], unknowns: np.ndarray, n_stat
         seen.add(modes)
         out.append((modes, np.concatenate((costate, lengths))))
     return out
+
+
+
+def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, shortest: float
+                    ) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
+    """Arc structures with guesses from arc-mode ``labels`` at model times ``t`` (each change placed midway
+    between its two samples): the reading as it is, then with the singular arcs shorter than ``shortest`` ×
+    t_f (a fast pass between the bounds) given to the arc after them, then with every arc that short given
+    away; each once, none starting singular."""
+    cuts = [0.0] + [0.5 * (t[k - 1] + t[k]) for k in range(1, len(labels)) if labels[k] != labels[k - 1]] + [t[-1]]
+    modes = [label for k, label in enumerate(labels) if k == 0 or label != labels[k - 1]]
+    arcs = list(zip(modes, np.diff(cuts)))
+    short = shortest * t[-1]
+    without_short_singular = list(arcs)
+    for k, (mode, d) in enumerate(without_short_singular[:-1]):
+        if split_mode(mode)[0] == SINGULAR and d < short:
+            without_short_singular[k] = (mode, 0.0)
+            without_short_singular[k + 1] = (without_short_singular[k + 1][0], without_short_singular[k + 1][1] + d)
+    readings = [arcs, _merged([a for a in without_short_singular if a[1] > 0.0]), _without_short_arcs(arcs, short)]
+    results, seen = [], set()
+    for reading in readings:
+        structure = tuple(mode for mode, _ in reading)
+        durations = np.array([d for _, d in reading])
+        if (structure in seen or np.any(durations <= 0.0) or split_mode(structure[0])[0] == SINGULAR
+                or any(a == b for a, b in zip(structure, structure[1:]))):
+            continue
+        seen.add(structure)
+        results.append((structure, SingularArcGuess(costate=np.asarray(costate, dtype=float).copy(),
+                                                    durations=durations)))
+    return results
+
+
+def _secondary_label(model, control: float) -> str:
+    """'upper' or 'lower': the half of the secondary control's range that ``control`` lies in."""
+    index = model.singular_arc.secondary_index
+    middle = 0.5 * (model.control_lower[index] + model.control_upper[index])
+    return UPPER if control > middle else LOWER
+
+
+def guesses_from_direct_both(*, problem: Problem, times_s: np.ndarray, controls: np.ndarray, costates: np.ndarray,
+                             bound_band: float = 1e-3, shortest: float = 0.02
+                             ) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
+    """``guesses_from_direct`` for a law with a secondary bang-bang control (QUAD-TOC): each node labelled by
+    the singular-arc control (within ``bound_band`` of its range from a bound: that bound, else singular) and
+    the secondary one (the half of its range it lies in), read by ``_label_readings``; λ(0) from the
+    direct solution's multipliers (model units)."""
+    model = problem.model
+    law = model.singular_arc
+    index = law.control_index
+    lower, upper = model.control_lower[index], model.control_upper[index]
+    band = bound_band * (upper - lower)
+    controls = np.asarray(controls, dtype=float)
+    labels = [(UPPER if u[index] >= upper - band else LOWER if u[index] <= lower + band else SINGULAR)
+              + '/' + _secondary_label(model, u[law.secondary_index]) for u in controls]
+    t = np.asarray(times_s, dtype=float) / model.time_scale_s
+    return _label_readings(labels=labels, t=t, costate=np.asarray(costates)[0], shortest=shortest)
+
+
+def guesses_from_regularised(*, problem: Problem, times_s: np.ndarray, rows: np.ndarray, alpha: float,
+                             shortest: float = 0.05) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
+    """Arc structures, with guesses, read off an extremal of the regularised problem (α < 1 near 1; rows of
+    (x [SI], λ) at ``times_s``): its own λ(0) and the arcs of its control, read by ``_label_readings``. The
+    singular-arc control is labelled by its law at ``alpha`` (at a bound, or singular between them, where
+    the regularised control is smooth), a secondary control by the sign of its switching function."""
+    model = problem.model
+    law = model.singular_arc
+    index, n = law.control_index, model.n_state
+    lower, upper = model.control_lower[index], model.control_upper[index]
+    margin = 1e-9 * (upper - lower)
+    y = np.hstack((model.to_model_units(rows[:, :n]), rows[:, n:2 * n]))
+    u = np.empty(model.n_control)
+    labels = []
+    for row in y:
+        model.optimal_control(row, alpha, u)
+        label = UPPER if u[index] >= upper - margin else LOWER if u[index] <= lower + margin else SINGULAR
+        if law.secondary_index is not None:
+            label += '/' + (UPPER if law.secondary_switching(row, 1.0) < 0.0 else LOWER)
+        labels.append(label)
+    t = np.asarray(times_s, dtype=float) / model.time_scale_s
+    return _label_readings(labels=labels, t=t, costate=y[0, n:], shortest=shortest)

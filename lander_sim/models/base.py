@@ -24,12 +24,17 @@ class SingularArcLaw:
     - ``switching_rate(y, alpha)``: dσ/dt along the extremal, where it does not depend on the control.
     - ``control(y, alpha, out)``: writes the whole control on the arc (the singular value of
       ``control_index`` from σ̈ = 0, the others by their own laws).
+    - ``secondary_switching(y, alpha)`` (with ``secondary_index``, where a second control is bang-bang at α = 1
+      and has no singular arcs, QUAD's thrust): its switching function, same sign convention; the shooting
+      then gives each arc a mode of that control too, and places its switches as junctions.
     """
 
     control_index: int
     switching: Callable
     switching_rate: Callable
     control: Callable
+    secondary_index: int | None = None
+    secondary_switching: Callable | None = None
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -5,12 +5,19 @@ State x = (x [m], z [m], vx [m/s], vz [m/s], θ [rad]), θ from the vertical; co
 L = (1-α)(γ1 C1² u1² + γ2 C2² u2²) + α; free final time. SI units throughout (no scaling needed).
 
 H = λr·v + λv·(C1 u1/m i_θ + g) + λθ C2 u2 + L, with i_θ = (sin θ, cos θ), i_τ = (cos θ, -sin θ).
+
+Time-optimal (α = 1): H = 1 + λr·v + λv·(C1 u1/m i_θ + g) + λθ C2 u2 is linear in both controls, so both are
+bang-bang: u1 on σ1 = λv·i_θ (U1_MAX where σ1 < 0, U1_MIN where σ1 > 0), u2 on σ2 = λθ (+1 where λθ < 0, -1
+where λθ > 0). u2 has singular arcs (λθ ≡ 0, ERRATA.md). There λ̇θ = -(C1 u1/m) λv·i_τ = 0 gives λv ∥ i_θ, and
+the minimum over u1 needs i_θ = -λv/|λv|: σ1 = -|λv| < 0, so u1 = U1_MAX on the arc. λ̈θ = 0 then gives
+u2 = (λz sin θ - λx cos θ)/(C2 σ1) = (λvx λz - λvz λx)/(C2 |λv|²) on the arc, and Kelley's condition
+∂λ̈θ/∂u2 = (C1 C2 U1_MAX/m) σ1 = -(C1 C2 U1_MAX/m)|λv| < 0 holds wherever λv ≠ 0 (``singular_u2_control``).
 """
 from __future__ import annotations
 
 import math
 
-from lander_sim.models.base import LandingModel, jitable
+from lander_sim.models.base import LandingModel, SingularArcLaw, jitable
 
 MASS = 1.0  # kg
 GRAVITY = 9.81  # m/s^2
@@ -54,6 +61,38 @@ def hamiltonian(y, u, alpha):
 
 
 @jitable
+def thrust_switching(y, alpha):
+    """σ1 = λv·i_θ = (m/C1) ∂H/∂u1 at α = 1: u1 = U1_MAX where σ1 < 0, U1_MIN where σ1 > 0."""
+    return y[7] * math.sin(y[4]) + y[8] * math.cos(y[4])
+
+
+@jitable
+def pitch_switching(y, alpha):
+    """σ2 = λθ = ∂H/∂u2 / C2 at α = 1: u2 = +1 where σ2 < 0, -1 where σ2 > 0."""
+    return y[9]
+
+
+@jitable
+def pitch_switching_rate(y, alpha):
+    """dσ2/dt = λ̇θ = -(C1 U1_MAX/m) λv·i_τ at the thrust of a singular u2 arc (u1 = U1_MAX there); it vanishes
+    with λv·i_τ whatever u1 > 0 is, so its zero marks the entry of the arc from a coast as well."""
+    return -C1 * U1_MAX / MASS * (y[7] * math.cos(y[4]) - y[8] * math.sin(y[4]))
+
+
+@jitable
+def singular_u2_control(y, alpha, out):
+    """u on a singular u2 arc (λθ ≡ 0, α = 1): u1 = U1_MAX and u2 from λ̈θ = 0.
+
+    With u1 constant, λ̈θ = -(C1 u1/m)(λ̇v·i_τ + θ̇ λv·di_τ/dθ) = -(C1 u1/m)(λz sin θ - λx cos θ - C2 u2 σ1),
+    so u2 = (λz sin θ - λx cos θ)/(C2 σ1) (NaN where σ1 = 0). Off the arc the same u2 keeps λ̇θ constant.
+    """
+    sigma = thrust_switching(y, alpha)
+    drift = y[6] * math.sin(y[4]) - y[5] * math.cos(y[4])
+    out[0] = U1_MAX
+    out[1] = drift / (C2 * sigma) if sigma != 0.0 else math.nan
+
+
+@jitable
 def unconstrained_control(y, alpha):
     """Stationary point of H in (u1, u2), before the bounds (α < 1): H is quadratic and separable.
 
@@ -66,16 +105,31 @@ def unconstrained_control(y, alpha):
 
 
 @jitable
-def optimal_control(y, alpha, out):
-    """u* = argmin of H over the box: the stationary point clipped to the bounds."""
+def _box_control(y, alpha):
+    """u* = argmin of H over the box: the stationary point clipped to the bounds (α < 1), the bang-bang law
+    on σ1, σ2 at α = 1 (a zero switching function gives the lower bound of u1, u2 = 0)."""
+    if alpha >= 1.0:
+        sigma1, sigma2 = thrust_switching(y, alpha), pitch_switching(y, alpha)
+        u2 = -U2_MAX if sigma2 > 0.0 else U2_MAX if sigma2 < 0.0 else 0.0
+        return (U1_MAX if sigma1 < 0.0 else U1_MIN), u2
     u1, u2 = unconstrained_control(y, alpha)
-    out[0] = min(max(u1, U1_MIN), U1_MAX)
-    out[1] = min(max(u2, -U2_MAX), U2_MAX)
+    return min(max(u1, U1_MIN), U1_MAX), min(max(u2, -U2_MAX), U2_MAX)
+
+
+@jitable
+def optimal_control(y, alpha, out):
+    """u* = argmin of H over the box (``_box_control``)."""
+    out[0], out[1] = _box_control(y, alpha)
 
 
 @jitable
 def switching_functions(y, alpha, out):
-    """Functions whose zeros are the kinks of u*(t) (a control meets a bound): the integrator stops there."""
+    """Functions whose zeros are the kinks of u*(t) (a control meets a bound; at α = 1 σ1 and σ2, twice
+    each): the integrator stops there."""
+    if alpha >= 1.0:
+        out[0] = out[1] = thrust_switching(y, alpha)
+        out[2] = out[3] = pitch_switching(y, alpha)
+        return
     u1, u2 = unconstrained_control(y, alpha)
     out[0] = u1 - U1_MIN
     out[1] = u1 - U1_MAX
@@ -105,9 +159,7 @@ def rhs_with_control(y, u, alpha, out):
 @jitable
 def augmented_rhs(y, alpha, out):
     """d(x, λ)/dt under u = u*(x, λ, α)."""
-    u1, u2 = unconstrained_control(y, alpha)
-    u = (min(max(u1, U1_MIN), U1_MAX), min(max(u2, -U2_MAX), U2_MAX))
-    rhs_with_control(y, u, alpha, out)
+    rhs_with_control(y, _box_control(y, alpha), alpha, out)
 
 
 QUAD = LandingModel(
@@ -136,4 +188,8 @@ QUAD = LandingModel(
     hamiltonian=hamiltonian,
     running_cost=running_cost,
     control_guess=(MASS * GRAVITY / C1, 0.0),
+    # time-optimal (α = 1): u2 has singular arcs (λθ ≡ 0), and u1 is bang-bang as well (min thrust, then max)
+    singular_arc=SingularArcLaw(control_index=1, switching=pitch_switching, switching_rate=pitch_switching_rate,
+                                control=singular_u2_control, secondary_index=0,
+                                secondary_switching=thrust_switching),
 )
