@@ -33,7 +33,9 @@ class Problem:
     number of multiple-shooting segments (1: single shooting), each integrated in
     ``shooting_steps_per_segment`` fixed steps of ``shooting_integrator`` (``optimal.kernels``).
     ``walk_rescue`` is how a failed warm walk step is retried (``lander_guidance.data.walks.RESCUES``).
-    ``note`` documents choices that depart from the paper (the QUAD-TOC regularisation).
+    ``note`` documents choices that depart from the paper. ``regularised_alpha`` (QUAD-TOC): an α < 1 whose
+    smooth extremal the solver returns, flagged as not converged, where the extremal of α = 1 with its arcs
+    cannot be found.
     """
 
     name: str
@@ -50,6 +52,7 @@ class Problem:
     demo_initial_state: tuple[float, ...] | None = None
     area_extension: dict[str, tuple[float, float]] | None = None  # state -> (below, above) per level, SI
     note: str = ''
+    regularised_alpha: float | None = None
 
     def extended_area(self, level: int) -> tuple[np.ndarray, np.ndarray]:
         """Bounds (SI) of A_level: A widened ``level`` times by ``area_extension`` (paper, generalisation;
@@ -163,7 +166,8 @@ SPACECRAFT_LIMITS = EpisodeLimits(floor_altitude_m=-100.0, time_limit_s=300.0, a
 QUAD_QC_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 20, 'shooting_integrator': 'rk8'}
 QUAD_TOC_SHOOTING = {'shooting_segments': 20, 'shooting_steps_per_segment': 100}
 SPACECRAFT_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 20}
-# QUAD-TOC: u2 has singular arcs at α = 1 (ERRATA.md); the extremal solved is that of α = 1 - ε
+# QUAD-TOC: u2 has singular arcs at α = 1 (ERRATA.md), solved by shooting over arc structures; where that fails
+# the extremal of α = 1 - ε stands in, flagged (it lands 0.45-1.7 % later than the time-optimal one)
 QUAD_TOC_EPSILON = 1e-3
 QUAD_DEMO_STATE = (3.0, 12.0, 0.5, -0.5, 0.1)  # x [m], z [m], vx [m/s], vz [m/s], θ [rad]
 
@@ -200,11 +204,12 @@ def _tvr_walk_start() -> dict:
 PROBLEMS: dict[str, Problem] = {p.name: p for p in (
     _problem('quad-qc', 'quad', 0.0, QUAD_TOLERANCES, QUAD_LIMITS, **QUAD_QC_SHOOTING,
              demo_initial_state=QUAD_DEMO_STATE),
-    _problem('quad-toc', 'quad', 1.0 - QUAD_TOC_EPSILON, QUAD_TOLERANCES, QUAD_LIMITS,
-             **QUAD_TOC_SHOOTING, demo_initial_state=QUAD_DEMO_STATE,
-             note=f'time-optimal, regularised: alpha = 1 - {QUAD_TOC_EPSILON:g}, i.e. a running cost of '
-                  f'1 + {QUAD_TOC_EPSILON / (1 - QUAD_TOC_EPSILON):.4g} x the quadratic one (up to a '
-                  'constant factor), which removes the singular arcs of u2'),
+    _problem('quad-toc', 'quad', 1.0, QUAD_TOLERANCES, QUAD_LIMITS,
+             **QUAD_TOC_SHOOTING, demo_initial_state=QUAD_DEMO_STATE, regularised_alpha=1.0 - QUAD_TOC_EPSILON,
+             note='time-optimal (alpha = 1): both controls bang-bang, u2 with singular arcs, shot over arc '
+                  f'structures; where that fails, the extremal of alpha = 1 - {QUAD_TOC_EPSILON:g} (a running '
+                  f'cost of 1 + {QUAD_TOC_EPSILON / (1 - QUAD_TOC_EPSILON):.4g} x the quadratic one, up to a '
+                  'constant factor) is returned, flagged as not converged'),
     _problem('ssc-qc', 'ssc', 0.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING),
     _problem('ssc-moc', 'ssc', 1.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING),
     _problem('rwsc-qc', 'rwsc', 0.0, SPACECRAFT_TOLERANCES, SPACECRAFT_LIMITS, **SPACECRAFT_SHOOTING),

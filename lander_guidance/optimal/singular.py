@@ -220,16 +220,20 @@ class ArcShooting:
         states = np.hstack((self.model.to_si(rows[:, :n]), rows[:, n:2 * n]))
         return times * scale, states, rows[:, 2 * n] * scale
 
-    def junctions(self, solution: OptimalSolution) -> list[tuple[float, float, float]]:
-        """(time [s], value before, value after) of the bang-bang control where each two arcs meet."""
+    def control_switches(self, solution: OptimalSolution) -> list[tuple[float, int, float, float]]:
+        """(time [s], control index, value before, value after) where arcs meet: the bang-bang control's at
+        every junction; with a secondary control, each of the two whose value changes there."""
         y0, durations = self._start_and_durations(solution)
         ends = np.cumsum(durations)[:-1]
         rows, _ = self._integrate_to(y0, durations, ends)
-        index = self.law.control_index
-        return [(float(t * self.model.time_scale_s),
-                 float(self._control(row[:2 * self.n], *self._modes[k], self.alpha)[index]),
-                 float(self._control(row[:2 * self.n], *self._modes[k + 1], self.alpha)[index]))
-                for k, (t, row) in enumerate(zip(ends, rows))]
+        primary, secondary = self.law.control_index, self.law.secondary_index
+        out = []
+        for k, (t, row) in enumerate(zip(ends, rows)):
+            before = self._control(row[:2 * self.n], *self._modes[k], self.alpha)
+            after = self._control(row[:2 * self.n], *self._modes[k + 1], self.alpha)
+            indices = [primary] if secondary is None else [i for i in (primary, secondary) if before[i] != after[i]]
+            out += [(float(t * self.model.time_scale_s), i, float(before[i]), float(after[i])) for i in indices]
+        return out
 
     def control(self, y: np.ndarray, mode: str) -> np.ndarray:
         """The control at ``y`` (x, λ; model units) on an arc of ``mode``: the bang-bang one at its bound, or
@@ -548,8 +552,11 @@ def guesses_from_direct(*, problem: Problem, times_s: np.ndarray, controls: np.n
     lower, singular in between; runs shorter than ``min_nodes`` join the run before. A first node above
     ``off_below`` is the collocation's image of a burn shorter than its interval: a first upper arc as long as
     that impulse (fraction × interval). A structure that would start singular starts with a short burn.
+    A law with a secondary bang-bang control is read by ``guesses_from_direct_both`` instead.
     """
     model = problem.model
+    if model.singular_arc.secondary_index is not None:
+        return guesses_from_direct_both(problem=problem, times_s=times_s, controls=controls, costates=costates)
     index = model.singular_arc.control_index
     lower, upper = model.control_lower[index], model.control_upper[index]
     fraction = (np.asarray(controls)[:, index] - lower) / (upper - lower)
@@ -638,12 +645,13 @@ def structure_births(*, structure: tuple[str, ...], unknowns: np.ndarray, n_stat
 
 
 
-def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, shortest: float
-                    ) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
+def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, shortest: float,
+                    tiny: float = 0.0) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
     """Arc structures with guesses from arc-mode ``labels`` at model times ``t`` (each change placed midway
-    between its two samples): the reading as it is, then with the singular arcs shorter than ``shortest`` ×
-    t_f (a fast pass between the bounds) given to the arc after them, then with every arc that short given
-    away; each once, none starting singular."""
+    between its two samples): with every arc shorter than ``tiny`` (model time: a sample or two where the
+    direct control passes near a bound) given away (``_without_short_arcs``), the reading as it is, with the
+    singular arcs shorter than ``shortest`` × t_f (a fast pass between the bounds) given to the arc after
+    them, and with every arc shorter than ``shortest`` × t_f given away; each once, none starting singular."""
     cuts = [0.0] + [0.5 * (t[k - 1] + t[k]) for k in range(1, len(labels)) if labels[k] != labels[k - 1]] + [t[-1]]
     modes = [label for k, label in enumerate(labels) if k == 0 or label != labels[k - 1]]
     arcs = list(zip(modes, np.diff(cuts)))
@@ -653,7 +661,8 @@ def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, sh
         if split_mode(mode)[0] == SINGULAR and d < short:
             without_short_singular[k] = (mode, 0.0)
             without_short_singular[k + 1] = (without_short_singular[k + 1][0], without_short_singular[k + 1][1] + d)
-    readings = [arcs, _merged([a for a in without_short_singular if a[1] > 0.0]), _without_short_arcs(arcs, short)]
+    readings = [_without_short_arcs(arcs, tiny), arcs, _merged([a for a in without_short_singular if a[1] > 0.0]),
+                _without_short_arcs(arcs, short)]
     results, seen = [], set()
     for reading in readings:
         structure = tuple(mode for mode, _ in reading)
@@ -675,12 +684,12 @@ def _secondary_label(model, control: float) -> str:
 
 
 def guesses_from_direct_both(*, problem: Problem, times_s: np.ndarray, controls: np.ndarray, costates: np.ndarray,
-                             bound_band: float = 1e-3, shortest: float = 0.02
+                             bound_band: float = 1e-3, shortest: float = 0.02, tiny_intervals: float = 1.5
                              ) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
     """``guesses_from_direct`` for a law with a secondary bang-bang control (QUAD-TOC): each node labelled by
     the singular-arc control (within ``bound_band`` of its range from a bound: that bound, else singular) and
-    the secondary one (the half of its range it lies in), read by ``_label_readings``; λ(0) from the
-    direct solution's multipliers (model units)."""
+    the secondary one (the half of its range it lies in), read by ``_label_readings`` (tiny: arcs of fewer
+    than ``tiny_intervals`` intervals); λ(0) from the direct solution's multipliers (model units)."""
     model = problem.model
     law = model.singular_arc
     index = law.control_index
@@ -690,28 +699,6 @@ def guesses_from_direct_both(*, problem: Problem, times_s: np.ndarray, controls:
     labels = [(UPPER if u[index] >= upper - band else LOWER if u[index] <= lower + band else SINGULAR)
               + '/' + _secondary_label(model, u[law.secondary_index]) for u in controls]
     t = np.asarray(times_s, dtype=float) / model.time_scale_s
-    return _label_readings(labels=labels, t=t, costate=np.asarray(costates)[0], shortest=shortest)
+    return _label_readings(labels=labels, t=t, costate=np.asarray(costates)[0], shortest=shortest,
+                           tiny=tiny_intervals * (t[1] - t[0]))
 
-
-def guesses_from_regularised(*, problem: Problem, times_s: np.ndarray, rows: np.ndarray, alpha: float,
-                             shortest: float = 0.05) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
-    """Arc structures, with guesses, read off an extremal of the regularised problem (α < 1 near 1; rows of
-    (x [SI], λ) at ``times_s``): its own λ(0) and the arcs of its control, read by ``_label_readings``. The
-    singular-arc control is labelled by its law at ``alpha`` (at a bound, or singular between them, where
-    the regularised control is smooth), a secondary control by the sign of its switching function."""
-    model = problem.model
-    law = model.singular_arc
-    index, n = law.control_index, model.n_state
-    lower, upper = model.control_lower[index], model.control_upper[index]
-    margin = 1e-9 * (upper - lower)
-    y = np.hstack((model.to_model_units(rows[:, :n]), rows[:, n:2 * n]))
-    u = np.empty(model.n_control)
-    labels = []
-    for row in y:
-        model.optimal_control(row, alpha, u)
-        label = UPPER if u[index] >= upper - margin else LOWER if u[index] <= lower + margin else SINGULAR
-        if law.secondary_index is not None:
-            label += '/' + (UPPER if law.secondary_switching(row, 1.0) < 0.0 else LOWER)
-        labels.append(label)
-    t = np.asarray(times_s, dtype=float) / model.time_scale_s
-    return _label_readings(labels=labels, t=t, costate=y[0, n:], shortest=shortest)

@@ -53,6 +53,9 @@ class IndirectSolver:
     solution shows (``singular``: a bang-bang control with singular arcs), and last, for a problem whose walks
     start in a smaller box than A (TVR), the continuation in the initial state from the nearest start of a walk
     (``state_continuation``). ``last_path`` names the one that produced the latest solution.
+
+    A problem with a ``regularised_alpha`` (QUAD-TOC: two bang-bang controls, one with singular arcs, which the
+    multiple shooting cannot represent) is solved over arcs only (``solve_time_optimal``).
     """
 
     def __init__(self, *, problem: Problem, config: ShootingConfig | None = None,
@@ -213,13 +216,44 @@ class IndirectSolver:
             return ArcShooting.for_solution(problem=self.problem, solution=solution).dense_trajectory(solution)
         return self.shooting.dense_trajectory(solution)
 
+    def solve_time_optimal(self, *, initial_state: np.ndarray, previous: OptimalSolution | None = None,
+                           fallback: bool = True) -> OptimalSolution:
+        """A problem with a ``regularised_alpha``: over the arcs of ``previous`` when given (``warm_arcs``),
+        else (or, unless ``fallback`` is False, where that fails) over the arc structures of a direct solution
+        (``solve_by_arcs``), and where those fail the extremal of the regularised problem (the whole chain of
+        ``solve`` at ``regularised_alpha``), returned with ``converged`` False and a message that says so."""
+        x0 = np.asarray(initial_state, dtype=float)
+        shot = None
+        if previous is not None and previous.arcs:
+            shot = self.warm_arcs(previous, x0)
+            if (shot is not None and self.criteria.rejects(shot) is None) or not fallback:
+                return self._checked(shot, 'warm')
+        arcs = self.solve_by_arcs(x0)
+        shot = arcs if arcs is not None else shot
+        if shot is not None and self.criteria.rejects(shot) is None:
+            return self._checked(shot, 'arcs')
+        reason = 'direct transcription failed' if shot is None else self.criteria.rejects(shot)
+        regularised = IndirectSolver(problem=replace(self.problem, alpha=self.problem.regularised_alpha,
+                                                     regularised_alpha=None), config=self.config,
+                                     criteria=self.criteria, direct_intervals=self.direct_intervals,
+                                     homotopy=self.homotopy)
+        stand_in = regularised.solve(initial_state=x0)
+        stand_in.message = (f'time-optimal arcs failed ({reason}); regularised extremal '
+                            f'(alpha = {self.problem.regularised_alpha:g}, {stand_in.message}), not the solution')
+        stand_in.converged = False
+        self.last_path = 'regularised'
+        return stand_in
+
     def solve(self, *, initial_state: np.ndarray, previous: OptimalSolution | None = None,
               fallback: bool = True, homotopy: bool = True) -> OptimalSolution:
         """Warm start from ``previous`` when given (over its arcs first, when it has them), falling back
         (unless ``fallback`` is False) to a cold start and then (unless ``homotopy`` is False) the
-        continuation in α and the arc structures; the result is checked."""
+        continuation in α and the arc structures; the result is checked. A problem with a
+        ``regularised_alpha`` goes to ``solve_time_optimal``."""
         x0 = np.asarray(initial_state, dtype=float)
         self.last_homotopy = None
+        if self.problem.regularised_alpha is not None:
+            return self.solve_time_optimal(initial_state=x0, previous=previous, fallback=fallback)
         solution = None
         if previous is not None and previous.arcs and self.arc_structures:
             solution = self.warm_arcs(previous, x0)

@@ -30,7 +30,8 @@ def switching_times(*, shooting: MultipleShooting, solution: OptimalSolution,
     Sign changes of the model's switching functions are found on the integration grid and refined by
     Brent's method on one integrator step from the grid point before (to about 1e-12 of model time). An
     extremal with arcs (``solution.arcs``) switches where its arcs meet: the bang-bang control's values at
-    each junction, on the arc before and the arc after (a singular arc's value is its singular one).
+    each junction, on the arc before and the arc after (a singular arc's value is its singular one; with a
+    secondary bang-bang control, each control that changes there, ``ArcShooting.control_switches``).
     """
     if not solution.converged:
         return []
@@ -38,9 +39,9 @@ def switching_times(*, shooting: MultipleShooting, solution: OptimalSolution,
         from lander_guidance.optimal.singular import ArcShooting
 
         arcs = ArcShooting.for_solution(problem=shooting.problem, solution=solution)
-        name = shooting.model.control_names[shooting.model.singular_arc.control_index]
-        return [Switch(time_s=t, control=name, before=before, after=after)
-                for t, before, after in arcs.junctions(solution)]
+        names = shooting.model.control_names
+        return [Switch(time_s=t, control=names[i], before=before, after=after)
+                for t, i, before, after in arcs.control_switches(solution)]
     k, cfg, alpha, model = shooting.kernels, shooting.config, shooting.alpha, shooting.model
     span = np.asarray(model.control_upper) - np.asarray(model.control_lower)
     h = shooting.model_time(solution) / cfg.segments
