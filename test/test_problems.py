@@ -30,6 +30,7 @@ import pytest
 from lander_guidance.optimal.homotopy import continue_to
 from lander_guidance.optimal.quality import attempt_solves, direct_agreement
 from lander_guidance.optimal.shooting import MultipleShooting
+from lander_guidance.optimal.singular import ArcShooting
 from lander_guidance.optimal.solution import OptimalSolution
 from lander_guidance.optimal.solve import IndirectSolver
 from lander_guidance.optimal.switches import switching_times
@@ -207,16 +208,25 @@ def test_controls_replayed_in_si_land_on_the_target(case):
     assert np.allclose(np.diff(solution.times), solution.final_time / 100, rtol=1e-9)
 
     intervals = 5000
-    per_segment = 2 * intervals // shooting.config.segments
-    fine = MultipleShooting(problem=problem, alpha=solution.alpha,
-                            config=replace(shooting.config, steps_per_segment=per_segment))
-    times, rows, _ = fine.dense_trajectory(solution)
-    assert times.shape == (2 * intervals + 1,) and times[-1] == pytest.approx(solution.final_time, rel=1e-12)
-    controls = fine.dense_controls(rows)
+    if solution.arcs:  # shot over arcs (QUAD-TOC): each arc's own control at the interval midpoints
+        arcs = ArcShooting.for_solution(problem=problem, solution=solution)
+        y0, durations = arcs._start_and_durations(solution)
+        edges = np.linspace(0.0, solution.final_time, intervals + 1)
+        rows, which = arcs._integrate_to(y0, durations, 0.5 * (edges[1:] + edges[:-1]) / model.time_scale_s)
+        midpoint_controls = [arcs.control(row[:2 * model.n_state], solution.arcs[k].mode)
+                             for row, k in zip(rows, which)]
+    else:
+        per_segment = 2 * intervals // shooting.config.segments
+        fine = MultipleShooting(problem=problem, alpha=solution.alpha,
+                                config=replace(shooting.config, steps_per_segment=per_segment))
+        times, rows, _ = fine.dense_trajectory(solution)
+        assert times.shape == (2 * intervals + 1,) and times[-1] == pytest.approx(solution.final_time, rel=1e-12)
+        edges = times[::2]
+        midpoint_controls = fine.dense_controls(rows)[1::2]
     x = np.array(solution.initial_state, dtype=float)
     for i in range(intervals):
-        duration = times[2 * i + 2] - times[2 * i]
-        x = hold_and_propagate(model=model, x=x, u=controls[2 * i + 1], duration=duration,
+        duration = edges[i + 1] - edges[i]
+        x = hold_and_propagate(model=model, x=x, u=midpoint_controls[i], duration=duration,
                                physics_dt=duration / 2)
     assert problem.in_success_region(x), problem.target_distances(x)
     start = problem.tolerance_units_distance(solution.initial_state)
@@ -231,19 +241,13 @@ def test_direct_transcription_agrees(case):
     below 1 % in magnitude, and at most 1e-4 above: the direct optimum is that of a discretisation, and
     the indirect extremal should never cost more (measured: |gap| < 2e-6 for these states; on 20 states
     per problem at most +7e-6; for SSC-MOC down to -1.9 %, where IPOPT stops at a worse local optimum
-    with a late first switch: 1 state in 40 below -1 %, so the first state is the one compared here). QUAD-TOC is also compared with the plain time-optimal (α = 1)
-    direct solution: its regularised t_f cannot be shorter (less 0.5 % for the discretisation);
-    measured 0.4-0.9 % longer, the limit 5 %."""
+    with a late first switch: 1 state in 40 below -1 %, so the first state is the one compared here). QUAD-TOC
+    is the time-optimal problem itself (α = 1, over arcs), so its gap is that of t_f."""
     solution = _first(case)
     agreement = direct_agreement(problem=case.problem, solutions=[solution])
     assert agreement.direct_failures == 0 and len(agreement.gaps) == 1
     assert abs(agreement.gaps[0]) < 0.01 and agreement.gaps[0] <= 1e-4, agreement.gaps
-    if case.problem.name == 'quad-toc':
-        gaps = agreement.unregularised_gaps
-        assert gaps is not None and len(gaps) == 1 and math.isfinite(gaps[0])
-        assert -0.005 <= gaps[0] < 0.05, gaps
-    else:
-        assert agreement.unregularised_gaps is None
+    assert agreement.unregularised_gaps is None
 
 
 # --- the mass-optimal problems (α = 1, bang-bang thrust) --------------------------------------------------

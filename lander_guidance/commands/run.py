@@ -103,7 +103,7 @@ def run_and_evaluate(*, problem_name: str, initial_state: np.ndarray, out_dir: P
         dnn_times=record.state_times, dnn_states=record.states, dnn_control_times=record.control_times,
         dnn_controls=record.controls,
         optimal_times=dense[0] if dense else None, optimal_states=dense[1][:, :n] if dense else None,
-        optimal_controls=solver.shooting.dense_controls(dense[1]) if dense else None,
+        optimal_controls=solver.dense_controls(optimal, dense) if dense else None,
         title=(f"{'success' if evaluation['success'] else 'failure'}; optimality error "
                + (f"{100 * evaluation['optimality_error']:.2f} %" if evaluation['optimality_error'] is not None
                   else 'n/a')))

@@ -83,12 +83,13 @@ def dnn_against_optimal(*, problem: Problem, policy: Callable[[np.ndarray], np.n
     optimal = solver.solve(initial_state=initial_state)
     if solver.criteria.rejects(optimal) is not None:
         return None
-    times, rows, _ = solver.dense_trajectory(optimal)
+    dense = solver.dense_trajectory(optimal)
+    times, rows, _ = dense
     n = problem.model.n_state
     states = rows[:, :n]
     run = fly(problem=problem, policy=policy, initial_state=initial_state, settings=settings)
     return DnnAgainstOptimal(optimal_times=times, optimal_states=states,
-                             optimal_controls=solver.shooting.dense_controls(rows),
+                             optimal_controls=solver.dense_controls(optimal, dense),
                              predicted_controls=problem.model.clip_control(np.asarray(policy(states))),
                              dnn_times=run.times, dnn_states=run.states, dnn_controls=run.controls,
                              end_reason=run.end_reason)

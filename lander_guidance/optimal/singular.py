@@ -220,6 +220,15 @@ class ArcShooting:
         states = np.hstack((self.model.to_si(rows[:, :n]), rows[:, n:2 * n]))
         return times * scale, states, rows[:, 2 * n] * scale
 
+    def dense_controls(self, solution: OptimalSolution, times_s: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The control along rows of (x [SI], λ) at ``times_s`` of ``solution`` (``dense_trajectory``): each
+        row's arc's own (its bounds, or the singular law), a junction's the arc after it."""
+        n = self.n
+        ends = np.array([arc.end_s for arc in solution.arcs])
+        which = np.minimum(np.searchsorted(ends, np.asarray(times_s, dtype=float), side='right'), len(ends) - 1)
+        y = np.hstack((self.model.to_model_units(rows[:, :n]), rows[:, n:2 * n]))
+        return np.array([self.control(row, solution.arcs[k].mode) for row, k in zip(y, which)])
+
     def control_switches(self, solution: OptimalSolution) -> list[tuple[float, int, float, float]]:
         """(time [s], control index, value before, value after) where arcs meet: the bang-bang control's at
         every junction; with a secondary control, each of the two whose value changes there."""

@@ -216,6 +216,18 @@ class IndirectSolver:
             return ArcShooting.for_solution(problem=self.problem, solution=solution).dense_trajectory(solution)
         return self.shooting.dense_trajectory(solution)
 
+    def dense_controls(self, solution: OptimalSolution, dense: tuple) -> np.ndarray:
+        """The control along ``dense`` = ``dense_trajectory(solution)``: u*(x, λ) of the multiple shooting, or
+        each arc's own control for an extremal with arcs (``ArcShooting.dense_controls``: a singular arc's
+        control is its law's, not the bang-bang u*)."""
+        times, rows, _ = dense
+        if solution.arcs:
+            from lander_guidance.optimal.singular import ArcShooting
+
+            return ArcShooting.for_solution(problem=self.problem, solution=solution).dense_controls(
+                solution, times, rows)
+        return self.shooting.dense_controls(rows)
+
     def solve_time_optimal(self, *, initial_state: np.ndarray, previous: OptimalSolution | None = None,
                            fallback: bool = True) -> OptimalSolution:
         """A problem with a ``regularised_alpha``: over the arcs of ``previous`` when given (``warm_arcs``),
