@@ -44,6 +44,10 @@ class AcceptanceCriteria:
         return None
 
 
+# where the arcs of a direct solution fail, the arcs from a state this fraction of A's range away, then back
+TIME_OPTIMAL_NUDGE = 1e-3
+
+
 class IndirectSolver:
     """Solves ``problem`` from any initial state: multiple shooting, cold- or warm-started.
 
@@ -160,7 +164,7 @@ class IndirectSolver:
         """A direct solution on ``arc_direct_intervals`` intervals, then single shooting over each arc structure
         read off it (``singular.guesses_from_direct``) until one passes; a structure that is shot but breaks the
         minimum principle is mended first (``ArcShooting.repaired``); at most ``arc_attempts`` structures. None
-        when the direct solve fails."""
+        when the direct solve fails or shows no structure to shoot."""
         from lander_guidance.optimal.singular import guesses_from_direct
 
         x0 = np.asarray(initial_state, dtype=float)
@@ -232,8 +236,11 @@ class IndirectSolver:
                            fallback: bool = True) -> OptimalSolution:
         """A problem with a ``regularised_alpha``: over the arcs of ``previous`` when given (``warm_arcs``),
         else (or, unless ``fallback`` is False, where that fails) over the arc structures of a direct solution
-        (``solve_by_arcs``), and where those fail the extremal of the regularised problem (the whole chain of
-        ``solve`` at ``regularised_alpha``), returned with ``converged`` False and a message that says so."""
+        (``solve_by_arcs``); where those fail, the same from a state ``TIME_OPTIMAL_NUDGE`` × A's range away and
+        warm from there back (a state of mirror symmetry, x = vx = θ = 0 for QUAD, has a symmetric direct
+        solution whose singular arc from t = 0 breaks Kelley's condition, between two mirrored optima); and
+        where all fail the extremal of the regularised problem (the whole chain of ``solve`` at
+        ``regularised_alpha``), returned with ``converged`` False and a message that says so."""
         x0 = np.asarray(initial_state, dtype=float)
         shot = None
         if previous is not None and previous.arcs:
@@ -244,7 +251,16 @@ class IndirectSolver:
         shot = arcs if arcs is not None else shot
         if shot is not None and self.criteria.rejects(shot) is None:
             return self._checked(shot, 'arcs')
-        reason = 'direct transcription failed' if shot is None else self.criteria.rejects(shot)
+        model = self.problem.model
+        nudged = self.solve_by_arcs(x0 + TIME_OPTIMAL_NUDGE * (np.asarray(model.initial_area_upper)
+                                                                - np.asarray(model.initial_area_lower)))
+        if nudged is not None and self.criteria.rejects(nudged) is None:
+            back = self.warm_arcs(nudged, x0)
+            if back is not None and self.criteria.rejects(back) is None:
+                return self._checked(back, 'arcs from a nudged state')
+            shot = back if back is not None else shot
+        reason = ('no arc structure read off a direct solution' if shot is None
+                  else self.criteria.rejects(shot))
         regularised = IndirectSolver(problem=replace(self.problem, alpha=self.problem.regularised_alpha,
                                                      regularised_alpha=None), config=self.config,
                                      criteria=self.criteria, direct_intervals=self.direct_intervals,
