@@ -658,7 +658,9 @@ def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, sh
                     tiny: float = 0.0) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
     """Arc structures with guesses from arc-mode ``labels`` at model times ``t`` (each change placed midway
     between its two samples): with every arc shorter than ``tiny`` (model time: a sample or two where the
-    direct control passes near a bound) given away (``_without_short_arcs``), the reading as it is, with the
+    direct control passes near a bound) given away (``_without_short_arcs``) and its short pulses of the
+    secondary control moved across the switches of the other (``_with_pulses``), the same without the move,
+    the reading as it is, with the
     singular arcs shorter than ``shortest`` × t_f (a fast pass between the bounds) given to the arc after
     them, and with every arc shorter than ``shortest`` × t_f given away; each once, none starting singular."""
     cuts = [0.0] + [0.5 * (t[k - 1] + t[k]) for k in range(1, len(labels)) if labels[k] != labels[k - 1]] + [t[-1]]
@@ -670,7 +672,8 @@ def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, sh
         if split_mode(mode)[0] == SINGULAR and d < short:
             without_short_singular[k] = (mode, 0.0)
             without_short_singular[k + 1] = (without_short_singular[k + 1][0], without_short_singular[k + 1][1] + d)
-    readings = [_without_short_arcs(arcs, tiny), arcs, _merged([a for a in without_short_singular if a[1] > 0.0]),
+    clean = _without_short_arcs(arcs, tiny)
+    readings = [_with_pulses(clean, tiny), clean, arcs, _merged([a for a in without_short_singular if a[1] > 0.0]),
                 _without_short_arcs(arcs, short)]
     results, seen = [], set()
     for reading in readings:
@@ -685,6 +688,33 @@ def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, sh
     return results
 
 
+def _with_pulses(arcs: list[tuple[str, float]], pulse: float) -> list[tuple[str, float]]:
+    """``arcs`` with a pulse of the secondary control's upper bound, ``pulse`` long on each side, across every
+    switch of the singular-arc control between its bounds where the secondary one is at its lower bound on
+    both sides (QUAD-TOC: a brief full thrust where u2 reverses, which a direct solution shows as a node or
+    two on one side of the switch): pulses under 3 ``pulse`` between two arcs at the lower bound are given to
+    the arc after them first."""
+    kept: list[tuple[str, float]] = []
+    carried = 0.0
+    for k, (mode, duration) in enumerate(arcs):
+        lower_around = (0 < k < len(arcs) - 1 and split_mode(arcs[k - 1][0])[1] == LOWER
+                        and split_mode(arcs[k + 1][0])[1] == LOWER)
+        if split_mode(mode)[1] == UPPER and duration < 3.0 * pulse and lower_around:
+            carried += duration
+            continue
+        kept.append((mode, duration + carried))
+        carried = 0.0
+    arcs = _merged(kept)
+    out = list(arcs)
+    for k in range(len(arcs) - 2, -1, -1):
+        (before, second_before), (after, second_after) = split_mode(arcs[k][0]), split_mode(arcs[k + 1][0])
+        if ({before, after} == {UPPER, LOWER} and second_before == second_after == LOWER
+                and min(arcs[k][1], arcs[k + 1][1]) > 2.0 * pulse):
+            out[k:k + 2] = [(arcs[k][0], arcs[k][1] - pulse), (f'{before}/{UPPER}', pulse),
+                            (f'{after}/{UPPER}', pulse), (arcs[k + 1][0], arcs[k + 1][1] - pulse)]
+    return out
+
+
 def _secondary_label(model, control: float) -> str:
     """'upper' or 'lower': the half of the secondary control's range that ``control`` lies in."""
     index = model.singular_arc.secondary_index
@@ -693,7 +723,7 @@ def _secondary_label(model, control: float) -> str:
 
 
 def guesses_from_direct_both(*, problem: Problem, times_s: np.ndarray, controls: np.ndarray, costates: np.ndarray,
-                             bound_band: float = 1e-3, shortest: float = 0.02, tiny_intervals: float = 1.5
+                             bound_band: float = 1e-3, shortest: float = 0.02, tiny_intervals: float = 1.25
                              ) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
     """``guesses_from_direct`` for a law with a secondary bang-bang control (QUAD-TOC): each node labelled by
     the singular-arc control (within ``bound_band`` of its range from a bound: that bound, else singular) and
