@@ -657,12 +657,12 @@ def structure_births(*, structure: tuple[str, ...], unknowns: np.ndarray, n_stat
 def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, shortest: float,
                     tiny: float = 0.0) -> list[tuple[tuple[str, ...], SingularArcGuess]]:
     """Arc structures with guesses from arc-mode ``labels`` at model times ``t`` (each change placed midway
-    between its two samples): with every arc shorter than ``tiny`` (model time: a sample or two where the
-    direct control passes near a bound) given away (``_without_short_arcs``) and its short pulses of the
-    secondary control moved across the switches of the other (``_with_pulses``), the same without the move,
-    the reading as it is, with the
-    singular arcs shorter than ``shortest`` × t_f (a fast pass between the bounds) given to the arc after
-    them, and with every arc shorter than ``shortest`` × t_f given away; each once, none starting singular."""
+    between its two samples): with every arc shorter than ``tiny`` (model time: a lone sample where the direct
+    control passes near a bound) given away (``_without_short_arcs``) and its short pulses of the secondary
+    control moved across the switches of the other (``_with_pulses``), the same without the move, the reading
+    as it is, with the singular arcs shorter than ``shortest`` × t_f (a fast pass between the bounds) given to
+    the arc after them, and with every arc shorter than ``shortest`` × t_f given away; each once, none starting
+    singular (a start on the singular surface: ``IndirectSolver.solve_time_optimal``)."""
     cuts = [0.0] + [0.5 * (t[k - 1] + t[k]) for k in range(1, len(labels)) if labels[k] != labels[k - 1]] + [t[-1]]
     modes = [label for k, label in enumerate(labels) if k == 0 or label != labels[k - 1]]
     arcs = list(zip(modes, np.diff(cuts)))
