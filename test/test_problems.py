@@ -12,7 +12,8 @@ problems, ṁ = -(c1/c2) u1 in model units, which makes ∫L dt at α = 1 the pr
 Initial states are drawn as ``attempt_solves`` draws them (uniform in A; TVR: random walks from a
 vertical descent), one seed for all problems, three attempts each; a module-scoped cache shares the
 solutions between the tests. Every attempt is required to be accepted: on 20 draws per problem
-(another seed) all 160 were, and 100 of 100 SSC-MOC and 40 of 40 QUAD-TOC and RWSC-MOC draws. The seed
+(another seed) all 160 were, and 100 of 100 SSC-MOC and 40 of 40 QUAD-TOC and RWSC-MOC draws (QUAD-TOC then
+regularised; as the time-optimal problem over arcs, not every state of A is solved: RESULTS.md). The seed
 is 0 rather than the project's usual 2018 because of the direct transcription, not the indirect
 solver: for 2018 (and 1) the first SSC-MOC state is a climbing lander, e.g. x0 = (-5.04, 768.9, 8.21,
 9.68, 8555) for 2018, which the indirect method solves but where IPOPT, started from the straight-line
