@@ -661,8 +661,9 @@ def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, sh
     control passes near a bound) given away (``_without_short_arcs``) and its short pulses of the secondary
     control moved across the switches of the other (``_with_pulses``), the same without the move, the reading
     as it is, with the singular arcs shorter than ``shortest`` × t_f (a fast pass between the bounds) given to
-    the arc after them, and with every arc shorter than ``shortest`` × t_f given away; each once, none starting
-    singular (a start on the singular surface: ``IndirectSolver.solve_time_optimal``)."""
+    the arc after them, and with every arc shorter than ``shortest`` × t_f given away; a reading that ends on a
+    singular arc ends instead with a bang arc ``tiny``/2 long, at the lower bound, then at the upper one; each
+    once, none starting singular (a start on the singular surface: ``IndirectSolver.solve_time_optimal``)."""
     cuts = [0.0] + [0.5 * (t[k - 1] + t[k]) for k in range(1, len(labels)) if labels[k] != labels[k - 1]] + [t[-1]]
     modes = [label for k, label in enumerate(labels) if k == 0 or label != labels[k - 1]]
     arcs = list(zip(modes, np.diff(cuts)))
@@ -675,8 +676,17 @@ def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, sh
     clean = _without_short_arcs(arcs, tiny)
     readings = [_with_pulses(clean, tiny), clean, arcs, _merged([a for a in without_short_singular if a[1] > 0.0]),
                 _without_short_arcs(arcs, short)]
-    results, seen = [], set()
+    ended = []  # a singular arc to t_f is one condition too many: a short bang arc of each bound after it
     for reading in readings:
+        (last, second), length = split_mode(reading[-1][0]), reading[-1][1]
+        if last != SINGULAR or length <= tiny:
+            ended.append(reading)
+            continue
+        tail = '' if second is None else f'/{second}'
+        ended += [reading[:-1] + [(reading[-1][0], length - 0.5 * tiny), (bound + tail, 0.5 * tiny)]
+                  for bound in (LOWER, UPPER)]
+    results, seen = [], set()
+    for reading in ended:
         structure = tuple(mode for mode, _ in reading)
         durations = np.array([d for _, d in reading])
         if (structure in seen or np.any(durations <= 0.0) or split_mode(structure[0])[0] == SINGULAR
