@@ -167,7 +167,7 @@ QUAD_QC_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 20, '
 QUAD_TOC_SHOOTING = {'shooting_segments': 20, 'shooting_steps_per_segment': 100}
 SPACECRAFT_SHOOTING = {'shooting_segments': 10, 'shooting_steps_per_segment': 20}
 # QUAD-TOC: u2 has singular arcs at α = 1 (ERRATA.md), solved by shooting over arc structures; where that fails
-# the extremal of α = 1 - ε stands in, flagged (it lands 0.45-1.7 % later than the time-optimal one)
+# the extremal of α = 1 - ε stands in, flagged (it lands 0.45-1.64 % later than the time-optimal one, RESULTS.md)
 QUAD_TOC_EPSILON = 1e-3
 QUAD_DEMO_STATE = (3.0, 12.0, 0.5, -0.5, 0.1)  # x [m], z [m], vx [m/s], vz [m/s], θ [rad]
 
