@@ -2,7 +2,7 @@
 and, for α > 0, continuation from the quadratic extremal (``homotopy``)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -44,6 +44,10 @@ class AcceptanceCriteria:
         return None
 
 
+# where the arcs of a direct solution fail, the arcs from a state this fraction of A's range away, then back
+TIME_OPTIMAL_NUDGE = 1e-3
+
+
 class IndirectSolver:
     """Solves ``problem`` from any initial state: multiple shooting, cold- or warm-started.
 
@@ -53,6 +57,9 @@ class IndirectSolver:
     solution shows (``singular``: a bang-bang control with singular arcs), and last, for a problem whose walks
     start in a smaller box than A (TVR), the continuation in the initial state from the nearest start of a walk
     (``state_continuation``). ``last_path`` names the one that produced the latest solution.
+
+    A problem with a ``regularised_alpha`` (QUAD-TOC: two bang-bang controls, one with singular arcs, which the
+    multiple shooting cannot represent) is solved over arcs only (``solve_time_optimal``).
     """
 
     def __init__(self, *, problem: Problem, config: ShootingConfig | None = None,
@@ -160,7 +167,7 @@ class IndirectSolver:
         """A direct solution on ``arc_direct_intervals`` intervals, then single shooting over each arc structure
         read off it (``singular.guesses_from_direct``) until one passes; a structure that is shot but breaks the
         minimum principle is mended first (``ArcShooting.repaired``); at most ``arc_attempts`` structures. None
-        when the direct solve fails."""
+        when the direct solve fails or shows no structure to shoot."""
         from lander_guidance.optimal.singular import guesses_from_direct
 
         x0 = np.asarray(initial_state, dtype=float)
@@ -238,13 +245,68 @@ class IndirectSolver:
             return ArcShooting.for_solution(problem=self.problem, solution=solution).dense_trajectory(solution)
         return self.shooting.dense_trajectory(solution)
 
+    def dense_controls(self, solution: OptimalSolution, dense: tuple) -> np.ndarray:
+        """The control along ``dense`` = ``dense_trajectory(solution)``: u*(x, λ) of the multiple shooting, or
+        each arc's own control for an extremal with arcs (``ArcShooting.dense_controls``: a singular arc's
+        control is its law's, not the bang-bang u*)."""
+        times, rows, _ = dense
+        if solution.arcs:
+            from lander_guidance.optimal.singular import ArcShooting
+
+            return ArcShooting.for_solution(problem=self.problem, solution=solution).dense_controls(
+                solution, times, rows)
+        return self.shooting.dense_controls(rows)
+
+    def solve_time_optimal(self, *, initial_state: np.ndarray, previous: OptimalSolution | None = None,
+                           fallback: bool = True) -> OptimalSolution:
+        """A problem with a ``regularised_alpha``: over the arcs of ``previous`` when given (``warm_arcs``),
+        else (or, unless ``fallback`` is False, where that fails) over the arc structures of a direct solution
+        (``solve_by_arcs``); where those fail, the same from a state ``TIME_OPTIMAL_NUDGE`` × A's range away and
+        warm from there back (a state of mirror symmetry, x = vx = θ = 0 for QUAD, has a symmetric direct
+        solution whose singular arc from t = 0 breaks Kelley's condition, between two mirrored optima); and
+        where all fail the extremal of the regularised problem (the whole chain of ``solve`` at
+        ``regularised_alpha``), returned with ``converged`` False and a message that says so."""
+        x0 = np.asarray(initial_state, dtype=float)
+        shot = None
+        if previous is not None and previous.arcs:
+            shot = self.warm_arcs(previous, x0)
+            if (shot is not None and self.criteria.rejects(shot) is None) or not fallback:
+                return self._checked(shot, 'warm')
+        arcs = self.solve_by_arcs(x0)
+        shot = arcs if arcs is not None else shot
+        if shot is not None and self.criteria.rejects(shot) is None:
+            return self._checked(shot, 'arcs')
+        model = self.problem.model
+        nudged = self.solve_by_arcs(x0 + TIME_OPTIMAL_NUDGE * (np.asarray(model.initial_area_upper)
+                                                                - np.asarray(model.initial_area_lower)))
+        if nudged is not None and self.criteria.rejects(nudged) is None:
+            back = self.warm_arcs(nudged, x0)
+            if back is not None and self.criteria.rejects(back) is None:
+                return self._checked(back, 'arcs from a nudged state')
+            shot = back if back is not None else shot
+        reason = ('no arc structure read off a direct solution' if shot is None
+                  else self.criteria.rejects(shot))
+        regularised = IndirectSolver(problem=replace(self.problem, alpha=self.problem.regularised_alpha,
+                                                     regularised_alpha=None), config=self.config,
+                                     criteria=self.criteria, direct_intervals=self.direct_intervals,
+                                     homotopy=self.homotopy)
+        stand_in = regularised.solve(initial_state=x0)
+        stand_in.message = (f'time-optimal arcs failed ({reason}); regularised extremal '
+                            f'(alpha = {self.problem.regularised_alpha:g}, {stand_in.message}), not the solution')
+        stand_in.converged = False
+        self.last_path = 'regularised'
+        return stand_in
+
     def solve(self, *, initial_state: np.ndarray, previous: OptimalSolution | None = None,
               fallback: bool = True, homotopy: bool = True) -> OptimalSolution:
         """Warm start from ``previous`` when given (over its arcs first, when it has them), falling back
         (unless ``fallback`` is False) to a cold start and then (unless ``homotopy`` is False) the
-        continuation in α and the arc structures; the result is checked."""
+        continuation in α and the arc structures; the result is checked. A problem with a
+        ``regularised_alpha`` goes to ``solve_time_optimal``."""
         x0 = np.asarray(initial_state, dtype=float)
         self.last_homotopy = None
+        if self.problem.regularised_alpha is not None:
+            return self.solve_time_optimal(initial_state=x0, previous=previous, fallback=fallback)
         solution = None
         if previous is not None and previous.arcs and self.arc_structures:
             solution = self.warm_arcs(previous, x0)
