@@ -21,7 +21,7 @@ run: $(STAMP)
 	$(VENV)/bin/lander run --problem $(PROBLEM) --out $(OUT)
 
 test: $(STAMP)
-	$(VENV)/bin/python -m pytest -q test
+	$(VENV)/bin/python -m pytest -q -n auto --dist loadfile test
 
 clean:
 	rm -rf build install log runs
