@@ -53,17 +53,16 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
     accepted = solver.criteria.rejects(optimal) is None
     dense = solver.dense_trajectory(optimal) if accepted else None
     dnn = load_policy(model_dir) if 'dnn' in laws else None
-    margin = {'thrust_margin': thrust_margin}
     records = []
     for level in levels:
         scaled = dispersions.scaled(level)
         known_delay = scaled.state_latency_s + scaled.control_delay_s if compensate_delay else 0.0
+        dnn_options = {'thrust_margin': thrust_margin, 'compensated_delay_s': known_delay}
         for law in laws:
             policy = TimedPolicy(make_policy(law=law, problem=problem, dnn=dnn,
                                              optimal=optimal if accepted else None,
                                              control_rate_hz=settings.control_rate_hz,
-                                             **({**margin, 'compensated_delay_s': known_delay}
-                                                if law == 'dnn' else {})))
+                                             **(dnn_options if law == 'dnn' else {})))
             start = time.perf_counter()
             run = fly(problem=problem, policy=policy, initial_state=initial_state, settings=settings,
                       dispersions=scaled, dispersion_seed=landing_seed(seed, index))
@@ -118,7 +117,8 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
                    scheduler: str | None = None, progress: bool = True, thrust_margin: float = 0.0,
                    compensate_delay: bool = False) -> list[dict]:
     """``fly_state`` of every initial state on the backend (``open_backend``), in index order; the DNN with that
-    thrust margin (``learning.margin``)."""
+    thrust margin (``learning.margin``) and, with ``compensate_delay``, its delay compensation
+    (``learning.prediction``)."""
     from tqdm import tqdm
 
     from lander_guidance.parallel import open_backend, run_tasks
@@ -128,7 +128,8 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
     results: dict[int, list[dict]] = {}
     tasks = ((index, {'problem_name': problem, 'model_dir': str(model_dir),
                       'initial_state': np.asarray(x0, dtype=float), 'index': index, 'seed': seed,
-                      'dispersions': dispersions, 'levels': levels, 'laws': laws, 'thrust_margin': thrust_margin, 'compensate_delay': compensate_delay})
+                      'dispersions': dispersions, 'levels': levels, 'laws': laws, 'thrust_margin': thrust_margin,
+                      'compensate_delay': compensate_delay})
              for index, x0 in enumerate(states))
     failed = True
     try:

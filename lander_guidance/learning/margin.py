@@ -8,9 +8,9 @@ climbs away (it was never shown a state below its stopping curve) and never ente
 (docs/robustness.md: the diagnosis, ``bench/dispersion_parts.py``).
 
 The rule, on the state the guidance is shown: h = max(z − z_target, ``MIN_HEIGHT_M``), v_z the vertical speed,
-m the mass, φ the thrust axis from the vertical (SSC: u2; RWSC: θ; TVR: θ + u2, with the network's u2), g and c1
-nominal. While descending (v_z < 0, cos φ > ``MIN_COS_AXIS``), the throttle that stops the descent at the landing
-altitude at a constant deceleration is
+m the mass, φ the thrust axis from the vertical (the model's ``thrust_axis``: SSC u2, RWSC θ, TVR θ + u2, with the
+network's u2), g and c1 nominal. While descending (v_z < 0, cos φ > ``MIN_COS_AXIS``), the throttle that stops
+the descent at the landing altitude at a constant deceleration is
 
     u_stop = m (g + v_z² / (2 h)) / (c1 cos φ).
 
@@ -34,17 +34,16 @@ MASS_STATE = 'm'
 THRUST_MARGIN_MAX = 0.5  # a margin above half the thrust would be a different vehicle, not a margin
 MIN_HEIGHT_M = 1.0  # [m] floor of the height in the stopping rule (noise near the ground, and below it)
 MIN_COS_AXIS = 0.1  # the rule leaves the thrust to the network where its axis is within 84° of horizontal
-_AXIS = {'ssc': 'u2', 'rwsc': 'theta', 'tvr': 'theta+u2'}  # the thrust axis from the vertical, per model
 
 
 def check_thrust_margin(*, model: LandingModel, margin: float) -> None:
     """ValueError for a margin that is not a fraction in [0, THRUST_MARGIN_MAX), or a margin > 0 on a model
-    without a mass state and a thrust fraction (the QUAD)."""
+    without a mass state and a thrust axis (the QUAD)."""
     if not (isinstance(margin, (int, float)) and not isinstance(margin, bool) and math.isfinite(margin)
             and 0.0 <= margin < THRUST_MARGIN_MAX):
         raise ValueError(f'thrust margin must be a fraction in [0, {THRUST_MARGIN_MAX:g}), got {margin!r}')
-    if margin > 0.0 and model.name not in _AXIS:
-        raise ValueError(f'a thrust margin is for the landers ({", ".join(sorted(_AXIS))}), not {model.name} '
+    if margin > 0.0 and (model.thrust_axis is None or MASS_STATE not in model.state_names):
+        raise ValueError(f'a thrust margin is for the landers (a mass state and a thrust axis), not {model.name} '
                          f'(no mass state)')
 
 
@@ -64,8 +63,7 @@ class ThrustMarginPolicy:
         names = model.state_names
         self._z, self._vz = model.altitude_index, model.velocity_indices[-1]
         self._m = names.index(MASS_STATE) if MASS_STATE in names else None
-        self._theta = names.index('theta') if 'theta' in names else None
-        self._axis = _AXIS.get(model.name)
+        self._axis = model.thrust_axis
         self._z_target = float(model.target[self._z])
         self._c1 = float(model.parameters.get('c1_N', math.nan))
         self._g = float(model.parameters['gravity_m_s2'])
@@ -74,9 +72,7 @@ class ThrustMarginPolicy:
         """u_stop (module docstring) at ``state`` (n,) or (B, n) with the network's control ``u``; NaN where the
         rule does not apply (not descending, or the thrust axis too far from the vertical)."""
         x, u = np.asarray(state, dtype=float), np.asarray(u, dtype=float)
-        axis = {'u2': lambda: u[..., 1], 'theta': lambda: x[..., self._theta],
-                'theta+u2': lambda: x[..., self._theta] + u[..., 1]}[self._axis]()
-        cos_axis = np.cos(axis)
+        cos_axis = np.cos(self._axis(x, u))
         vz = x[..., self._vz]
         height = np.maximum(x[..., self._z] - self._z_target, MIN_HEIGHT_M)
         applies = (vz < 0.0) & (cos_axis > MIN_COS_AXIS)
@@ -103,9 +99,7 @@ class ThrustMarginPolicy:
         vz = float(state[self._vz])
         if not vz < 0.0:
             return u
-        kind = self._axis
-        axis = u[1] if kind == 'u2' else state[self._theta] if kind == 'theta' else state[self._theta] + u[1]
-        cos_axis = float(np.cos(axis))
+        cos_axis = float(np.cos(self._axis(np.asarray(state), np.asarray(u))))
         if not cos_axis > MIN_COS_AXIS:
             return u
         height = max(float(state[self._z]) - self._z_target, MIN_HEIGHT_M)

@@ -59,8 +59,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from lander_guidance.baselines.laws import LAWS, STATEFUL_LAWS, check_law, make_policy
-from lander_guidance.learning.margin import check_thrust_margin
-from lander_guidance.learning.prediction import delay_periods
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
 from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, check_control, check_state, outside
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
@@ -148,11 +146,7 @@ class DnnNode(Node):
             model_dir = 'none'
         self.model = self.problem.model
         self.thrust_margin = float(gp('thrust_margin').value)
-        self.compensated_delay_s = float(gp('compensated_delay_s').value)
-        check_thrust_margin(model=self.model, margin=self.thrust_margin)
-        delay_periods(delay_s=self.compensated_delay_s, control_rate_hz=self.rate_hz)
-        if (self.thrust_margin or self.compensated_delay_s) and self.law != 'dnn':
-            raise ValueError(f'thrust_margin and compensated_delay_s are parameters of the dnn law, not of {self.law}')
+        self.compensated_delay_s = float(gp('compensated_delay_s').value)  # both checked by make_policy below
         self._new_policy = lambda: make_policy(law=self.law, problem=self.problem, dnn=network, optimal=None,
                                                control_rate_hz=self.rate_hz, thrust_margin=self.thrust_margin,
                                                compensated_delay_s=self.compensated_delay_s)

@@ -95,6 +95,7 @@ class LandingModel:
     control_guess: tuple[float, ...] | None = None  # a feasible constant control for cold starts (hover)
     bang_bang_controls: tuple[int, ...] = ()  # controls that are bang-bang at α = 1 (piecewise constant)
     singular_arc: SingularArcLaw | None = None  # the control law where a bang-bang control is singular
+    thrust_axis: Callable | None = None  # (x (…, n), u (…, m)) -> angle [rad] of the thrust from the vertical
 
     def __post_init__(self) -> None:
         n = len(self.state_names)

@@ -123,6 +123,11 @@ def augmented_rhs(y, alpha, out):
     rhs_with_control(y, u, alpha, out)
 
 
+def thrust_axis(x, u):
+    """Angle [rad] of the thrust from the vertical: the attitude θ (the thrust is along the body axis). States (…, n) and controls (…, 2), numpy."""
+    return x[..., 4]
+
+
 RWSC = LandingModel(
     name='rwsc',
     state_names=('x', 'z', 'vx', 'vz', 'theta', 'm'),
@@ -150,5 +155,6 @@ RWSC = LandingModel(
     state_scales=(LENGTH_M, LENGTH_M, SPEED_M_S, SPEED_M_S, 1.0, MASS_KG),
     time_scale_s=TIME_S,
     bang_bang_controls=(0,),  # u1: thrust on or off in the mass-optimal problem
+    thrust_axis=thrust_axis,
     control_guess=(GRAVITY / C1, 0.0),  # hover at m = 1 (10 t), upright
 )

@@ -104,6 +104,12 @@ def augmented_rhs(y, alpha, out):
     rhs_with_control(y, u, alpha, out)
 
 
+def thrust_axis(x, u):
+    """Angle [rad] of the thrust from the vertical: the thrust angle u2 itself. States (…, n) and controls
+    (…, 2), numpy."""
+    return u[..., 1]
+
+
 SSC = LandingModel(
     name='ssc',
     state_names=('x', 'z', 'vx', 'vz', 'm'),
@@ -131,5 +137,6 @@ SSC = LandingModel(
     state_scales=(LENGTH_M, LENGTH_M, SPEED_M_S, SPEED_M_S, MASS_KG),
     time_scale_s=TIME_S,
     bang_bang_controls=(0,),  # u1: thrust on or off in the mass-optimal problem
+    thrust_axis=thrust_axis,
     control_guess=(GRAVITY / C1, 0.0),  # hover at m = 1 (10 t)
 )

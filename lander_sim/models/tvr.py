@@ -208,6 +208,11 @@ def singular_control(y, alpha, out):
     out[1] = u2
 
 
+def thrust_axis(x, u):
+    """Angle [rad] of the thrust from the vertical: the attitude θ plus the gimbal angle u2. States (…, n) and controls (…, 2), numpy."""
+    return x[..., 4] + u[..., 1]
+
+
 TVR = LandingModel(
     name='tvr',
     state_names=('x', 'z', 'vx', 'vz', 'theta', 'omega', 'm'),
@@ -237,6 +242,7 @@ TVR = LandingModel(
     state_scales=(LENGTH_M, LENGTH_M, SPEED_M_S, SPEED_M_S, 1.0, 1.0 / TIME_S, MASS_KG),
     time_scale_s=TIME_S,
     bang_bang_controls=(0,),  # u1: thrust on or off in the mass-optimal problem
+    thrust_axis=thrust_axis,
     # near a vertical descent the mass-optimal thrust has a singular arc: a long low thrust with the gimbal at a limit
     singular_arc=SingularArcLaw(control_index=0, switching=singular_switching,
                                 switching_rate=singular_switching_rate, control=singular_control),
