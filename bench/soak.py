@@ -85,10 +85,14 @@ def read_recording(path: Path) -> dict:
 
     from lander_guidance.nodes.recorder import stamp_ns_from_cdr
 
+    from lander_guidance.nodes.recording_parts import recording_parts
+
     columns = {'/lander/state': ([], []), '/lander/control': ([], [])}
     episodes = []
-    with open(path, 'rb') as stream:
-        for _, channel, message in make_reader(stream).iter_messages():
+    for part in recording_parts(path):
+        with open(part, 'rb') as stream:
+            messages = list(make_reader(stream).iter_messages())
+        for _, channel, message in messages:
             if channel.topic in columns:
                 stamps, logs = columns[channel.topic]
                 stamps.append(stamp_ns_from_cdr(message.data))
@@ -102,8 +106,9 @@ def read_recording(path: Path) -> dict:
 
 
 def run_soak(*, duration_s: float, rate_hz: float, out_dir: Path, sample_s: float = 1.0,
-             warm_up_fraction: float = 0.2) -> dict:
+             warm_up_fraction: float = 0.2, split_after_s: float = 0.0) -> dict:
     """Fly the soak run and measure it (see the module docstring); the figures as a dict."""
+    from lander_guidance.nodes.recording_parts import recording_parts
     from lander_guidance.nodes.supervisor import node_command, node_env, reserve_domain_id, stop_process
     from lander_guidance.share import params_file
 
@@ -111,7 +116,7 @@ def run_soak(*, duration_s: float, rate_hz: float, out_dir: Path, sample_s: floa
     recording = out_dir / 'soak.mcap'
     recording.unlink(missing_ok=True)
     parameters = {
-        'recorder_node': {'output': str(recording.resolve())},
+        'recorder_node': {'output': str(recording.resolve()), 'split_after_s': float(split_after_s)},
         'dnn_node': {'trigger': 'timer', 'rate_hz': rate_hz},
         'sim_node': {'clock_mode': 'realtime', 'control_rate_hz': rate_hz, 'time_limit_s': duration_s,
                      'after_target_s': duration_s},
@@ -179,6 +184,7 @@ def run_soak(*, duration_s: float, rate_hz: float, out_dir: Path, sample_s: floa
         'memory': memory,
         'flat': all(m['rss_growth'] < RSS_GROWTH_LIMIT for m in memory.values()),
         'recording': str(recording),
+        'parts': len(recording_parts(recording)),
     }
 
 
@@ -189,17 +195,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', default='runs/soak', help='folder for the recording and the logs')
     parser.add_argument('--sample-s', type=float, default=1.0, help='RSS sampling period [s]')
     parser.add_argument('--warm-up-fraction', type=float, default=0.2, help='share of the run that is warm-up')
+    parser.add_argument('--split-after-s', type=float, default=0.0,
+                        help="the recorder's split_after_s: a new file every this many seconds [s] (0: one file)")
     parser.add_argument('--json', action='store_true', help='print the figures as JSON (RSS samples included)')
     args = parser.parse_args(argv)
     result = run_soak(duration_s=args.duration_s, rate_hz=args.rate_hz, out_dir=Path(args.out),
-                      sample_s=args.sample_s, warm_up_fraction=args.warm_up_fraction)
+                      sample_s=args.sample_s, warm_up_fraction=args.warm_up_fraction,
+                      split_after_s=args.split_after_s)
     if args.json:
         print(json.dumps(result))
     else:
         lat = result['latency_s']
         print(f"{result['duration_s']:g} s at {result['rate_hz']:g} Hz ({result['episode_reason']}): "
               f"{result['states_recorded']} of {result['ticks_simulated']} ticks recorded, "
-              f"{result['missed_deadlines']} missed deadlines, {result['behind_wall_s']:.2f} s behind wall time")
+              f"{result['missed_deadlines']} missed deadlines, {result['behind_wall_s']:.2f} s behind wall time, "
+              f"{result['parts']} file(s)")
         print(f"tick-to-control latency: p50 {1e3 * lat['p50']:.3f} ms, p99 {1e3 * lat['p99']:.3f} ms, "
               f"max {1e3 * lat['max']:.3f} ms ({result['states_answered']} states answered)")
         for name, m in result['memory'].items():

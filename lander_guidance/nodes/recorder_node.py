@@ -3,7 +3,10 @@
 Parameters: ``output`` (file path), ``topics`` (default /lander/state, /lander/control, /clock, /lander/episode),
 ``flush_period_s`` (wall time [s], default 0.25: the chunk in progress is written once its oldest message is that
 old, checked four times a period, so that a SIGKILL loses at most about 1.25 periods of messages; chunks are then
-capped at 1 MiB. 0: only full chunks of 32 KiB are written).
+capped at 1 MiB. 0: only full chunks of 32 KiB are written), ``split_after_s`` (wall time [s], default 0: one file;
+> 0: the file is closed once its first message is that old and the recording goes on in ``<stem>.part001.mcap``,
+``<stem>.part002.mcap``, ..., so that the writer's memory stays bounded over hours; ``read_run`` reads the parts
+as one run; see lander_guidance.nodes.recording_parts).
 The types of the default topics are known; any other topic is subscribed once a publisher shows its type.
 
 Times: ``log_time`` = wall (system) time of reception [ns since the Unix epoch]; ``publish_time`` = the message's
@@ -24,8 +27,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from lander_guidance.nodes.recorder import (CLOCK_TOPIC, CONTROL_TOPIC, EPISODE_TOPIC, STATE_TOPIC, McapRecorder,
-                                            ros2msg_schema, schema_starts_with_stamp, stamp_ns_from_cdr)
+from lander_guidance.nodes.recorder import (CLOCK_TOPIC, CONTROL_TOPIC, EPISODE_TOPIC, STATE_TOPIC, ros2msg_schema,
+                                            schema_starts_with_stamp, stamp_ns_from_cdr)
+from lander_guidance.nodes.recording_parts import SplitRecorder
 from lander_sim.spinning import spin_until
 
 KNOWN_TYPES = {
@@ -60,13 +64,24 @@ class RecorderNode(Node):
         self.declare_parameter('flush_period_s', FLUSH_PERIOD_S, ParameterDescriptor(
             description='wall time [s] after which a partly filled chunk is written (0: only full chunks)',
             type=ParameterType.PARAMETER_DOUBLE, read_only=True))
+        self.declare_parameter('split_after_s', 0.0, ParameterDescriptor(
+            description='wall time [s] of recording after which the file is closed and the next part started '
+                        '(<stem>.part001.mcap, ...; 0: one file)', type=ParameterType.PARAMETER_DOUBLE,
+            read_only=True))
         self.output = self.get_parameter('output').value
         flush_period_s = float(self.get_parameter('flush_period_s').value)
         if not flush_period_s >= 0.0:
             raise ValueError(f'flush_period_s must be >= 0 s, got {flush_period_s}')
+        split_after_s = float(self.get_parameter('split_after_s').value)
+        if not (split_after_s >= 0.0 and split_after_s < float('inf')):
+            raise ValueError(f'split_after_s must be a finite number of seconds >= 0 (0: one file), '
+                             f'got {split_after_s}')
         # cut by age, a chunk needs no small size to bound the loss: a larger cap writes fewer chunks, and the writer
         # keeps an index entry of about 0.5 KiB per chunk in memory until the close (docs/soak.md)
-        self.recorder = McapRecorder(self.output, chunk_size=CHUNK_CAP_BYTES if flush_period_s > 0 else CHUNK_BYTES)
+        self.recorder = SplitRecorder(self.output, chunk_size=CHUNK_CAP_BYTES if flush_period_s > 0 else CHUNK_BYTES,
+                                      split_after_ns=int(split_after_s * 1e9))
+        for stale in self.recorder.stale_parts:
+            self.get_logger().warning(f'removed {stale}: a part of an earlier recording to {self.output}')
         self._flush_age_ns = int(flush_period_s * 1e9)
         self.flush_timer = self.create_timer(flush_period_s / 4, self._on_flush) if flush_period_s > 0 else None
         self._pending = list(dict.fromkeys(self.get_parameter('topics').value))

@@ -12,6 +12,7 @@ import numpy as np
 from mcap.exceptions import McapError
 
 from lander_guidance.nodes.recorder import CONTROL_TOPIC, EPISODE_TOPIC, STATE_TOPIC, recover_mcap
+from lander_guidance.nodes.recording_parts import recording_parts
 
 
 
@@ -41,7 +42,7 @@ def _stamp_s(msg) -> float:
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
 
-def _decode_run(path: Path, *, recovered: bool) -> RunRecord:
+def _decode_run(paths: list[Path], *, recovered: bool) -> RunRecord:
     from mcap_ros2.reader import read_ros2_messages
 
     state_t, states, control_t, controls = [], [], [], []
@@ -49,7 +50,8 @@ def _decode_run(path: Path, *, recovered: bool) -> RunRecord:
     control_names: tuple[str, ...] = ()
     episodes: list[dict] = []
     topics = [STATE_TOPIC, CONTROL_TOPIC, EPISODE_TOPIC]
-    for item in read_ros2_messages(str(path), topics=topics):
+    items = (item for path in paths for item in read_ros2_messages(str(path), topics=topics))
+    for item in items:
         msg = item.ros_msg
         topic = item.channel.topic
         if topic == STATE_TOPIC:
@@ -83,16 +85,25 @@ def _decode_run(path: Path, *, recovered: bool) -> RunRecord:
 
 
 def read_run(path: str | os.PathLike) -> RunRecord:
-    """Read a recorded run (states, controls, episode); a truncated file is read through :func:`recover_mcap`."""
-    path = Path(path)
+    """Read a recorded run (states, controls, episode), every part of it in order (``recording_parts``: a
+    recording split by the recorder's ``split_after_s``); a truncated part is read through :func:`recover_mcap`."""
+    parts = recording_parts(path)
     try:
-        return _decode_run(path, recovered=False)
+        return _decode_run(parts, recovered=False)
     except (McapError, EOFError, struct.error):
         pass
     with tempfile.TemporaryDirectory() as tmp:
-        repaired = Path(tmp) / 'recovered.mcap'
-        recover_mcap(path, repaired)
-        return _decode_run(repaired, recovered=True)
+        readable, recovered = [], False
+        for index, part in enumerate(parts):
+            try:
+                _decode_run([part], recovered=False)
+                readable.append(part)
+            except (McapError, EOFError, struct.error):
+                repaired = Path(tmp) / f'recovered{index}.mcap'
+                recover_mcap(part, repaired)
+                readable.append(repaired)
+                recovered = True
+        return _decode_run(readable, recovered=recovered)
 
 
 def split_landings(record: RunRecord) -> list[RunRecord]:
