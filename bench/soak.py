@@ -219,4 +219,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from lander_guidance.nodes.supervisor import interrupt_on_sigterm
+
+    with interrupt_on_sigterm():  # a SIGTERM stops the nodes it started, as Ctrl-C does
+        sys.exit(main())

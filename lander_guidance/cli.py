@@ -27,9 +27,16 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand; Ctrl-C (exit status 130) and SIGTERM (143) stop it and the nodes it started."""
+    from lander_guidance.nodes.supervisor import Terminated, interrupt_on_sigterm
+
     args = parse_arguments(argv)
     try:
-        return int(args.handler(args) or 0)
+        with interrupt_on_sigterm():
+            return int(args.handler(args) or 0)
+    except Terminated:
+        print('terminated', file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print('interrupted', file=sys.stderr)
         return 130

@@ -411,3 +411,47 @@ def test_sim_node_killed_the_controller_falls_silent_warns_once_and_resumes_for_
 def _log_times(log: str, text: str) -> list[int]:
     """The times [ns since the epoch] of the ROS log lines that contain ``text``."""
     return [int(float(match) * 1e9) for match in re.findall(r'^\[\w+\] \[([0-9.]+)\] .*' + re.escape(text), log, re.M)]
+
+
+def _children(pid: int) -> list[int]:
+    """The pids of the processes that ``pid`` started (Linux /proc)."""
+    path = Path(f'/proc/{pid}/task/{pid}/children')
+    return [int(child) for child in path.read_text().split()] if path.exists() else []
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, dead but not yet reaped by its new parent, does not)."""
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0] != 'Z'
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+def test_a_sigterm_to_lander_run_stops_its_nodes_and_the_recorder_closes_its_file(tmp_path, domain_id):
+    """``lander run`` SIGTERMed mid-landing (a job scheduler's stop, ``timeout``): before, Python's default ended it
+    at once and left the three nodes flying. Now it stops them as on Ctrl-C, the simulator first and the recorder
+    last, each by SIGINT: exit status 143, no node left running, and a recording closed with its summary (read
+    without recovery). SSC-MOC in realtime: its landing takes about a minute, so the signal comes mid-flight."""
+    import sys
+
+    lander = subprocess.Popen([sys.executable, '-m', 'lander_guidance.cli', 'run', '--problem', 'ssc-moc',
+                               '--clock', 'realtime', '--out', str(tmp_path)], env=ros_env(domain_id),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    recording = tmp_path / 'landing.mcap'
+    try:
+        deadline = time.monotonic() + 120.0
+        while not (recording.exists() and recording.stat().st_size > 2000 and len(_children(lander.pid)) >= 3):
+            assert lander.poll() is None and time.monotonic() < deadline, 'the landing did not start'
+            time.sleep(0.2)
+        nodes = _children(lander.pid)
+        lander.send_signal(signal.SIGTERM)
+        _, stderr = lander.communicate(timeout=60)
+    finally:
+        if lander.poll() is None:
+            lander.kill()
+            lander.wait()
+    assert lander.returncode == 143, stderr
+    assert 'terminated' in stderr
+    assert not [pid for pid in nodes if _alive(pid)]
+    run = read_run(recording)
+    assert not run.recovered and run.states.shape[0] > 10

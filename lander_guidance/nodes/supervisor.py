@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -107,6 +108,29 @@ def stop_process(process: subprocess.Popen, timeout_s: float = STOP_TIMEOUT_S) -
     return process.wait()
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the main thread is, as an interrupt (``interrupt_on_sigterm``)."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated(f'signal {signum}')
+
+
+@contextmanager
+def interrupt_on_sigterm() -> Iterator[None]:
+    """Within the block a SIGTERM raises ``Terminated`` (a KeyboardInterrupt) in the main thread, so that the
+    ``finally`` blocks that stop the nodes run, as on Ctrl-C: Python's default for SIGTERM ends the process at once
+    and leaves its nodes running. Outside the main thread (where no handler can be set) it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, model_dir: Path | None = None,
                 domain_id: int | None = None, clock_mode: str = 'lockstep', timeout_s: float = 120.0,
                 sim_parameters: dict | None = None, law: str = 'dnn') -> Path:
@@ -169,11 +193,10 @@ def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, 
                 code = stop_process(processes[name])
                 if name == 'recorder_node' and code != 0:
                     raise RuntimeError(f'recorder_node exited with status {code}:\n{log_tail(logs[name])}')
-        finally:
-            for process in processes.values():
+        finally:  # the simulator first, the recorder last, each by SIGINT (the recorder closes its file)
+            for process in reversed(list(processes.values())):
                 if process.poll() is None:
-                    process.kill()
-                    process.wait()
+                    stop_process(process)
     if not recording.is_file():
         raise RuntimeError(f'no recording at {recording}:\n{log_tail(logs["recorder_node"])}')
     return recording
