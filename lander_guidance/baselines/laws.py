@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Callable
 
+from lander_sim.dispersions import DispersionSet
 from lander_sim.problems import Problem
 
 LAWS = ('dnn', 'zem-zev', 'mpc', 'convex')
@@ -34,18 +35,23 @@ def parse_laws(text: str, *, problem: str) -> tuple[str, ...]:
 
 
 def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float,
-                thrust_margin: float = 0.0, compensated_delay_s: float = 0.0) -> Callable:
+                thrust_margin: float = 0.0, compensated_delay_s: float = 0.0,
+                navigation_filter: DispersionSet | None = None) -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
     there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
     ``thrust_margin`` (a fraction of the thrust): the DNN flown with that margin on its final burn
     (``learning.margin.ThrustMarginPolicy``; 0: the network itself); ``compensated_delay_s`` [s], the known state
     latency plus control delay: the DNN asked at the state predicted that far ahead
-    (``learning.prediction.DelayCompensatedPolicy``, a fresh one per landing; 0: off). ValueError for either on
-    another law."""
+    (``learning.prediction.DelayCompensatedPolicy``, a fresh one per landing; 0: off); ``navigation_filter``, the
+    dispersion set the navigation filter is designed for (its ``navigation_sigma`` [SI] the measurement noise, its
+    thrust, mass, steering, gravity and Isp σ the process noise): the DNN asked at the filtered state, which the
+    compensation then predicts ahead (``learning.filtering.NavigationFilterPolicy``, a fresh one per landing;
+    None: off). ValueError for any of them on another law, or for a bad setting."""
     check_law(law, problem=problem.name)
-    if (thrust_margin or compensated_delay_s) and law != 'dnn':
-        raise ValueError(f'a thrust margin and a compensated delay are settings of the dnn law, not of {law}')
+    if (thrust_margin or compensated_delay_s or navigation_filter is not None) and law != 'dnn':
+        raise ValueError(f'a thrust margin, a compensated delay and a navigation filter are settings of the dnn law, '
+                         f'not of {law}')
     if law == 'dnn':
         if dnn is None:
             raise ValueError('the dnn law needs its loaded network')
@@ -59,6 +65,11 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
 
             policy = DelayCompensatedPolicy(policy=policy, model=problem.model, delay_s=compensated_delay_s,
                                             control_rate_hz=control_rate_hz)
+        if navigation_filter is not None:
+            from lander_guidance.learning.filtering import NavigationFilterPolicy
+
+            policy = NavigationFilterPolicy(policy=policy, model=problem.model, dispersions=navigation_filter,
+                                            control_rate_hz=control_rate_hz, delay_s=compensated_delay_s)
         return policy
     if law == 'zem-zev':
         from lander_guidance.baselines.zem_zev import ZemZevPolicy
