@@ -40,6 +40,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--compensate-delay', action='store_true',
                         help="the DNN asked at its state predicted over each level's state latency plus control delay "
                              '(known to the guidance; whole control periods)')
+    parser.add_argument('--filter-navigation', action='store_true',
+                        help='the DNN asked at its navigation state filtered by a Kalman filter on the nominal model, '
+                             "designed for the --dispersions set as given (its navigation σ, its model errors as "
+                             'process noise) at every level (docs/robustness.md)')
     parser.add_argument('--out', default='runs/robustness', help='folder for the JSON, the records and the PNG')
     parser.add_argument('--workers', type=positive_int, default=None,
                         help='local processes (default: all cores); not with --scheduler')
@@ -67,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     from lander_guidance.evaluation.robustness import plot_levels, run_robustness, summarise
     from lander_guidance.learning.margin import check_thrust_margin
     from lander_guidance.evaluation.closed_loop import LoopSettings
+    from lander_guidance.learning.filtering import check_filter_set
     from lander_guidance.learning.prediction import delay_periods
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
     from lander_sim.dispersions import DISPERSION_LEVELS, DispersionError, resolve_dispersions
@@ -94,6 +99,10 @@ def run(args: argparse.Namespace) -> int:
                 scaled = dispersions.scaled(level)
                 delay_periods(delay_s=scaled.state_latency_s + scaled.control_delay_s,
                               control_rate_hz=LoopSettings().control_rate_hz)
+        if args.filter_navigation:
+            if 'dnn' not in laws:
+                raise ValueError('--filter-navigation is a setting of the dnn law, which --laws does not fly')
+            check_filter_set(model=problem.model, dispersions=dispersions)
         if args.seed < 0:
             raise ValueError(f'--seed must be >= 0, got {args.seed}')
     except (DispersionError, PolicyLoadError, ValueError) as error:
@@ -104,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
         records = run_robustness(problem=args.problem, model_dir=model_dir, states=states, seed=args.seed,
                                  dispersions=dispersions, laws=laws, workers=args.workers, scheduler=args.scheduler,
                                  progress=not args.json, thrust_margin=args.thrust_margin,
-                                 compensate_delay=args.compensate_delay)
+                                 compensate_delay=args.compensate_delay,
+                                 filter_navigation=args.filter_navigation)
     except ValueError as error:  # an unreachable scheduler, a worker without the package
         print(f'lander robustness: {error}', file=sys.stderr)
         return 2
@@ -114,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
     result = {'problem': args.problem, 'dispersions': dispersions.as_dict(), 'n': args.n, 'seed': args.seed,
               'levels': list(levels), 'model': str(model_dir) if 'dnn' in laws else None,
               'thrust_margin': args.thrust_margin, 'compensate_delay': args.compensate_delay,
+              'filter_navigation': args.filter_navigation,
               'laws': summary}
     write_json(out / 'robustness.json', result)
     with open(out / 'records.jsonl', 'w') as f:

@@ -39,10 +39,13 @@ class TimedPolicy:
 
 def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, index: int, seed: int,
               dispersions: DispersionSet, levels: tuple[float, ...], laws: tuple[str, ...],
-              thrust_margin: float = 0.0, compensate_delay: bool = False) -> list[dict]:
+              thrust_margin: float = 0.0, compensate_delay: bool = False,
+              filter_navigation: bool = False) -> list[dict]:
     """One initial state: its undispersed optimum, then every law at every level; one record per flight. The DNN
-    is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``) and, with ``compensate_delay``,
-    its state predicted over the level's latency plus delay (``learning.prediction``)."""
+    is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``), with ``compensate_delay``
+    its state predicted over the level's latency plus delay (``learning.prediction``), and with
+    ``filter_navigation`` through the navigation filter designed for ``dispersions`` as given (×1) at every level
+    (``learning.filtering``)."""
     from lander_guidance.learning.policy import load_policy
     from lander_guidance.optimal.solve import IndirectSolver
 
@@ -57,7 +60,8 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
     for level in levels:
         scaled = dispersions.scaled(level)
         known_delay = scaled.state_latency_s + scaled.control_delay_s if compensate_delay else 0.0
-        dnn_options = {'thrust_margin': thrust_margin, 'compensated_delay_s': known_delay}
+        dnn_options = {'thrust_margin': thrust_margin, 'compensated_delay_s': known_delay,
+                       'navigation_filter': dispersions if filter_navigation else None}
         for law in laws:
             policy = TimedPolicy(make_policy(law=law, problem=problem, dnn=dnn,
                                              optimal=optimal if accepted else None,
@@ -115,10 +119,10 @@ def summarise(*, records: list[dict], laws: tuple[str, ...], levels: tuple[float
 def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, seed: int,
                    dispersions: DispersionSet, laws: tuple[str, ...], workers: int | None = None,
                    scheduler: str | None = None, progress: bool = True, thrust_margin: float = 0.0,
-                   compensate_delay: bool = False) -> list[dict]:
+                   compensate_delay: bool = False, filter_navigation: bool = False) -> list[dict]:
     """``fly_state`` of every initial state on the backend (``open_backend``), in index order; the DNN with that
-    thrust margin (``learning.margin``) and, with ``compensate_delay``, its delay compensation
-    (``learning.prediction``)."""
+    thrust margin (``learning.margin``), with ``compensate_delay`` its delay compensation
+    (``learning.prediction``) and with ``filter_navigation`` its navigation filter (``learning.filtering``)."""
     from tqdm import tqdm
 
     from lander_guidance.parallel import open_backend, run_tasks
@@ -129,7 +133,7 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
     tasks = ((index, {'problem_name': problem, 'model_dir': str(model_dir),
                       'initial_state': np.asarray(x0, dtype=float), 'index': index, 'seed': seed,
                       'dispersions': dispersions, 'levels': levels, 'laws': laws, 'thrust_margin': thrust_margin,
-                      'compensate_delay': compensate_delay})
+                      'compensate_delay': compensate_delay, 'filter_navigation': filter_navigation})
              for index, x0 in enumerate(states))
     failed = True
     try:
