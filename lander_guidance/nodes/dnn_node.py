@@ -9,7 +9,9 @@ maximum thrust, 0 = off; the 'dnn' law on a lander only) flies the network with 
 (``lander_guidance.learning.margin``). ``compensated_delay_s`` [s] (the known state latency plus control delay,
 whole periods of ``rate_hz``; 0 = off; the 'dnn' law only) asks the network at its state predicted that far ahead
 with the commands in flight (``lander_guidance.learning.prediction``; it keeps them, and starts afresh at each
-/lander/episode). The laws that keep a plan ('mpc',
+/lander/episode). ``navigation_filter`` ('' = off; 'default' or a dispersion YAML file, as the simulator's
+``dispersions``; the 'dnn' law only) asks the network at the navigation state filtered by a Kalman filter designed for
+that set (``lander_guidance.learning.filtering``; one per landing, afresh at each /lander/episode). The laws that keep a plan ('mpc',
 'convex') count calls in control periods of ``rate_hz`` [Hz] (the simulator's control rate in lockstep) and start
 a fresh plan at each /lander/episode message (the next landing of a campaign). A state sent again with the stamp
 just answered (a lockstep simulator re-sending it) is answered with the same control, without a new guidance step.
@@ -61,6 +63,7 @@ from std_msgs.msg import String
 from lander_guidance.baselines.laws import LAWS, STATEFUL_LAWS, check_law, make_policy
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
 from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, check_control, check_state, outside
+from lander_sim.dispersions import resolve_dispersions
 from lander_sim.joint_state_cdr import JointStateData, JointStateLayout, JointStateReader
 from lander_sim.qos import RELIABLE_QOS, declare_loop_qos
 from lander_sim.problems import Problem, get_problem
@@ -117,6 +120,7 @@ class DnnNode(Node):
         self.declare_parameter('envelope_sigmas', 4.0, _descriptor('envelope: also mean ± this many standard deviations of the training states', p.PARAMETER_DOUBLE))
         self.declare_parameter('thrust_margin', 0.0, _descriptor('dnn law: thrust held in reserve for the final burn [fraction of the maximum thrust c1, 0 = off; landers only] (lander_guidance.learning.margin)', p.PARAMETER_DOUBLE))
         self.declare_parameter('compensated_delay_s', 0.0, _descriptor('dnn law: the known state latency plus control delay [s], whole periods of rate_hz; the network is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('navigation_filter', '', _descriptor("dnn law: the dispersion set the navigation filter is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its navigation_sigma [SI unit of each state: m, m/s, rad, rad/s] is the measurement noise, its thrust, mass, Isp, gravity [fractions] and steering [fraction; rad/s or rad] sigmas the process noise; the network is asked at the filtered state ('' = off) (lander_guidance.learning.filtering)", p.PARAMETER_STRING))
 
         gp = self.get_parameter
         problem_name = gp('problem').value
@@ -146,16 +150,21 @@ class DnnNode(Node):
             model_dir = 'none'
         self.model = self.problem.model
         self.thrust_margin = float(gp('thrust_margin').value)
-        self.compensated_delay_s = float(gp('compensated_delay_s').value)  # both checked by make_policy below
+        self.compensated_delay_s = float(gp('compensated_delay_s').value)  # checked by make_policy below
+        filter_spec = gp('navigation_filter').value
+        self.navigation_filter = (resolve_dispersions(filter_spec, problem=self.problem) if filter_spec else None)
         self._new_policy = lambda: make_policy(law=self.law, problem=self.problem, dnn=network, optimal=None,
                                                control_rate_hz=self.rate_hz, thrust_margin=self.thrust_margin,
-                                               compensated_delay_s=self.compensated_delay_s)
+                                               compensated_delay_s=self.compensated_delay_s,
+                                               navigation_filter=self.navigation_filter)
         self.policy = self._new_policy()
         self.envelope = state_envelope(self.problem, network, scale=float(gp('envelope_scale').value),
                                        sigmas=float(gp('envelope_sigmas').value))
         self._answered: tuple[tuple[int, int], list[float]] | None = None  # the last stamp answered, its control
         self.episode_sub = (self.create_subscription(String, EPISODE_TOPIC, self._on_episode, RELIABLE_QOS)
-                            if self.law in STATEFUL_LAWS or self.compensated_delay_s else None)
+                            if self.law in STATEFUL_LAWS or self.compensated_delay_s
+                            or self.navigation_filter is not None
+                            else None)
 
         self._latest: JointStateData | None = None  # the last valid state message
         self._latest_x: np.ndarray | None = None
@@ -179,6 +188,8 @@ class DnnNode(Node):
         margin = f', thrust margin {self.thrust_margin:g}' if self.thrust_margin else ''
         if self.compensated_delay_s:
             margin += f', state predicted {self.compensated_delay_s:g} s ahead'
+        if self.navigation_filter is not None:
+            margin += f', navigation filtered for {self.navigation_filter.name!r}'
         self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}'
                                f'{margin}')
 
