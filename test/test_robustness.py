@@ -59,6 +59,9 @@ def test_robustness_writes_every_law_at_every_level_and_its_nominal_row_is_the_p
     (('--thrust-margin', '0.6'), 'thrust margin must be a fraction in [0, 0.5)'),
     (('--laws', 'zem-zev', '--compensate-delay'), '--compensate-delay is a setting of the dnn law'),
     (('--dispersions', 'HALF_PERIOD_FILE', '--compensate-delay'), 'only whole periods are compensated'),
+    (('--filter-navigation',), 'needs a navigation_sigma > 0'),  # --dispersions none: nothing to filter
+    (('--laws', 'zem-zev', '--dispersions', 'default', '--filter-navigation'),
+     '--filter-navigation is a setting of the dnn law'),
 ])
 def test_robustness_refuses_bad_input_clearly(tmp_path, arguments, message):
     bad = tmp_path / 'bad.yaml'
