@@ -8,7 +8,8 @@ and per miss the closest approach (tolerance units, and |r|, |v|, |θ|, |ω| the
 over the first landing's undispersed trajectory of |∂u/∂x_i| σ_i (the control's noise from each state alone).
 
     .venv/bin/python bench/noise_diagnosis.py [--problem tvr-qc] [--n 20] [--seed 0] [--level 1]
-                                              [--groups all,attitude,translation] [--filter] [--sensitivity]
+                                              [--groups all,attitude,translation] [--filter | --filtered-only]
+                                              [--sensitivity]
 """
 from __future__ import annotations
 
@@ -44,6 +45,7 @@ def main() -> None:
     parser.add_argument('--level', type=float, default=1.0)
     parser.add_argument('--groups', default='all,attitude,translation')
     parser.add_argument('--filter', action='store_true', help='also fly with the navigation filter')
+    parser.add_argument('--filtered-only', action='store_true', help='fly with the navigation filter only')
     parser.add_argument('--sensitivity', action='store_true')
     args = parser.parse_args()
 
@@ -66,7 +68,7 @@ def main() -> None:
         names = GROUPS[group] or tuple(full.navigation_sigma)
         sigma = {k: v for k, v in full.scaled(args.level).navigation_sigma.items() if k in names}
         noise = DispersionSet(name=f'noise {group}', navigation_sigma=sigma)
-        for filtered in ((False, True) if args.filter else (False,)):
+        for filtered in ((True,) if args.filtered_only else (False, True) if args.filter else (False,)):
             options = {'navigation_filter': full} if filtered else {}
             misses, landed = [], 0
             for index, x0 in enumerate(states):
