@@ -95,7 +95,6 @@ class MultipleShooting:
 
     # --- residuals and Jacobian ----------------------------------------------------------------
     def _residual_from_ends(self, nodes: np.ndarray, ends: np.ndarray) -> np.ndarray:
-        n = self.n
         defects = (ends[:-1] - nodes[1:]).ravel()
         terminal = ends[-1, self.terminal_rows] - self.terminal_values
         hamiltonian = self.kernels.hamiltonian(ends[-1], self.alpha)
