@@ -39,6 +39,7 @@ from lander_guidance.optimal.solution import OptimalSolution
 from lander_sim.problems import Problem
 
 UPPER, LOWER, SINGULAR = 'upper', 'lower', 'singular'
+BROYDEN_STEPS_PER_NEWTON_STEP = 4  # the iteration cap of a solve from a neighbour's Jacobian, per Newton step
 MODES = (UPPER, LOWER, SINGULAR)
 BANG_SINGULAR_BANG = (UPPER, SINGULAR, UPPER)
 SECONDARY_MODES = (UPPER, LOWER)
@@ -74,6 +75,7 @@ class SingularArcGuess:
 
     costate: np.ndarray
     durations: np.ndarray
+    jacobian: np.ndarray | None = None  # the neighbour's last residual Jacobian in these unknowns (warm steps)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -303,8 +305,12 @@ class ArcShooting:
         return np.column_stack(columns)
 
     # --- solve -----------------------------------------------------------------------------------------
-    def solve(self, *, initial_state: np.ndarray, guess: SingularArcGuess) -> OptimalSolution:
-        """Solve from ``guess``; the returned solution is sampled, measured and checked (``converged``)."""
+    def solve(self, *, initial_state: np.ndarray, guess: SingularArcGuess, fit: bool = True,
+              max_iterations: int | None = None) -> OptimalSolution:
+        """Solve from ``guess``; the returned solution is sampled, measured and checked (``converged``).
+        ``fit`` False leaves out the Levenberg-Marquardt start (a guess from a neighbouring extremal is already
+        inside Newton's basin: the start costs most of a warm solve, and its ~100 evaluations per unknown most
+        of a failed one); ``max_iterations`` caps the Newton steps (default ``settings.max_iterations``)."""
         started = time.perf_counter()
         x_si = np.asarray(initial_state, dtype=float)
         x0 = self.model.to_model_units(x_si)
@@ -314,13 +320,23 @@ class ArcShooting:
         if np.any(z[self.n:] <= 0.0):
             raise ValueError('arc durations must be positive')
         steps = self._steps(z[self.n:])
-        fit = root(self._reflected_residual, z, args=(x0, steps), method='lm',
-                   options={'xtol': 1e-14, 'ftol': 1e-14,
-                            'maxiter': self.settings.fit_evaluations_per_unknown * z.shape[0]})
-        z = fit.x if np.all(np.isfinite(fit.x)) else z
+        evaluations = 0
+        if fit:
+            start = root(self._reflected_residual, z, args=(x0, steps), method='lm',
+                         options={'xtol': 1e-14, 'ftol': 1e-14,
+                                  'maxiter': self.settings.fit_evaluations_per_unknown * z.shape[0]})
+            z = start.x if np.all(np.isfinite(start.x)) else z
+            evaluations = start.nfev
         r = self._reflected_residual(z, x0, steps)
-        iterations, message = fit.nfev, 'maximum iterations reached'  # residual evaluations, then Newton steps
-        for _ in range(self.settings.max_iterations):
+        iterations, message = evaluations, 'maximum iterations reached'  # residual evaluations, then Newton steps
+        newton_steps = self.settings.max_iterations if max_iterations is None else max_iterations
+        # a guess with a Jacobian (a neighbour's, the same structure): quasi-Newton from it, Broyden's updates
+        broyden = (not fit and guess.jacobian is not None
+                   and np.shape(guess.jacobian) == (r.shape[0], z.shape[0]))
+        jacobian = np.array(guess.jacobian, dtype=float) if broyden else None
+        last_jacobian = None
+        # a quasi-Newton step costs one residual, a Newton step 2 x (unknowns) + 1: the cap allows more of the first
+        for _ in range(newton_steps * (BROYDEN_STEPS_PER_NEWTON_STEP if broyden else 1)):
             norm = float(np.abs(r).max())
             if not np.isfinite(norm):
                 message = 'non-finite residual'
@@ -328,19 +344,33 @@ class ArcShooting:
             if norm < self.settings.tolerance:
                 message = 'converged'
                 break
-            jacobian = self._jacobian(z, x0, steps)
+            fresh = jacobian is None
+            if fresh:
+                jacobian = self._jacobian(z, x0, steps)
             if not np.all(np.isfinite(jacobian)):
                 message = 'non-finite Jacobian'
                 break
             dz = -np.linalg.lstsq(jacobian, r, rcond=None)[0]
-            for damping in (1.0, 0.5, 0.25, 0.1, 0.05, 0.02):
+            for damping in (1.0, 0.5, 0.25, 0.1, 0.05, 0.02) if fresh else (1.0,):
                 trial = z + damping * dz
                 r_trial = self._reflected_residual(trial, x0, steps)
                 if np.abs(r_trial).max() < norm:
                     break
             else:
-                message = 'line search failed'
-                break
+                if fresh:
+                    message = 'line search failed'
+                    break
+                jacobian = None  # a carried Jacobian that does not contract: a fresh one from here
+                continue
+            last_jacobian = jacobian
+            step = trial - z
+            if broyden and float(step @ step) > 0.0:  # Broyden's rank-one update, carried to the next step
+                jacobian = jacobian + np.outer((r_trial - r) - jacobian @ step, step) / float(step @ step)
+                last_jacobian = jacobian
+                if not fresh and np.abs(r_trial).max() > 0.5 * norm:
+                    jacobian = None  # a carried Jacobian that contracts slowly: a fresh one next
+            else:
+                jacobian = None
             z, r = trial, r_trial
             iterations += 1
         else:
@@ -354,6 +384,7 @@ class ArcShooting:
                                    final_time=float(durations.sum()) * self.model.time_scale_s,
                                    nodes=np.full((self.problem.shooting_segments, 2 * self.n), np.nan),
                                    iterations=iterations, alpha=self.alpha)
+        solution.arc_jacobian = last_jacobian
         if converged:
             self._fill(solution, np.concatenate((x0, z[:self.n])), durations)
             violation = self.first_violation(np.concatenate((x0, z[:self.n])), durations)

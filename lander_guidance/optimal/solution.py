@@ -40,6 +40,8 @@ class OptimalSolution:
     transversality_error: float = 0.0  # max |λ_i(t_f)| over the free final states
     solve_time_s: float = float('nan')
     jacobian: np.ndarray | None = field(default=None, repr=False, compare=False)  # the last Newton Jacobian
+    # an extremal over arcs: its last Jacobian of the arc shooting's residual in (λ0, durations)
+    arc_jacobian: np.ndarray | None = field(default=None, repr=False, compare=False)
     arcs: tuple | None = None  # an extremal with a singular arc: its arcs (``singular.Arc``), in time order
 
     @property

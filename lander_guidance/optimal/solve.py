@@ -46,6 +46,8 @@ class AcceptanceCriteria:
 
 # where the arcs of a direct solution fail, the arcs from a state this fraction of A's range away, then back
 TIME_OPTIMAL_NUDGE = 1e-3
+# Newton steps of a warm time-optimal step's quick attempt at each structure (a walk step converges in 2-4)
+WARM_NEWTON_STEPS = 8
 
 
 class IndirectSolver:
@@ -66,7 +68,8 @@ class IndirectSolver:
                  criteria: AcceptanceCriteria | None = None, direct_intervals: int = 60,
                  homotopy: HomotopySettings | None = None, arc_structures: bool = True,
                  arc_direct_intervals: int = 300, arc_attempts: int = 8,
-                 state_continuation: 'StateContinuationSettings | None' = None, archive_size: int = 64) -> None:
+                 state_continuation: 'StateContinuationSettings | None' = None, archive_size: int = 64,
+                 warm_neighbours: bool = True) -> None:
         self.problem = problem
         self.config = config or ShootingConfig(segments=problem.shooting_segments,
                                                  steps_per_segment=problem.shooting_steps_per_segment,
@@ -90,6 +93,9 @@ class IndirectSolver:
         self.archive_size = archive_size
         self.last_path = ''
         self.last_homotopy = None
+        # a time-optimal warm step: Newton over the neighbour's structure and those one short arc away first
+        # (``warm_time_optimal``); False: the Levenberg-Marquardt start over its variants alone, as before
+        self.warm_neighbours = warm_neighbours
 
     def cold_guess(self, initial_state: np.ndarray, *, alpha: float | None = None,
                    intervals: int | None = None) -> ShootingGuess | None:
@@ -192,8 +198,33 @@ class IndirectSolver:
                  for variant in structure_variants(arcs, final_time=final_time) if variant[0][0] != SINGULAR]
         return self._shoot_structures(np.asarray(initial_state, dtype=float), queue)
 
-    def _shoot_structures(self, x0: np.ndarray, queue: list) -> OptimalSolution | None:
-        """Shoot each (structure, guess) of ``queue`` in turn until one passes, mending violations first."""
+    def warm_time_optimal(self, previous: OptimalSolution, initial_state: np.ndarray) -> OptimalSolution | None:
+        """A warm step of a time-optimal walk from the neighbouring extremal ``previous`` (with arcs): Newton
+        alone from its λ0 and arc durations (no Levenberg-Marquardt start, at most ``WARM_NEWTON_STEPS`` steps)
+        over its structure and the structures one short arc away (``warm_arcs.neighbour_structures``: a short arc
+        at its other bound, or gone), each mended where it breaks the minimum principle; where none passes,
+        ``warm_arcs`` (the Levenberg-Marquardt start over its variants). The same acceptance as every solve."""
+        from lander_guidance.optimal.singular import SingularArcGuess
+        from lander_guidance.optimal.warm_arcs import neighbour_structures
+
+        model = self.problem.model
+        x0 = np.asarray(initial_state, dtype=float)
+        costate = np.asarray(previous.nodes[0, model.n_state:], dtype=float)
+        arcs = [(arc.mode, (arc.end_s - arc.start_s) / model.time_scale_s) for arc in previous.arcs]
+        variants = neighbour_structures(arcs, final_time=previous.final_time / model.time_scale_s)
+        queue = [(tuple(mode for mode, _ in variant),
+                  SingularArcGuess(costate=costate, durations=np.array([d for _, d in variant]),
+                                   jacobian=previous.arc_jacobian if k == 0 else None))  # its own structure's
+                 for k, variant in enumerate(variants)]
+        shot = self._shoot_structures(x0, queue, fit=False, max_iterations=WARM_NEWTON_STEPS)
+        if shot is not None and self.criteria.rejects(shot) is None:
+            return shot
+        return self.warm_arcs(previous, x0)
+
+    def _shoot_structures(self, x0: np.ndarray, queue: list, *, fit: bool = True,
+                          max_iterations: int | None = None) -> OptimalSolution | None:
+        """Shoot each (structure, guess) of ``queue`` in turn until one passes, mending violations first
+        (``fit``, ``max_iterations``: ``ArcShooting.solve``'s)."""
         from lander_guidance.optimal.singular import ArcShooting
 
         tried, last = set(), None
@@ -203,7 +234,7 @@ class IndirectSolver:
                 continue
             tried.add(structure)
             shooting = ArcShooting(problem=self.problem, structure=structure)
-            last = shooting.solve(initial_state=x0, guess=guess)
+            last = shooting.solve(initial_state=x0, guess=guess, fit=fit, max_iterations=max_iterations)
             if self.criteria.rejects(last) is None:
                 break
             if last.arcs:  # shot, but against the minimum principle somewhere: mend that stretch next
@@ -269,7 +300,7 @@ class IndirectSolver:
         x0 = np.asarray(initial_state, dtype=float)
         shot = None
         if previous is not None and previous.arcs:
-            shot = self.warm_arcs(previous, x0)
+            shot = self.warm_time_optimal(previous, x0) if self.warm_neighbours else self.warm_arcs(previous, x0)
             if (shot is not None and self.criteria.rejects(shot) is None) or not fallback:
                 return self._checked(shot, 'warm')
         arcs = self.solve_by_arcs(x0)
