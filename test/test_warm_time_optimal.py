@@ -37,11 +37,11 @@ def test_the_neighbours_own_structure_comes_first_then_a_short_arc_flipped_then_
     arcs = [('lower/lower', 0.5), ('upper/upper', 0.6), ('singular/upper', 0.5), ('lower/upper', 0.02)]
     variants = neighbour_structures(arcs, final_time=1.62)
     assert _modes(variants[0]) == _modes(arcs)
-    # the short last arc (0.02 < 5 % of 1.62 s) at the other u2 bound, then at the other u1 bound, then gone
+    # the short last arc (0.02 < 5 % of 1.62 s) at the other u2 bound, then gone, then at the other u1 bound
     assert _modes(variants[1]) == ['lower/lower', 'upper/upper', 'singular/upper', 'upper/upper']
-    assert _modes(variants[2]) == ['lower/lower', 'upper/upper', 'singular/upper', 'lower/lower']
-    assert _modes(variants[3]) == ['lower/lower', 'upper/upper', 'singular/upper']
-    assert variants[3][-1][1] == pytest.approx(0.52)  # the short arc's duration given to the one before
+    assert _modes(variants[2]) == ['lower/lower', 'upper/upper', 'singular/upper']
+    assert variants[2][-1][1] == pytest.approx(0.52)  # the short arc's duration given to the one before
+    assert _modes(variants[3]) == ['lower/lower', 'upper/upper', 'singular/upper', 'lower/lower']
     assert len(variants) == 4
     # durations are kept, so the guess of a flipped structure is the neighbour's own
     assert [d for _, d in variants[1]] == [0.5, 0.6, 0.5, 0.02]
@@ -60,6 +60,22 @@ def test_a_flip_that_meets_an_equal_neighbour_merges_and_no_variant_starts_singu
 def test_no_short_arc_no_variant():
     arcs = [('lower/lower', 0.5), ('upper/upper', 0.6)]
     assert neighbour_structures(arcs, final_time=1.1) == [arcs]
+
+
+def test_a_thrust_pulse_is_born_across_a_u2_reversal_and_a_short_pulse_dies_as_a_whole():
+    # walk 1 of seed 2018: the full-thrust pulse where u2 reverses at 0.74 s appears between two states
+    plain = [('lower/lower', 0.74), ('upper/lower', 0.39), ('upper/upper', 0.32), ('singular/upper', 0.58),
+             ('lower/upper', 0.11)]
+    born = neighbour_structures(plain, final_time=2.14)
+    pulse = ['lower/lower', 'lower/upper', 'upper/upper', 'upper/lower', 'upper/upper', 'singular/upper',
+             'lower/upper']
+    assert pulse in [_modes(v) for v in born]
+    guess = born[[_modes(v) for v in born].index(pulse)]
+    assert [d for _, d in guess][:4] == pytest.approx([0.739, 0.001, 0.001, 0.389])  # t_f kept
+    with_pulse = [('lower/lower', 0.744), ('lower/upper', 0.0015), ('upper/upper', 0.0018), ('upper/lower', 0.38),
+                  ('upper/upper', 0.33), ('singular/upper', 0.58), ('lower/upper', 0.11)]
+    gone = [_modes(v) for v in neighbour_structures(with_pulse, final_time=2.15)]
+    assert _modes(plain) == gone[3]  # after its two arcs flipped, the pulse left out as a whole
 
 
 @pytest.fixture(scope='module')

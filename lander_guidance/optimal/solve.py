@@ -46,8 +46,10 @@ class AcceptanceCriteria:
 
 # where the arcs of a direct solution fail, the arcs from a state this fraction of A's range away, then back
 TIME_OPTIMAL_NUDGE = 1e-3
-# Newton steps of a warm time-optimal step's quick attempt at each structure (a walk step converges in 2-4)
+# Newton steps of a warm time-optimal step's quick attempt at each structure (a walk step converges in 2-4), and
+# the structures it tries (each failure costs ~0.1-0.3 s; the Levenberg-Marquardt fallback ~4 s)
 WARM_NEWTON_STEPS = 8
+WARM_STRUCTURE_ATTEMPTS = 12
 
 
 class IndirectSolver:
@@ -216,19 +218,21 @@ class IndirectSolver:
                   SingularArcGuess(costate=costate, durations=np.array([d for _, d in variant]),
                                    jacobian=previous.arc_jacobian if k == 0 else None))  # its own structure's
                  for k, variant in enumerate(variants)]
-        shot = self._shoot_structures(x0, queue, fit=False, max_iterations=WARM_NEWTON_STEPS)
+        shot = self._shoot_structures(x0, queue, fit=False, max_iterations=WARM_NEWTON_STEPS,
+                                      attempts=WARM_STRUCTURE_ATTEMPTS)
         if shot is not None and self.criteria.rejects(shot) is None:
             return shot
         return self.warm_arcs(previous, x0)
 
-    def _shoot_structures(self, x0: np.ndarray, queue: list, *, fit: bool = True,
-                          max_iterations: int | None = None) -> OptimalSolution | None:
+    def _shoot_structures(self, x0: np.ndarray, queue: list, *, fit: bool = True, max_iterations: int | None = None,
+                          attempts: int | None = None) -> OptimalSolution | None:
         """Shoot each (structure, guess) of ``queue`` in turn until one passes, mending violations first
-        (``fit``, ``max_iterations``: ``ArcShooting.solve``'s)."""
+        (``fit``, ``max_iterations``: ``ArcShooting.solve``'s; at most ``attempts`` structures, default
+        ``arc_attempts``)."""
         from lander_guidance.optimal.singular import ArcShooting
 
         tried, last = set(), None
-        while queue and len(tried) < self.arc_attempts:
+        while queue and len(tried) < (attempts or self.arc_attempts):
             structure, guess = queue.pop(0)
             if structure in tried:
                 continue
