@@ -1,9 +1,9 @@
 """The warm time-optimal walk step (``IndirectSolver.warm_time_optimal``, ``optimal/warm_arcs.py``).
 
-References: hand-written arc lists for the neighbouring structures; for the solver, states 3, 4 and 5 of walk 0 of
-``lander generate --problem quad-toc --seed 2018`` (its train split's random stream; every step accepted, so the
-states follow from the stream alone), where the short u2 arc that ends the singular arc turns from the lower to the
-upper bound between states 4 and 5. The warm steps must pass the solver's acceptance criteria (target, H ≡ 0,
+References: hand-written arc lists for the neighbouring structures; for the solver, states 4, 5 and 6 of the
+random stream of walk 0 of ``lander generate --problem quad-toc --seed 2018`` (its train split; the states follow
+from the stream alone), where the short u2 arc that ends the singular arc turns from the lower to the upper bound
+between states 5 and 6. The warm steps must pass the solver's acceptance criteria (target, H ≡ 0,
 minimum principle along every arc), take the 'warm' path (no direct solve), and land on the extremal a cold solve
 of the same state finds: t_f within 1e-9 s and λ0 within 1e-6 (both converge to a residual of 1e-11 in model units
 with RK4 at 2000 steps per second; their step counts differ, from the guesses' arc durations, and the observed
@@ -18,13 +18,14 @@ from lander_guidance.optimal.warm_arcs import neighbour_structures
 from lander_sim.problems import get_problem
 
 PROBLEM = get_problem('quad-toc')
-# states 3, 4, 5 of walk 0 (train split, seed 2018): x, z [m], vx, vz [m/s], θ [rad]
-WALK_STATES = (np.array([-0.3654710476441829, 6.007884163579913, 0.8433096667532882, 1.0147675523684587,
-                         -0.23810661668384744]),
-               np.array([-0.3725083503440578, 6.3216682541677915, 0.8674684828271757, 1.0051574713622249,
+# states 4, 5, 6 of the random stream of walk 0 (train split, seed 2018): x, z [m], vx, vz [m/s], θ [rad]; the walk
+# itself stops at state 3 (v_z > 1 m/s, out of A); state 4 is 0.5 % of the v_z range out of A, 5 and 6 are in it
+WALK_STATES = (np.array([-0.3725083503440578, 6.3216682541677915, 0.8674684828271757, 1.0051574713622249,
                          -0.24002706221253833]),
                np.array([-0.4696595106199569, 6.568289234975794, 0.8872466617231312, 0.9753810491513707,
-                         -0.23803386506794988]))
+                         -0.23803386506794988]),
+               np.array([-0.6121262251099953, 6.648675288584914, 0.8799035626333251, 0.9800977509931539,
+                         -0.24543493897212368]))
 FINAL_TIME_TOLERANCE_S = 1e-9
 COSTATE_TOLERANCE = 1e-6
 
@@ -80,38 +81,38 @@ def test_a_thrust_pulse_is_born_across_a_u2_reversal_and_a_short_pulse_dies_as_a
 
 @pytest.fixture(scope='module')
 def walk():
-    """Cold at state 3, then warm to 4 and 5, and a cold solve of 5: (solver, solutions, paths)."""
+    """Cold at state 4, then warm to 5 and 6, and a cold solve of 6: (solver, solutions, paths)."""
     solver = IndirectSolver(problem=PROBLEM)
-    cold3 = solver.solve(initial_state=WALK_STATES[0])
-    assert solver.criteria.rejects(cold3) is None
-    warm4 = solver.solve(initial_state=WALK_STATES[1], previous=cold3)
-    path4 = solver.last_path
-    warm5 = solver.solve(initial_state=WALK_STATES[2], previous=warm4)
+    cold4 = solver.solve(initial_state=WALK_STATES[0])
+    assert solver.criteria.rejects(cold4) is None
+    warm5 = solver.solve(initial_state=WALK_STATES[1], previous=cold4)
     path5 = solver.last_path
-    cold5 = IndirectSolver(problem=PROBLEM).solve(initial_state=WALK_STATES[2])
-    return solver, (cold3, warm4, warm5, cold5), (path4, path5)
+    warm6 = solver.solve(initial_state=WALK_STATES[2], previous=warm5)
+    path6 = solver.last_path
+    cold6 = IndirectSolver(problem=PROBLEM).solve(initial_state=WALK_STATES[2])
+    return solver, (cold4, warm5, warm6, cold6), (path5, path6)
 
 
 def test_warm_steps_pass_and_take_the_warm_path(walk):
-    solver, (cold3, warm4, warm5, _), paths = walk
+    solver, (cold4, warm5, warm6, _), paths = walk
     assert paths == ('warm', 'warm')
-    for solution in (warm4, warm5):
+    for solution in (warm5, warm6):
         assert solver.criteria.rejects(solution) is None  # target, |H| <= 1e-6, minimum principle on every arc
         assert solution.final_state_error <= 1e-6 and solution.max_abs_hamiltonian <= 1e-6
-    # state 4 keeps state 3's structure and is solved from its Jacobian: a few quasi-Newton steps, no
+    # state 5 keeps state 4's structure and is solved from its Jacobian: a few quasi-Newton steps, no
     # Levenberg-Marquardt start (which alone takes ~40 residual evaluations here)
-    assert [a.mode for a in warm4.arcs] == [a.mode for a in cold3.arcs]
-    assert warm4.iterations <= 16
-    # between 4 and 5 the short u2 arc at the end turns from the lower bound to the upper one
-    assert split_mode(warm4.arcs[-1].mode)[0] != split_mode(warm5.arcs[-1].mode)[0]
+    assert [a.mode for a in warm5.arcs] == [a.mode for a in cold4.arcs]
+    assert warm5.iterations <= 16
+    # between 5 and 6 the short u2 arc at the end turns from the lower bound to the upper one
+    assert split_mode(warm5.arcs[-1].mode)[0] != split_mode(warm6.arcs[-1].mode)[0]
 
 
 def test_the_warm_step_lands_on_the_cold_solve_of_the_same_state(walk):
-    _, (_, _, warm5, cold5), _ = walk
-    assert [a.mode for a in warm5.arcs] == [a.mode for a in cold5.arcs]
-    assert abs(warm5.final_time - cold5.final_time) <= FINAL_TIME_TOLERANCE_S
-    assert np.max(np.abs(warm5.costate0 - cold5.costate0)) <= COSTATE_TOLERANCE
-    assert abs(warm5.cost - cold5.cost) <= FINAL_TIME_TOLERANCE_S  # the cost is t_f itself
+    _, (_, _, warm6, cold6), _ = walk
+    assert [a.mode for a in warm6.arcs] == [a.mode for a in cold6.arcs]
+    assert abs(warm6.final_time - cold6.final_time) <= FINAL_TIME_TOLERANCE_S
+    assert np.max(np.abs(warm6.costate0 - cold6.costate0)) <= COSTATE_TOLERANCE
+    assert abs(warm6.cost - cold6.cost) <= FINAL_TIME_TOLERANCE_S  # the cost is t_f itself
 
 
 def test_the_former_warm_step_is_kept_behind_the_flag():
