@@ -140,3 +140,16 @@ def test_the_band_split_of_the_excess_time_adds_up_to_the_lag_at_entry():
     assert parts == pytest.approx([0.0, 0.0, 0.75, 0.0, 0.0], abs=1e-12)
     lag = (tail.first_time_within(flight_t, flight_d, 1.0) - tail.first_time_within(optimal_t, optimal_d, 1.0))
     assert sum(parts) == pytest.approx(lag, abs=1e-12)
+
+
+def test_a_u2_switch_opens_into_a_short_singular_arc():
+    # walk 2 of seed 7: the bang-bang '...-lower/upper-upper/upper' of one state is '...-lower/upper-singular/upper-
+    # upper/upper' at the next (a singular arc of 0.012 s where u2 switched)
+    arcs = [('upper/lower', 0.38), ('upper/upper', 0.10), ('lower/upper', 0.095), ('lower/lower', 0.34),
+            ('lower/upper', 0.465), ('upper/upper', 0.355)]
+    variants = neighbour_structures(arcs, final_time=1.735)
+    born = ['upper/lower', 'upper/upper', 'lower/upper', 'lower/lower', 'lower/upper', 'singular/upper', 'upper/upper']
+    assert born in [_modes(v) for v in variants]
+    guess = variants[[_modes(v) for v in variants].index(born)]
+    assert [d for _, d in guess][4:] == pytest.approx([0.464, 0.002, 0.354])
+    assert sum(d for _, d in guess) == pytest.approx(1.735)

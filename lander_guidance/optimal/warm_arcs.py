@@ -2,9 +2,10 @@
 
 Between two close states of a walk the extremal keeps its structure, or one of its short arcs shrinks to zero and
 comes back at the opposite bound: the short u2 arc that ends QUAD-TOC's singular arc is at the lower bound for one
-state and at the upper one for its neighbour, and the short full-thrust pulse where u2 reverses is born and dies
-between neighbours. The structures a warm step tries are therefore the neighbour's own, then those one such change
-away (``neighbour_structures``). Durations are in model units throughout.
+state and at the upper one for its neighbour, the short full-thrust pulse where u2 reverses is born and dies
+between neighbours, and a switch of u2 between its bounds opens into a short singular arc. The structures a warm
+step tries are therefore the neighbour's own, then those one such change away (``neighbour_structures``).
+Durations are in model units throughout.
 """
 from __future__ import annotations
 
@@ -59,6 +60,21 @@ def pulse_births(arcs: list[tuple[str, float]], *, seed: float = PULSE_SEED) -> 
     return out
 
 
+def singular_births(arcs: list[tuple[str, float]], *, seed: float = PULSE_SEED) -> list[list[tuple[str, float]]]:
+    """At each junction where the singular-arc control switches between bounds (the secondary control, if any, the
+    same on both sides), a short singular arc in its place (``seed`` taken from either side): a bang-bang switch of
+    u2 that opens into a singular arc between two walk states."""
+    out = []
+    for k in range(len(arcs) - 1):
+        (before, d_before), (after, d_after) = arcs[k], arcs[k + 1]
+        (p1, s1), (p2, s2) = split_mode(before), split_mode(after)
+        if s1 != s2 or p1 == p2 or SINGULAR in (p1, p2) or min(d_before, d_after) <= 2.0 * seed:
+            continue
+        arc = (SINGULAR if s1 is None else f'{SINGULAR}/{s1}', 2.0 * seed)
+        out.append(arcs[:k] + [(before, d_before - seed), arc, (after, d_after - seed)] + arcs[k + 2:])
+    return out
+
+
 def _valid(arcs: list[tuple[str, float]]) -> bool:
     return bool(arcs) and split_mode(arcs[0][0])[0] != SINGULAR
 
@@ -68,9 +84,10 @@ def neighbour_structures(arcs: list[tuple[str, float]], *, final_time: float,
     """``arcs`` ((mode, duration) of a neighbouring extremal) first, then the structures one short arc away
     (shorter than ``short_fraction`` × ``final_time``, shortest first), in this order: each short bang arc at the
     other bound of the singular-arc control; each run of two or more short arcs (a pulse) left out; a pulse born
-    across each switch (``pulse_births``); each short arc left out (its duration given to the arc after it, the
-    last one's to the one before); each short arc at the other bound of the secondary control (where the modes
-    have one). Each variant once, none that starts with a singular arc."""
+    across each switch (``pulse_births``); a short singular arc born at each switch (``singular_births``); each
+    short arc left out (its duration given to the arc after it, the last one's to the one before); each short arc
+    at the other bound of the secondary control (where the modes have one). Each variant once, none that starts
+    with a singular arc."""
     arcs = [(mode, float(duration)) for mode, duration in arcs]
     short = sorted((k for k, (_, d) in enumerate(arcs) if d < short_fraction * final_time), key=lambda k: arcs[k][1])
     variants: list[list[tuple[str, float]]] = [arcs]
@@ -95,7 +112,8 @@ def neighbour_structures(arcs: list[tuple[str, float]], *, final_time: float,
             rest[start if start < len(rest) else start - 1][1] += sum(d for _, d in arcs[start:end])
             run_removals.append(_joined([(m, d) for m, d in rest]))
     seen, out = set(), []
-    for variant in variants + primary_flips + run_removals + pulse_births(arcs) + removals + secondary_flips:
+    for variant in (variants + primary_flips + run_removals + pulse_births(arcs) + singular_births(arcs) + removals
+                    + secondary_flips):
         key = tuple(mode for mode, _ in variant)
         if key not in seen and _valid(variant):
             seen.add(key)
