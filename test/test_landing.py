@@ -105,3 +105,28 @@ def test_a_campaign_flies_every_landing_through_the_same_nodes_and_matches_offli
     for landing, x0 in zip(landings, starts):
         np.testing.assert_allclose(landing.states[0], x0, atol=1e-12)
         assert landing.state_times[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_campaign_flies_the_dnn_law_with_its_options_as_the_offline_flights_do(tmp_path):
+    """`lander campaign --dispersions default --compensate-delay`: the guidance node is given the set's latency
+    plus delay (QUAD: 10 + 10 ms) as its `compensated_delay_s`, the offline twins the same setting of
+    `make_policy`, so the two agree landing by landing as without it (same successes, optimality within 1e-6);
+    a DNN option on another law, or a margin on the QUAD, is refused before any node starts."""
+    with reserve_domain_id(None) as domain:
+        result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'campaign', '--problem', 'quad-qc',
+                                 '--n', '2', '--seed', '4', '--workers', '1', '--dispersions', 'default',
+                                 '--compensate-delay', '--out', str(tmp_path)],
+                                env=ros_env(domain), capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = json.loads((tmp_path / 'campaign.json').read_text())
+    assert summary['dnn_options'] == {'compensated_delay_s': pytest.approx(0.02, abs=1e-12)}
+    assert 'state predicted 0.02 s ahead' in (tmp_path / 'dnn_node.log').read_text()
+    assert summary['success_disagreements'] == [] and summary['ros']['n'] == 2
+    assert abs(summary['optimality_error_difference']) < 1e-6
+    for extra, message in ((['--compensate-delay', '--law', 'zem-zev'], 'settings of the dnn law'),
+                           (['--thrust-margin', '0.03'], 'no mass state')):
+        refused = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'campaign', '--problem', 'quad-qc',
+                                  '--n', '1', '--dispersions', 'default', *extra, '--out', str(tmp_path / 'no')],
+                                 capture_output=True, text=True, timeout=120)
+        assert refused.returncode == 2 and message in refused.stderr, refused.stderr
+        assert not (tmp_path / 'no' / 'sim_node.log').exists()

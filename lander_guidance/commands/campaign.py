@@ -12,6 +12,9 @@ With ``--dispersions`` (as ``lander robustness``), landing i flies under the set
 ``landing_seed(seed, i)`` both through the nodes and offline; the recording holds what the guidance was shown, so
 each recorded landing is judged on its true states, replayed from its recorded controls
 (``lander_sim.dispersions.replay_true_states``), whose end agrees with the episode message's true final state.
+The DNN law's options (``--thrust-margin``, ``--compensate-delay``: the set's latency plus delay,
+``--filter-navigation``: the filter designed for the set) are ``dnn_node``'s parameters and the offline flights'
+``make_policy`` settings alike.
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from lander_guidance.commands.common import add_arc_structures_option, positive_int
-from lander_guidance.commands.robustness import add_dispersions_option
+from lander_guidance.commands.robustness import add_dispersions_option, add_dnn_options
 from lander_guidance.commands.run import add_law_option
 from lander_guidance.files import write_json
 from lander_sim.problems import PROBLEMS
@@ -40,6 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_arc_structures_option(parser)
     add_dispersions_option(parser)
     add_law_option(parser)
+    add_dnn_options(parser, per_level=False)
     parser.add_argument('--timeout', type=float, default=None, metavar='S',
                         help='wall-time limit of the node run [s] (default: 60 s + 10 s per landing)')
     parser.set_defaults(handler=run)
@@ -79,6 +83,31 @@ def true_flight(*, problem, dispersions, seed, initial_state, recorded: tuple, e
     return times, states, applied, reason
 
 
+def dnn_law_settings(*, args: argparse.Namespace, problem, dispersions, spec: str) -> tuple[dict, dict]:
+    """The dnn law's options of ``args`` as (``make_policy`` settings, ``dnn_node`` parameters); ``spec`` the
+    dispersion set as the simulator is given it. ValueError for a bad one, or one with another law."""
+    from lander_guidance.evaluation.closed_loop import LoopSettings
+    from lander_guidance.learning.filtering import check_filter_set
+    from lander_guidance.learning.margin import check_thrust_margin
+    from lander_guidance.learning.prediction import delay_periods
+
+    settings, parameters = {}, {}
+    check_thrust_margin(model=problem.model, margin=args.thrust_margin)
+    if args.thrust_margin:
+        settings['thrust_margin'] = parameters['thrust_margin'] = float(args.thrust_margin)
+    if args.compensate_delay:
+        delay = dispersions.state_latency_s + dispersions.control_delay_s
+        delay_periods(delay_s=delay, control_rate_hz=LoopSettings().control_rate_hz)
+        settings['compensated_delay_s'] = parameters['compensated_delay_s'] = float(delay)
+    if args.filter_navigation:
+        check_filter_set(model=problem.model, dispersions=dispersions)
+        settings['navigation_filter'], parameters['navigation_filter'] = dispersions, spec
+    if settings and args.law != 'dnn':
+        raise ValueError(f'--thrust-margin, --compensate-delay and --filter-navigation are settings of the dnn law, '
+                         f'not of {args.law}')
+    return settings, parameters
+
+
 def run(args: argparse.Namespace) -> int:
     from lander_guidance.baselines.laws import check_law
     from lander_guidance.evaluation.offline import draw_initial_states, evaluate_states
@@ -101,21 +130,25 @@ def run(args: argparse.Namespace) -> int:
     try:
         dispersions = resolve_dispersions(args.dispersions, problem=problem)
         landing_seed(args.seed)
-    except DispersionError as error:
+        spec = (args.dispersions if args.dispersions in (DEFAULT_DISPERSIONS, 'none')
+                else str(Path(args.dispersions).resolve()))
+        dnn_options, guidance_parameters = dnn_law_settings(args=args, problem=problem, dispersions=dispersions,
+                                                            spec=spec)
+    except (DispersionError, ValueError) as error:
         print(f'lander campaign: {error}', file=sys.stderr)
         return 2
     dispersed = not dispersions.is_zero
     states = draw_initial_states(problem_name=args.problem, n=args.n, seed=args.seed)
     sim_parameters = {'initial_states': [float(v) for v in states.ravel()]}
     if dispersed:
-        spec = args.dispersions if args.dispersions == DEFAULT_DISPERSIONS else str(Path(args.dispersions).resolve())
         sim_parameters.update(dispersions=spec, dispersion_seed=args.seed)
     out = Path(args.out)
     started = time.monotonic()
     try:
         recording = run_landing(problem=args.problem, initial_state=states[0], out_dir=out, model_dir=model_dir,
                                 clock_mode='lockstep', timeout_s=args.timeout or 60.0 + 10.0 * args.n,
-                                sim_parameters=sim_parameters, law=args.law)
+                                sim_parameters=sim_parameters, law=args.law,
+                                guidance_parameters=guidance_parameters)
     except RuntimeError as error:
         print(f'lander campaign: {error}', file=sys.stderr)
         return 1
@@ -143,13 +176,14 @@ def run(args: argparse.Namespace) -> int:
     records = evaluate_states(problem=args.problem, model_dir=model_dir, states=states, workers=args.workers,
                               arc_structures=args.arc_structures, recorded=recorded,
                               dispersions=dispersions if dispersed else None, dispersion_seed=args.seed,
-                              law=args.law)
+                              law=args.law, dnn_options=dnn_options)
     comparison = compare(ros=[r['recorded'] for r in records], offline=records)
     ticks = sum(int(landing.episode['ticks']) for landing in landings)
     landing_wall_s = sum(float(landing.episode['wall_s']) for landing in landings)
     throughput = {'ticks': ticks, 'ticks_per_s': ticks / landing_wall_s, 'tick_ms': 1e3 * landing_wall_s / ticks,
                   'landings_per_minute': 60.0 * args.n / node_wall_s, 'node_run_wall_s': node_wall_s}
     result = {'problem': args.problem, 'n': args.n, 'seed': args.seed, 'law': args.law,
+              'dnn_options': dict(guidance_parameters),
               'model': str(model_dir) if args.law == 'dnn' else None,
               'dispersions': dispersions.as_dict(),
               'recording': str(recording), **comparison, 'throughput': throughput}

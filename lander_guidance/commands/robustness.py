@@ -25,6 +25,22 @@ def add_dispersions_option(parser: argparse.ArgumentParser) -> None:
                              '(docs/robustness.md)')
 
 
+def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None:
+    """The DNN law's options: --thrust-margin, --compensate-delay, --filter-navigation (``per_level``: the
+    known delay is each dispersion level's, else the set's as given)."""
+    parser.add_argument('--thrust-margin', type=float, default=0.0, metavar='FRACTION',
+                        help='the DNN flown with this fraction of the thrust in reserve for its final burn (landers; '
+                             '0: off; docs/robustness.md)')
+    delay = "each level's" if per_level else "the --dispersions set's"
+    parser.add_argument('--compensate-delay', action='store_true',
+                        help=f'the DNN asked at its state predicted over {delay} state latency plus control delay '
+                             '(known to the guidance; whole control periods)')
+    parser.add_argument('--filter-navigation', action='store_true',
+                        help='the DNN asked at its navigation state filtered by a Kalman filter on the nominal model, '
+                             "designed for the --dispersions set as given (its navigation σ, its model errors as "
+                             'process noise)' + (' at every level' if per_level else '') + ' (docs/robustness.md)')
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser('robustness', help='guidance laws side by side, nominal and under dispersions')
     parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
@@ -34,16 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_dispersions_option(parser)
     parser.add_argument('--laws', default='dnn,zem-zev,mpc', help='comma-separated: dnn, zem-zev, mpc, convex')
     parser.add_argument('--model', default=None, help='model directory of the DNN (default: the shipped model)')
-    parser.add_argument('--thrust-margin', type=float, default=0.0, metavar='FRACTION',
-                        help='the DNN flown with this fraction of the thrust in reserve for its final burn (landers; '
-                             '0: off; docs/robustness.md)')
-    parser.add_argument('--compensate-delay', action='store_true',
-                        help="the DNN asked at its state predicted over each level's state latency plus control delay "
-                             '(known to the guidance; whole control periods)')
-    parser.add_argument('--filter-navigation', action='store_true',
-                        help='the DNN asked at its navigation state filtered by a Kalman filter on the nominal model, '
-                             "designed for the --dispersions set as given (its navigation σ, its model errors as "
-                             'process noise) at every level (docs/robustness.md)')
+    add_dnn_options(parser, per_level=True)
     parser.add_argument('--out', default='runs/robustness', help='folder for the JSON, the records and the PNG')
     parser.add_argument('--workers', type=positive_int, default=None,
                         help='local processes (default: all cores); not with --scheduler')

@@ -53,7 +53,7 @@ def walk_initial_states(*, path: str | Path, problem_name: str, n: int, seed: in
 
 
 def _init(problem_name: str, model_dir: str, area_level: int = 0, arc_structures: bool = True,
-          law: str = 'dnn') -> None:
+          law: str = 'dnn', dnn_options: dict | None = None) -> None:
     from lander_guidance.baselines.laws import make_policy
     from lander_guidance.optimal.solve import IndirectSolver
 
@@ -63,7 +63,8 @@ def _init(problem_name: str, model_dir: str, area_level: int = 0, arc_structures
     # a fresh policy per landing (the laws that keep a plan), started as the guidance node starts it: no extremal
     _worker.update(problem=problem, new_policy=lambda: make_policy(law=law, problem=problem, dnn=network,
                                                                    optimal=None,
-                                                                   control_rate_hz=settings.control_rate_hz),
+                                                                   control_rate_hz=settings.control_rate_hz,
+                                                                   **(dnn_options or {})),
                    solver=IndirectSolver(problem=problem, arc_structures=arc_structures),
                    settings=settings)
 
@@ -160,13 +161,15 @@ def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, 
                     recorded: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] | None = None,
                     arc_structures: bool = True, dispersions: DispersionSet | None = None,
                     dispersion_seed: int = 0, law: str = 'dnn', kept: dict[int, dict] | None = None,
-                    on_record: Callable[[int, dict], None] | None = None) -> list[dict]:
+                    on_record: Callable[[int, dict], None] | None = None,
+                    dnn_options: dict | None = None) -> list[dict]:
     """``evaluate_state`` of every initial state in worker processes; the records in the order of ``states``
     (``recorded``: one per state; ``arc_structures``: as in ``evaluate_policy``; ``dispersions``: landing i under
     that set with the errors of ``landing_seed(dispersion_seed, i)``; ``law``: the guidance law flown,
     ``lander_guidance.baselines.laws``, ``model_dir`` read for 'dnn' only). ``kept``: records of landings already
     evaluated, by index, not flown again; ``on_record(i, record)`` in this process as each landing finishes (in
-    any order), so that a caller can keep it."""
+    any order), so that a caller can keep it. ``dnn_options``: the dnn law's settings, as ``make_policy`` takes them
+    (``thrust_margin``, ``compensated_delay_s``, ``navigation_filter``)."""
     from tqdm import tqdm
 
     from lander_guidance.baselines.laws import check_law
@@ -181,7 +184,7 @@ def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, 
     if not todo:
         return [records[i] for i in range(n)]
     backend = LocalBackend(max(1, min(workers or os.cpu_count() or 1, len(todo))), initializer=_init,
-                           initargs=(problem, str(model_dir), area_level, arc_structures, law))
+                           initargs=(problem, str(model_dir), area_level, arc_structures, law, dnn_options))
     tasks = [(i, {'initial_state': states[i], 'recorded': recorded[i] if recorded else None,
                   'dispersion': None if dispersions is None else (dispersions, landing_seed(dispersion_seed, i))})
              for i in todo]

@@ -133,7 +133,8 @@ def interrupt_on_sigterm() -> Iterator[None]:
 
 def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, model_dir: Path | None = None,
                 domain_id: int | None = None, clock_mode: str = 'lockstep', timeout_s: float = 120.0,
-                sim_parameters: dict | None = None, law: str = 'dnn') -> Path:
+                sim_parameters: dict | None = None, law: str = 'dnn',
+                guidance_parameters: dict | None = None) -> Path:
     """Run one landing with the three nodes and return the recording ``out_dir/landing.mcap``.
 
     :param problem: problem name, e.g. 'quad-qc'.
@@ -145,6 +146,7 @@ def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, 
     :param timeout_s: wall-time limit [s] of the whole run.
     :param sim_parameters: extra sim_node parameters (e.g. {'time_limit_s': 10.0}).
     :param law: the guidance node's law ('dnn', 'zem-zev', 'mpc', 'convex'; ``lander_guidance.baselines.laws``).
+    :param guidance_parameters: extra dnn_node parameters (e.g. {'thrust_margin': 0.03}).
     :raises ValueError: ``problem`` has no parameter file (``config/<problem>.yaml``).
     :raises RuntimeError: a node died or failed, or the run took longer than ``timeout_s`` (with log tails).
     """
@@ -157,7 +159,8 @@ def run_landing(*, problem: str, initial_state: Sequence[float], out_dir: Path, 
     recording.unlink(missing_ok=True)
     # the file connects the three nodes (the controller takes states once the simulator and the recorder read
     # its controls; the simulator starts once both read its states); these are the run's own values
-    dnn_parameters = {'trigger': 'state' if clock_mode == 'lockstep' else 'timer', 'law': law}
+    dnn_parameters = {'trigger': 'state' if clock_mode == 'lockstep' else 'timer', 'law': law,
+                      **(guidance_parameters or {})}
     if model_dir is not None:
         dnn_parameters['model_dir'] = str(Path(model_dir).resolve())
     sim = {'initial_state': [float(v) for v in initial_state], 'clock_mode': clock_mode,
