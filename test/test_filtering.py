@@ -12,21 +12,11 @@ from lander_guidance.learning.filtering import NavigationFilterPolicy
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_sim.dispersions import DispersionSet, default_dispersions, landing_seed
 from lander_sim.problems import get_problem
+from policy_helpers import RecordingPolicy
 
 RATE_HZ = 100.0
 TVR_QC = get_problem('tvr-qc')
 QUAD_QC = get_problem('quad-qc')
-
-
-class _Recording:
-    """The network, keeping the states it was asked at."""
-
-    def __init__(self, policy):
-        self.policy, self.seen = policy, []
-
-    def __call__(self, state):
-        self.seen.append(np.array(state))
-        return self.policy(state)
 
 
 def _noise_only(problem):
@@ -42,7 +32,7 @@ def test_the_filter_is_closer_to_the_truth_than_the_navigation(problem_name, fac
     whose thrust error of 2.8 % in the process noise, about 0.04 m/s a period, exceeds the 0.02 m/s velocity
     noise, so the filter stays close to the measured v_z): measured 1.34 (v_z) to 12 times below, 1.1 asserted."""
     problem = get_problem(problem_name)
-    dnn = _Recording(load_policy(default_model_dir(problem_name)))
+    dnn = RecordingPolicy(load_policy(default_model_dir(problem_name)))
     policy = NavigationFilterPolicy(policy=dnn, model=problem.model, dispersions=default_dispersions(problem),
                                     control_rate_hz=RATE_HZ)
     x0 = draw_initial_states(problem_name=problem_name, n=1, seed=0)[0]

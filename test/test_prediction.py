@@ -11,20 +11,10 @@ from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_guidance.learning.prediction import DelayCompensatedPolicy, delay_periods
 from lander_sim.dispersions import DispersionSet, default_dispersions, landing_seed
 from lander_sim.problems import get_problem
+from policy_helpers import RecordingPolicy
 
 QUAD_TOC = get_problem('quad-toc')
 RATE_HZ = 100.0
-
-
-class _Recording:
-    """The network, keeping the states it was asked at."""
-
-    def __init__(self, policy):
-        self.policy, self.seen = policy, []
-
-    def __call__(self, state):
-        self.seen.append(np.array(state))
-        return self.policy(state)
 
 
 @pytest.mark.parametrize('latency_s, delay_s', [(0.02, 0.01), (0.0, 0.03), (0.01, 0.0)])
@@ -33,7 +23,7 @@ def test_the_prediction_is_the_true_state_that_the_command_meets(latency_s, dela
     state the network is asked at tick k >= L/T is the true state at t_k + D, states[k + D/T] of the flight, to
     1e-12. (Over the first L/T ticks the plant shows x_0, the vehicle held still before t = 0, and the prediction
     moves it: those differ.)"""
-    dnn = _Recording(load_policy(default_model_dir('quad-toc')))
+    dnn = RecordingPolicy(load_policy(default_model_dir('quad-toc')))
     dispersions = DispersionSet(name='latency and delay', state_latency_s=latency_s, control_delay_s=delay_s)
     policy = DelayCompensatedPolicy(policy=dnn, model=QUAD_TOC.model, delay_s=latency_s + delay_s,
                                     control_rate_hz=RATE_HZ)

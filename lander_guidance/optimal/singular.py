@@ -507,7 +507,7 @@ class ArcShooting:
         for new in violation.better_modes:
             pieces = [(mode, violation.start - bounds[k]), (new, violation.end - violation.start),
                       (mode, bounds[k + 1] - violation.end)]
-            arcs = _merged([(m, d) for m, d in
+            arcs = merged_arcs([(m, d) for m, d in
                             list(zip(self.structure[:k], durations[:k])) + pieces
                             + list(zip(self.structure[k + 1:], durations[k + 1:])) if d > 0.0])
             if split_mode(arcs[0][0])[0] == SINGULAR:
@@ -544,7 +544,7 @@ def _runs(labels: list[str]) -> list[tuple[str, int, int]]:
     return runs
 
 
-def _merged(arcs: list[tuple[str, float]]) -> list[tuple[str, float]]:
+def merged_arcs(arcs: list[tuple[str, float]]) -> list[tuple[str, float]]:
     """Adjacent arcs of one mode joined."""
     out: list[tuple[str, float]] = []
     for mode, duration in arcs:
@@ -567,7 +567,7 @@ def _without_short_arcs(arcs: list[tuple[str, float]], shortest: float) -> list[
         carried = 0.0
     if out and carried:
         out[-1] = (out[-1][0], out[-1][1] + carried)
-    return _merged(out) if out else arcs
+    return merged_arcs(out) if out else arcs
 
 
 def structure_variants(arcs: list[tuple[str, float]], final_time: float) -> list[list[tuple[str, float]]]:
@@ -577,15 +577,15 @@ def structure_variants(arcs: list[tuple[str, float]], final_time: float) -> list
     # coasts between singular arcs read as low thrust
     joined = [(SINGULAR if mode == LOWER and 0 < k < len(arcs) - 1 and arcs[k - 1][0] == SINGULAR
                and arcs[k + 1][0] == SINGULAR else mode, duration) for k, (mode, duration) in enumerate(arcs)]
-    variants.append(_merged(joined))
+    variants.append(merged_arcs(joined))
     # singular arcs shorter than 5 % of the flight read as part of the arc before them
-    variants.append(_merged([(arcs[k - 1][0] if mode == SINGULAR and duration < 0.05 * final_time and k > 0
+    variants.append(merged_arcs([(arcs[k - 1][0] if mode == SINGULAR and duration < 0.05 * final_time and k > 0
                               else mode, duration) for k, (mode, duration) in enumerate(arcs)]))
     # one singular arc up to the final burn
     if any(mode == SINGULAR for mode, _ in arcs) and len(arcs) > 1 and arcs[-1][0] == UPPER:
         variants.append([(SINGULAR, sum(d for _, d in arcs[:-1])), arcs[-1]])
     # bang-bang: every singular arc read as a coast
-    variants.append(_merged([(LOWER if mode == SINGULAR else mode, duration) for mode, duration in arcs]))
+    variants.append(merged_arcs([(LOWER if mode == SINGULAR else mode, duration) for mode, duration in arcs]))
     return [v for variant in variants for v in (variant, _without_short_arcs(variant, 0.01 * final_time))]
 
 
@@ -615,7 +615,7 @@ def guesses_from_direct(*, problem: Problem, times_s: np.ndarray, controls: np.n
             merged[-1][2] = last
         else:
             merged.append([label, first, last])
-    arcs = _merged([(mode, (last - first) * interval) for mode, first, last in merged])
+    arcs = merged_arcs([(mode, (last - first) * interval) for mode, first, last in merged])
     impulse = fraction[0] * interval if fraction[0] > off_below else 0.0
     results, seen = [], set()
     readings = []
@@ -711,7 +711,7 @@ def _label_readings(*, labels: list[str], t: np.ndarray, costate: np.ndarray, sh
             without_short_singular[k] = (mode, 0.0)
             without_short_singular[k + 1] = (without_short_singular[k + 1][0], without_short_singular[k + 1][1] + d)
     clean = _without_short_arcs(arcs, tiny)
-    readings = [_with_pulses(clean, tiny), clean, arcs, _merged([a for a in without_short_singular if a[1] > 0.0]),
+    readings = [_with_pulses(clean, tiny), clean, arcs, merged_arcs([a for a in without_short_singular if a[1] > 0.0]),
                 _without_short_arcs(arcs, short)]
     ended = []  # a singular arc to t_f is one condition too many: a short bang arc of each bound after it
     for reading in readings:
@@ -751,7 +751,7 @@ def _with_pulses(arcs: list[tuple[str, float]], pulse: float) -> list[tuple[str,
             continue
         kept.append((mode, duration + carried))
         carried = 0.0
-    arcs = _merged(kept)
+    arcs = merged_arcs(kept)
     out = list(arcs)
     for k in range(len(arcs) - 2, -1, -1):
         (before, second_before), (after, second_after) = split_mode(arcs[k][0]), split_mode(arcs[k + 1][0])

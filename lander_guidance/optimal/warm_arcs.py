@@ -9,7 +9,7 @@ Durations are in model units throughout.
 """
 from __future__ import annotations
 
-from lander_guidance.optimal.singular import LOWER, SINGULAR, UPPER, split_mode
+from lander_guidance.optimal.singular import LOWER, SINGULAR, UPPER, merged_arcs, split_mode
 
 # an arc shorter than this fraction of the flight is one that may vanish or flip between two walk states
 SHORT_ARC_FRACTION = 0.05
@@ -19,17 +19,6 @@ PULSE_SEED = 1e-3
 
 def _flip(bound: str) -> str:
     return LOWER if bound == UPPER else UPPER
-
-
-def _joined(arcs: list[tuple[str, float]]) -> list[tuple[str, float]]:
-    """Adjacent arcs of one mode joined into one."""
-    out: list[tuple[str, float]] = []
-    for mode, duration in arcs:
-        if out and out[-1][0] == mode:
-            out[-1] = (mode, out[-1][1] + duration)
-        else:
-            out.append((mode, duration))
-    return out
 
 
 def _short_runs(arcs: list[tuple[str, float]], *, shortest: float) -> list[tuple[int, int]]:
@@ -97,20 +86,20 @@ def neighbour_structures(arcs: list[tuple[str, float]], *, final_time: float,
         primary, secondary = split_mode(mode)
         tail = '' if secondary is None else f'/{secondary}'
         if primary != SINGULAR:
-            primary_flips.append(_joined(arcs[:k] + [(_flip(primary) + tail, duration)] + arcs[k + 1:]))
+            primary_flips.append(merged_arcs(arcs[:k] + [(_flip(primary) + tail, duration)] + arcs[k + 1:]))
         if secondary is not None:
-            secondary_flips.append(_joined(arcs[:k] + [(f'{primary}/{_flip(secondary)}', duration)] + arcs[k + 1:]))
+            secondary_flips.append(merged_arcs(arcs[:k] + [(f'{primary}/{_flip(secondary)}', duration)] + arcs[k + 1:]))
         if len(arcs) > 1:
             rest = [list(a) for a in arcs[:k] + arcs[k + 1:]]
             rest[k if k < len(rest) else k - 1][1] += duration
-            removals.append(_joined([(m, d) for m, d in rest]))
+            removals.append(merged_arcs([(m, d) for m, d in rest]))
     # a run of two or more consecutive short arcs (a pulse) left out as a whole
     run_removals = []
     for start, end in _short_runs(arcs, shortest=short_fraction * final_time):
         rest = [list(a) for a in arcs[:start] + arcs[end:]]
         if rest:
             rest[start if start < len(rest) else start - 1][1] += sum(d for _, d in arcs[start:end])
-            run_removals.append(_joined([(m, d) for m, d in rest]))
+            run_removals.append(merged_arcs([(m, d) for m, d in rest]))
     seen, out = set(), []
     for variant in (variants + primary_flips + run_removals + pulse_births(arcs) + singular_births(arcs) + removals
                     + secondary_flips):
