@@ -75,3 +75,18 @@ def test_a_dispersed_quad_toc_landing_misses_without_the_compensation_and_lands_
     bare, compensated = outcomes
     assert not bare.success and bare.distance_tolerance_units > 5.0
     assert compensated.success
+
+
+def test_the_settings_that_keep_state_over_a_landing_are_the_ones_that_need_a_fresh_policy():
+    """``keeps_landing_state`` (which settings make the guidance node build a fresh policy at each landing): a
+    compensated delay keeps the commands in flight, a filter its estimate, MPC and convex a plan; the bare network,
+    ZEM/ZEV and a (stateless) thrust margin keep nothing."""
+    from lander_guidance.baselines.laws import keeps_landing_state
+
+    assert keeps_landing_state(law='dnn', compensated_delay_s=0.02)
+    assert keeps_landing_state(law='dnn', navigation_filter=default_dispersions(QUAD_TOC))
+    assert keeps_landing_state(law='mpc') and keeps_landing_state(law='convex')
+    assert not keeps_landing_state(law='dnn') and not keeps_landing_state(law='zem-zev')
+    policy = make_policy(law='dnn', problem=QUAD_TOC, dnn=load_policy(default_model_dir('quad-toc')), optimal=None,
+                         control_rate_hz=RATE_HZ, compensated_delay_s=0.02)
+    assert isinstance(policy, DelayCompensatedPolicy)  # the setting that keeps state gives a stateful wrapper

@@ -34,6 +34,13 @@ def parse_laws(text: str, *, problem: str) -> tuple[str, ...]:
     return laws
 
 
+def keeps_landing_state(*, law: str, compensated_delay_s: float = 0.0,
+                        navigation_filter: DispersionSet | None = None) -> bool:
+    """Whether ``make_policy`` with these settings gives a policy that keeps state over a landing (a plan, the
+    commands in flight, a filter's estimate), so that a caller flying several landings needs a fresh one for each."""
+    return law in STATEFUL_LAWS or bool(compensated_delay_s) or navigation_filter is not None
+
+
 def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float,
                 thrust_margin: float = 0.0, compensated_delay_s: float = 0.0,
                 navigation_filter: DispersionSet | None = None) -> Callable:

@@ -60,7 +60,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from lander_guidance.baselines.laws import LAWS, STATEFUL_LAWS, check_law, make_policy
+from lander_guidance.baselines.laws import LAWS, check_law, keeps_landing_state, make_policy
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
 from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, check_control, check_state, outside
 from lander_sim.dispersions import resolve_dispersions
@@ -162,8 +162,8 @@ class DnnNode(Node):
                                        sigmas=float(gp('envelope_sigmas').value))
         self._answered: tuple[tuple[int, int], list[float]] | None = None  # the last stamp answered, its control
         self.episode_sub = (self.create_subscription(String, EPISODE_TOPIC, self._on_episode, RELIABLE_QOS)
-                            if self.law in STATEFUL_LAWS or self.compensated_delay_s
-                            or self.navigation_filter is not None
+                            if keeps_landing_state(law=self.law, compensated_delay_s=self.compensated_delay_s,
+                                                   navigation_filter=self.navigation_filter)
                             else None)
 
         self._latest: JointStateData | None = None  # the last valid state message
