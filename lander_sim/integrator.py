@@ -43,7 +43,7 @@ def compile_rk4(derivative):
     return propagate
 
 
-def _compiled_propagator(model: LandingModel):
+def compiled_propagator(model: LandingModel):
     """numba function (x_model (n,), u, dt_model, steps, parameters) -> x_model after ``steps`` RK4 steps of the
     model's dynamics (``parameters`` unused); None without numba."""
     if model.name in _COMPILED:
@@ -94,7 +94,7 @@ class Propagator:
         self._scales = model.scales
         self._lower = np.asarray(model.control_lower, dtype=float)
         self._upper = np.asarray(model.control_upper, dtype=float)
-        self._propagate = _compiled_propagator(model)
+        self._propagate = compiled_propagator(model)
 
     def __call__(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """x propagated under ``u`` (clipped to the control bounds) held constant; SI in, SI out."""

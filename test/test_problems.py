@@ -417,7 +417,7 @@ def test_a_prepared_propagator_is_the_plain_one_step_by_step(name):
     assert np.isnan(propagate(bad, u)[0])
     with pytest.raises(ValueError, match='physics_dt'):
         Propagator(model=model, duration=0.01, physics_dt=0.0)
-    assert integrator._compiled_propagator(model) is not None
+    assert integrator.compiled_propagator(model) is not None
 
 
 @pytest.mark.parametrize('name', sorted(PROBLEMS))

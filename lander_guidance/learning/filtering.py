@@ -39,7 +39,7 @@ import numpy as np
 
 from lander_guidance.learning.prediction import delay_periods
 from lander_sim.dispersions import MASS_STATE, STEERING_UNIT, DispersionSet
-from lander_sim.integrator import Propagator, _compiled_propagator
+from lander_sim.integrator import Propagator, compiled_propagator
 from lander_sim.models import LandingModel
 
 CORRELATION_TIME_S = 1.0  # [s] N_c / rate: the horizon over which the constant model errors are matched
@@ -140,7 +140,7 @@ def _compiled_step(model: LandingModel):
     """``_kalman_step`` for ``model``, compiled once per process at its first instance (seconds: it is compiled
     there, before the first landing, not at the first call in flight); None without numba."""
     if model.name not in _STEPS:
-        propagate = _compiled_propagator(model)
+        propagate = compiled_propagator(model)
         _STEPS[model.name] = None if propagate is None else _kalman_step(propagate)
         if _STEPS[model.name] is not None:
             n, m = model.n_state, model.n_control
