@@ -12,8 +12,11 @@ as with ``rclpy.spin``. (Its ``spin()`` in the Jazzy wheel (rclpy 7.1) ran no ca
 from __future__ import annotations
 
 import os
+import signal
 import sys
-from typing import Callable
+import time
+from contextlib import contextmanager
+from typing import Callable, Iterator
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -99,3 +102,46 @@ def run_node(*, name: str, make_node: Callable[[], Node], args: list[str] | None
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+class StopRequest:
+    """Set by the first SIGINT or SIGTERM while :meth:`installed`; a second one raises ``KeyboardInterrupt``.
+
+    For a node that must do work after it is told to stop (the recorder writes what was already delivered to it):
+    rclpy's own handlers shut the context down at the signal, after which nothing more can be taken."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def is_set(self) -> bool:
+        return self.signal is not None
+
+    def _on_signal(self, signum, frame) -> None:
+        if self.signal is not None:
+            raise KeyboardInterrupt(f'signal {signum} while stopping')
+        self.signal = signum
+
+    @contextmanager
+    def installed(self) -> Iterator['StopRequest']:
+        previous = {signum: signal.signal(signum, self._on_signal) for signum in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
+
+
+def drain(node: Node, progress: Callable[[], int], *, idle_s: float, limit_s: float) -> None:
+    """Run ``node``'s callbacks until ``progress()`` (a count of work done, e.g. messages written) has not changed for
+    ``idle_s`` [s] of wall time, or for at most ``limit_s`` [s]: what was delivered before a stop is handled."""
+    start = last_change = time.monotonic()
+    last = progress()
+
+    def settled() -> bool:
+        nonlocal last, last_change
+        now, count = time.monotonic(), progress()
+        if count != last:
+            last, last_change = count, now
+        return now - last_change >= idle_s or now - start >= limit_s
+
+    spin_until(node, settled, timeout_sec=min(0.02, idle_s / 4))

@@ -85,34 +85,46 @@ def start_module(module: str, params: dict, *, domain_id: int, log: Path) -> sub
 
 
 @contextlib.contextmanager
-def policy_probe(*, domain_id: int, name: str):
-    """A node in the test process that publishes states and collects (arrival time, control) pairs, matched
-    with the dnn_node under test before it is handed over."""
+def probe_node(*, domain_id: int, name: str):
+    """A node of the test process on its own context in ``domain_id``, with its single-threaded executor:
+    ``(node, executor)``; torn down on the way out."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     node = rclpy.create_node(name, context=context)
     executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
     try:
-        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
-        arrivals = []
-        node.create_subscription(JointState, '/lander/control', lambda m: arrivals.append((time.monotonic(), m)), qos)
-        publisher = node.create_publisher(JointState, '/lander/state', qos)
-        executor.add_node(node)
-        deadline = time.monotonic() + 15.0
-        while (publisher.get_subscription_count() < 1 or node.count_publishers('/lander/control') < 1) \
-                and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        time.sleep(0.3)
-        yield publisher, executor, arrivals
+        yield node, executor
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+@contextlib.contextmanager
+def policy_probe(*, domain_id: int, name: str):
+    """A node in the test process that publishes states and collects (arrival time, control) pairs, matched
+    with the dnn_node under test before it is handed over."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    with probe_node(domain_id=domain_id, name=name) as (node, executor):
+        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+        arrivals = []
+        node.create_subscription(JointState, '/lander/control', lambda m: arrivals.append((time.monotonic(), m)), qos)
+        publisher = node.create_publisher(JointState, '/lander/state', qos)
+        spin_until_matched(executor, node, publisher=publisher, input_topic='/lander/control', timeout_s=15.0)
+        time.sleep(0.3)
+        yield publisher, executor, arrivals
+
+
+def spin_until_matched(executor, node, *, publisher, input_topic: str, timeout_s: float) -> None:
+    """Spin until ``publisher`` has a subscriber and ``input_topic`` a publisher, or ``timeout_s`` [s]."""
+    spin_for(executor, timeout_s,
+             until=lambda: publisher.get_subscription_count() >= 1 and node.count_publishers(input_topic) >= 1)
 
 
 def spin_for(executor, seconds: float, until=lambda: False) -> None:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ import pytest
 from lander_guidance.nodes.lossy_link import LossyLink
 from lander_guidance.nodes.supervisor import reserve_domain_id
 from lander_sim.joint_state_cdr import encode_joint_state
-from ros_helpers import start_module
+from ros_helpers import probe_node, spin_until_matched, start_module
 
 N = 20_000
 
@@ -54,8 +55,6 @@ def test_the_same_seed_gives_the_same_link_and_bad_parameters_are_refused():
 def test_the_relay_node_drops_exactly_the_messages_its_seed_says(tmp_path):
     """400 states through link_node (drop 0.3, seed 5): the stamps that come out are those that a LossyLink of
     the same seed keeps, since its draws follow the arrival order (one reliable publisher: the order sent)."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
@@ -65,34 +64,24 @@ def test_the_relay_node_drops_exactly_the_messages_its_seed_says(tmp_path):
         relay = start_module('lander_guidance.nodes.link_node',
                              {'input_topic': '/lander/state', 'output_topic': '/lander/state_link',
                               'drop_probability': 0.3, 'seed': 5}, domain_id=domain, log=tmp_path / 'link.log')
-        context = rclpy.Context()
-        rclpy.init(context=context, domain_id=domain)
-        node = rclpy.create_node('link_probe', context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
         try:
-            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-            received = []
-            node.create_subscription(JointState, '/lander/state_link',
-                                     lambda msg: received.append(msg.header.stamp.sec), qos)
-            publisher = node.create_publisher(JointState, '/lander/state', qos)
-            import time
-            deadline = time.monotonic() + 30
-            while (publisher.get_subscription_count() < 1 or node.count_publishers('/lander/state_link') < 1) \
-                    and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
-            time.sleep(0.5)
-            for k in range(400):
-                publisher.publish(encode_joint_state(sec=k, nanosec=0, position=[0.0] * 5))
-                if k % 50 == 49:
-                    executor.spin_once(timeout_sec=0.01)
-            deadline = time.monotonic() + 20
-            while len(received) < len(expected) and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
+            with probe_node(domain_id=domain, name='link_probe') as (node, executor):
+                qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+                received = []
+                node.create_subscription(JointState, '/lander/state_link',
+                                         lambda msg: received.append(msg.header.stamp.sec), qos)
+                publisher = node.create_publisher(JointState, '/lander/state', qos)
+                spin_until_matched(executor, node, publisher=publisher, input_topic='/lander/state_link',
+                                   timeout_s=30.0)
+                time.sleep(0.5)
+                for k in range(400):
+                    publisher.publish(encode_joint_state(sec=k, nanosec=0, position=[0.0] * 5))
+                    if k % 50 == 49:
+                        executor.spin_once(timeout_sec=0.01)
+                deadline = time.monotonic() + 20
+                while len(received) < len(expected) and time.monotonic() < deadline:
+                    executor.spin_once(timeout_sec=0.05)
         finally:
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=context)
             relay.send_signal(signal.SIGINT)
             relay.wait(timeout=15)
     assert received == expected

@@ -296,7 +296,10 @@ def test_realtime_dnn_node_killed_and_restarted_the_simulator_holds_the_last_con
     k = int(np.argmax(np.diff(run.control_times)))  # the last control recorded before the kill
     print(f'realtime, controller killed at t = {run.control_times[k]:.2f} s: held {run.controls[k].tolist()} '
           f'for {hold_s:.2f} s of simulated time ({outage_s:.2f} s of wall time)')
-    assert 0.5 <= hold_s and hold_s == pytest.approx(outage_s, abs=0.3)  # a restart takes seconds; paced
+    # a restart takes seconds; paced by the wall timer, which skips the periods it misses on a loaded machine (its
+    # next call is the next multiple of the period), so that simulated time falls behind the wall's, never ahead:
+    # 6 % behind in CI with two landings in parallel on two cores
+    assert 0.5 <= hold_s <= outage_s + 2 / RATE_HZ and hold_s >= 0.8 * outage_s - 0.3
     answered = run.states[int(np.argmin(np.abs(run.state_times - run.control_times[k])))]
     np.testing.assert_allclose(run.controls[k], load_policy(model_dir)(answered), atol=1e-12)  # the policy's own
     assert KILL_AT_S - 2 / RATE_HZ <= run.control_times[k] and episode['target_reached_at'] > run.control_times[k + 1]

@@ -14,7 +14,7 @@ from lander_guidance.learning.policy import load_policy
 from lander_guidance.nodes.run_record import read_run
 from lander_guidance.nodes.supervisor import reserve_domain_id, run_landing
 from lander_sim.problems import get_problem
-from ros_helpers import ROOT, policy_probe, ros_env, spin_for, start_module, write_pd_model, write_random_model
+from ros_helpers import ROOT, policy_probe, probe_node, ros_env, spin_for, start_module, write_pd_model, write_random_model
 
 X0 = [2.0, 10.0, 0.0, 0.0, 0.0]
 
@@ -237,3 +237,35 @@ def test_a_baseline_law_through_the_nodes_lands_and_equals_its_offline_flight(tm
     controls = np.delete(run.controls, again, axis=0)
     np.testing.assert_allclose(controls[:len(offline.controls)], offline.controls, rtol=1e-12, atol=1e-12)
     assert f'law {law}' in (tmp_path / 'run' / 'dnn_node.log').read_text()
+
+
+def test_a_sigint_right_after_delivery_loses_no_message(tmp_path, domain_id):
+    """The recorder, stopped by SIGINT as soon as its reader has acknowledged a burst (delivered to its process,
+    not yet taken by its callbacks), writes every message of the burst before it closes the file: the end of a
+    landing (the episode message) is such a burst when the recorder lags behind a loaded machine."""
+    import signal
+
+    from rclpy.duration import Duration
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    burst = 800
+    output = tmp_path / 'burst.mcap'
+    recorder = start_module('lander_guidance.nodes.recorder_node', {'output': str(output)}, domain_id=domain_id,
+                            log=tmp_path / 'recorder.log')
+    try:
+        with probe_node(domain_id=domain_id, name='burst_publisher') as (node, executor):
+            publisher = node.create_publisher(JointState, '/lander/state',
+                                              QoSProfile(depth=burst, reliability=ReliabilityPolicy.RELIABLE))
+            spin_for(executor, 20.0, until=lambda: publisher.get_subscription_count() >= 1)
+            assert publisher.get_subscription_count() >= 1, (tmp_path / 'recorder.log').read_text()
+            time.sleep(0.5)  # the reader's matching settles on both sides
+            for k in range(burst):
+                publisher.publish(JointState(name=['x'], position=[float(k)]))
+            assert publisher.wait_for_all_acked(Duration(seconds=10.0))
+            recorder.send_signal(signal.SIGINT)
+            assert recorder.wait(timeout=30) == 0, (tmp_path / 'recorder.log').read_text()
+    finally:
+        if recorder.poll() is None:
+            recorder.kill()
+    assert _topic_counts(output).get('/lander/state', 0) == burst, (tmp_path / 'recorder.log').read_text()

@@ -13,7 +13,9 @@ Times: ``log_time`` = wall (system) time of reception [ns since the Unix epoch];
 leading stamp (``header.stamp``, or the time of a rosgraph_msgs/Clock: simulated time) where the type has one,
 the reception time otherwise. Subscriptions are reliable, volatile, depth 1000.
 
-SIGINT / SIGTERM end spinning; the file is then closed cleanly (summary and footer written).
+SIGINT / SIGTERM end the recording: the messages already delivered to the node are written first (until none has
+come for 0.2 s, at most 3 s; a second signal cuts that short), then the file is closed cleanly (summary and footer
+written). A recorder that lags behind a loaded machine holds the end of a run (the episode message) that way.
 """
 from __future__ import annotations
 
@@ -26,11 +28,12 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from lander_guidance.nodes.recorder import (CLOCK_TOPIC, CONTROL_TOPIC, EPISODE_TOPIC, STATE_TOPIC, ros2msg_schema,
                                             schema_starts_with_stamp, stamp_ns_from_cdr)
 from lander_guidance.nodes.recording_parts import SplitRecorder
-from lander_sim.spinning import spin_until
+from lander_sim.spinning import StopRequest, drain, spin_until
 
 KNOWN_TYPES = {
     STATE_TOPIC: 'sensor_msgs/msg/JointState',
@@ -43,6 +46,8 @@ _QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 FLUSH_PERIOD_S = 0.25  # default: a kill loses at most about 0.31 s of messages (not counting the restart)
 CHUNK_BYTES = 32 * 1024  # chunks cut by size alone (flush_period_s 0)
 CHUNK_CAP_BYTES = 1024 * 1024  # chunks cut by age: the size only a cap
+DRAIN_IDLE_S = 0.2  # wall time [s] without a new message after which a stopped recorder closes its file
+DRAIN_LIMIT_S = 3.0  # wall time [s] a stopped recorder spends at most on the messages delivered before the stop
 
 
 def message_class(type_name: str):
@@ -135,13 +140,17 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Record until SIGINT/SIGTERM; exit status 0 after a clean close."""
-    rclpy.init(args=args)
+    """Record until SIGINT/SIGTERM, write what was delivered before it; exit status 0 after a clean close."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
+    stop = StopRequest()
     try:
-        node = RecorderNode()
-        spin_until(node)
+        with stop.installed():
+            node = RecorderNode()
+            spin_until(node, stop.is_set)
+            if stop.is_set():
+                drain(node, lambda: node.recorder.message_count, idle_s=DRAIN_IDLE_S, limit_s=DRAIN_LIMIT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (OSError, ValueError) as error:
