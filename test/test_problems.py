@@ -248,7 +248,6 @@ def test_direct_transcription_agrees(case):
     agreement = direct_agreement(problem=case.problem, solutions=[solution])
     assert agreement.direct_failures == 0 and len(agreement.gaps) == 1
     assert abs(agreement.gaps[0]) < 0.01 and agreement.gaps[0] <= 1e-4, agreement.gaps
-    assert agreement.unregularised_gaps is None
 
 
 # --- the mass-optimal problems (α = 1, bang-bang thrust) --------------------------------------------------

@@ -57,7 +57,6 @@ class DirectAgreement:
 
     gaps: list[float]
     direct_failures: int
-    unregularised_gaps: list[float] | None = None  # QUAD-TOC: t_f against a plain time-optimal solve
     guided_better: int = 0  # states where IPOPT from the cold guess stopped at a worse local optimum
 
     @property
@@ -72,15 +71,12 @@ def direct_agreement(*, problem: Problem, solutions: list[OptimalSolution], inte
     the first t_f that succeeds among 1, 2 and 3 times the indirect one) and from the indirect
     trajectory itself. A mass-optimal landing has local optima with other switching structures, and the
     cold run alone may stop at one of them (``guided_better`` counts those states); a direct optimum
-    better than the indirect extremal shows as a positive gap either way.
-
-    A regularised time-optimal problem (α < 1 with a note, QUAD-TOC) is also compared with the plain
-    time-optimal direct solution (α = 1, cost t_f): its gap is t_f(regularised) / t_f(direct) - 1.
+    better than the indirect extremal shows as a positive gap either way. A time-optimal problem (QUAD-TOC,
+    α = 1) compares t_f.
     """
     from lander_guidance.optimal.direct import solve_direct, solve_direct_tries
 
-    gaps, failures, plain, guided_better = [], 0, [], 0
-    regularised = 0.0 < problem.alpha < 1.0
+    gaps, failures, guided_better = [], 0, 0
     for solution in solutions:
         guesses = tuple(factor * solution.final_time for factor in (1.0, 2.0, 3.0))
         cold = solve_direct_tries(final_time_guesses=guesses, problem=problem,
@@ -96,13 +92,7 @@ def direct_agreement(*, problem: Problem, solutions: list[OptimalSolution], inte
         if direct is guided and (not cold.success or guided.cost < cold.cost * (1.0 - 1e-4)):
             guided_better += 1
         gaps.append((solution.cost - direct.cost) / direct.cost)
-        if regularised:
-            toc = solve_direct_tries(final_time_guesses=guesses, problem=problem,
-                                     initial_state=solution.initial_state, intervals=intervals, alpha=1.0)
-            if toc.success:
-                plain.append(solution.final_time / toc.final_time - 1.0)
-    return DirectAgreement(gaps=gaps, direct_failures=failures, unregularised_gaps=plain if regularised else None,
-                           guided_better=guided_better)
+    return DirectAgreement(gaps=gaps, direct_failures=failures, guided_better=guided_better)
 
 
 def _independent_checks(*, problem: Problem, solutions: list[OptimalSolution], direct: int, reference: int,
@@ -120,8 +110,6 @@ def _independent_checks(*, problem: Problem, solutions: list[OptimalSolution], d
                        f'{prefix}direct_max_abs_gap': agreement.max_abs_gap,
                        f'{prefix}direct_failures': agreement.direct_failures,
                        f'{prefix}direct_cold_local_optima': agreement.guided_better})
-        if agreement.unregularised_gaps is not None:
-            report[f'{prefix}unregularised_time_optimal_gaps'] = agreement.unregularised_gaps
     return report
 
 
