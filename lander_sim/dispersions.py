@@ -244,6 +244,13 @@ def draw_errors(*, dispersions: DispersionSet, model: LandingModel,
                          gravity_ratio=1.0 + d.gravity_sigma * z[5])
 
 
+def landing_errors(*, dispersions: DispersionSet, model: LandingModel,
+                   seed: np.random.SeedSequence) -> LandingErrors:
+    """The constant errors of the landing seeded ``seed`` (``landing_seed``): those its ``DispersedPlant`` flies."""
+    constants_seed, _ = landing_streams(seed)
+    return draw_errors(dispersions=dispersions, model=model, rng=np.random.default_rng(constants_seed))
+
+
 PERIOD_FRACTION_TOLERANCE = 1e-9  # a fraction of a period this close to 0 or 1 is taken as a whole period
 
 
@@ -310,10 +317,8 @@ class DispersedPlant:
         model = problem.model
         self.model = model
         self.dispersions = dispersions.checked_for(model)
-        constants_seed, noise_seed = landing_streams(seed)
-        self.errors = draw_errors(dispersions=dispersions, model=model,
-                                  rng=np.random.default_rng(constants_seed))
-        self._noise_seed = noise_seed
+        self.errors = landing_errors(dispersions=dispersions, model=model, seed=seed)
+        self._noise_seed = landing_streams(seed)[1]
         self.tick = 0  # control periods advanced
         self._sigma = np.array([dispersions.navigation_sigma.get(name, 0.0) for name in model.state_names])
         self.latency_ticks, self.latency_fraction = split_period(dispersions.state_latency_s, control_rate_hz)

@@ -51,6 +51,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--laws', default='dnn,zem-zev,mpc', help='comma-separated: dnn, zem-zev, mpc, convex')
     parser.add_argument('--model', default=None, help='model directory of the DNN (default: the shipped model)')
     add_dnn_options(parser, per_level=True)
+    parser.add_argument('--dispersed-reference', action='store_true',
+                        help="each flight's cost excess also over the optimum of its dispersed vehicle itself (the "
+                             "draw's thrust, mass, steering and gravity; QUAD problems): optimality_error_dispersed "
+                             '(docs/robustness.md)')
     parser.add_argument('--out', default='runs/robustness', help='folder for the JSON, the records and the PNG')
     parser.add_argument('--workers', type=positive_int, default=None,
                         help='local processes (default: all cores); not with --scheduler')
@@ -60,14 +64,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
+def percent(fraction: float | None) -> str:
+    return '-' if fraction is None else f'{100 * fraction:.2f} %'
+
+
 def format_table(summary: dict) -> str:
     """One row per law and level: success, mean cost excess, median step time, guidance compute per landing."""
-    lines = [f'{"law":>8} {"level":>6} {"success":>8} {"cost excess":>12} {"step [us]":>10} {"per landing [s]":>16}']
+    dispersed = any('optimality_error_dispersed' in row for figures in summary.values()
+                    for row in figures['by_level'].values())
+    lines = [f'{"law":>8} {"level":>6} {"success":>8} {"cost excess":>12}'
+             + (f' {"over dispersed":>14}' if dispersed else '') + f' {"step [us]":>10} {"per landing [s]":>16}']
     for law, figures in summary.items():
         for level, row in figures['by_level'].items():
-            excess = '-' if row['optimality_error'] is None else f'{100 * row["optimality_error"]:.2f} %'
+            excess = percent(row['optimality_error'])
+            over = f' {percent(row.get("optimality_error_dispersed")):>14}' if dispersed else ''
             step = '-' if row['step_time_us'] is None else f'{row["step_time_us"]:.1f}'
-            lines.append(f'{law:>8} {"x" + level:>6} {100 * row["success_rate"]:>7.1f}% {excess:>12} {step:>10} '
+            lines.append(f'{law:>8} {"x" + level:>6} {100 * row["success_rate"]:>7.1f}% {excess:>12}{over} {step:>10} '
                          f'{row["guidance_per_landing_s"]:>16.3f}')
     return '\n'.join(lines)
 
@@ -82,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     from lander_guidance.learning.prediction import delay_periods
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
     from lander_sim.dispersions import DISPERSION_LEVELS, DispersionError, resolve_dispersions
+    from lander_guidance.optimal.dispersed import DISPERSED_MODELS
     from lander_sim.problems import get_problem
 
     problem = get_problem(args.problem)
@@ -110,6 +123,9 @@ def run(args: argparse.Namespace) -> int:
             if 'dnn' not in laws:
                 raise ValueError('--filter-navigation is a setting of the dnn law, which --laws does not fly')
             check_filter_set(model=problem.model, dispersions=dispersions)
+        if args.dispersed_reference and problem.model.name not in DISPERSED_MODELS:
+            raise ValueError(f'--dispersed-reference: the dispersed vehicle of model {problem.model.name!r} is not '
+                             f'posed; known: {", ".join(DISPERSED_MODELS)}')
         if args.seed < 0:
             raise ValueError(f'--seed must be >= 0, got {args.seed}')
     except (DispersionError, PolicyLoadError, ValueError) as error:
@@ -121,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
                                  dispersions=dispersions, laws=laws, workers=args.workers, scheduler=args.scheduler,
                                  progress=not args.json, thrust_margin=args.thrust_margin,
                                  compensate_delay=args.compensate_delay,
-                                 filter_navigation=args.filter_navigation)
+                                 filter_navigation=args.filter_navigation,
+                                 dispersed_reference=args.dispersed_reference)
     except ValueError as error:  # an unreachable scheduler, a worker without the package
         print(f'lander robustness: {error}', file=sys.stderr)
         return 2
@@ -132,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
               'levels': list(levels), 'model': str(model_dir) if 'dnn' in laws else None,
               'thrust_margin': args.thrust_margin, 'compensate_delay': args.compensate_delay,
               'filter_navigation': args.filter_navigation,
+              **({'dispersed_reference': True} if args.dispersed_reference else {}),
               'laws': summary}
     write_json(out / 'robustness.json', result)
     with open(out / 'records.jsonl', 'w') as f:

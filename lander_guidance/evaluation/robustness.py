@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -19,8 +20,12 @@ import numpy as np
 from lander_guidance.baselines.laws import make_policy
 from lander_guidance.evaluation.closed_loop import LoopSettings, fly
 from lander_guidance.evaluation.metrics import evaluate_landing
-from lander_sim.dispersions import DISPERSION_LEVELS, DispersionSet, landing_seed
+from lander_sim.dispersions import DISPERSION_LEVELS, DispersionSet, LandingErrors, landing_seed
 from lander_sim.problems import get_problem
+
+
+NOMINAL_ERRORS = LandingErrors(thrust_scale=1.0, steering_scale=1.0, steering_bias=0.0, mass_ratio=1.0,
+                               isp_ratio=1.0, gravity_ratio=1.0)  # the draw of a set without constant errors
 
 
 class TimedPolicy:
@@ -40,12 +45,14 @@ class TimedPolicy:
 def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, index: int, seed: int,
               dispersions: DispersionSet, levels: tuple[float, ...], laws: tuple[str, ...],
               thrust_margin: float = 0.0, compensate_delay: bool = False,
-              filter_navigation: bool = False) -> list[dict]:
+              filter_navigation: bool = False, dispersed_reference: bool = False) -> list[dict]:
     """One initial state: its undispersed optimum, then every law at every level; one record per flight. The DNN
     is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``), with ``compensate_delay``
     its state predicted over the level's latency plus delay (``learning.prediction``), and with
     ``filter_navigation`` through the navigation filter designed for ``dispersions`` as given (×1) at every level
-    (``learning.filtering``)."""
+    (``learning.filtering``). With ``dispersed_reference`` each record also has ``optimality_error_dispersed``,
+    the cost excess over the optimum of the level's dispersed vehicle itself (``optimal.dispersed``; at ×0 the
+    undispersed optimum), and that optimum's cost and draw."""
     from lander_guidance.learning.policy import load_policy
     from lander_guidance.optimal.solve import IndirectSolver
 
@@ -62,6 +69,9 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
         known_delay = scaled.state_latency_s + scaled.control_delay_s if compensate_delay else 0.0
         dnn_options = {'thrust_margin': thrust_margin, 'compensated_delay_s': known_delay,
                        'navigation_filter': dispersions if filter_navigation else None}
+        reference = (dispersed_reference_of(problem=problem, dispersions=scaled, seed=seed, index=index,
+                                            initial_state=initial_state, nominal=optimal if accepted else None,
+                                            nominal_dense=dense) if dispersed_reference else None)
         for law in laws:
             policy = TimedPolicy(make_policy(law=law, problem=problem, dnn=dnn,
                                              optimal=optimal if accepted else None,
@@ -83,7 +93,47 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
                             'step_time_max_s': float(np.max(policy.step_times)) if policy.step_times else None,
                             'guidance_s': float(np.sum(policy.step_times)), 'flight_s': compute,
                             'initial_state': [float(v) for v in initial_state]})
+            if reference is not None:
+                records[-1].update(reference.record(problem=problem, run=run))
     return records
+
+
+@dataclass(frozen=True, kw_only=True)
+class DispersedReference:
+    """The optimum a level's dispersed vehicle could fly from the state (``optimal.dispersed``): the solution,
+    its dense trajectory (None where it was not accepted) and the draw."""
+
+    optimal: object
+    dense: tuple | None
+    errors: dict
+
+    def record(self, *, problem, run) -> dict:
+        """The record's fields of this reference for one flight ``run``: ``optimality_error_dispersed`` (the cost
+        excess of the flight over this optimum, to the same distance from the target as ``optimality_error``),
+        ``dispersed_optimal_cost`` (its whole cost), ``dispersed_optimal_solved`` and ``landing_errors``."""
+        solved = self.dense is not None
+        evaluation = evaluate_landing(problem=problem, times=run.times, states=run.states,
+                                      controls=run.applied_controls, optimal=self.optimal if solved else None,
+                                      optimal_dense=self.dense)
+        return {'optimality_error_dispersed': evaluation.optimality_error,
+                'dispersed_optimal_cost': float(self.optimal.cost) if solved else None,
+                'dispersed_optimal_solved': solved, 'landing_errors': self.errors}
+
+
+def dispersed_reference_of(*, problem, dispersions: DispersionSet, seed: int, index: int,
+                           initial_state: np.ndarray, nominal, nominal_dense) -> DispersedReference:
+    """The optimum of landing ``index``'s vehicle under ``dispersions`` (the level flown), warm from the nominal
+    optimum; a set without constant errors (×0) flies the nominal vehicle, whose optimum is ``nominal``."""
+    from lander_guidance.optimal.dispersed import dispersed_optimum
+    from lander_sim.dispersions import landing_errors
+
+    landing = landing_seed(seed, index)
+    errors = landing_errors(dispersions=dispersions, model=problem.model, seed=landing)
+    if errors == NOMINAL_ERRORS:
+        return DispersedReference(optimal=nominal, dense=nominal_dense, errors=errors.as_dict())
+    optimum = dispersed_optimum(problem=problem, dispersions=dispersions, seed=landing,
+                                initial_state=initial_state, nominal=nominal)
+    return DispersedReference(optimal=optimum.solution, dense=optimum.dense, errors=errors.as_dict())
 
 
 def summarise_law(records: list[dict]) -> dict:
@@ -92,6 +142,11 @@ def summarise_law(records: list[dict]) -> dict:
     successes = [r for r in records if r['success']]
     excess = [r['optimality_error'] for r in successes if r['optimality_error'] is not None]
     medians = [r['step_time_median_s'] for r in records if r['step_time_median_s'] is not None]
+    dispersed = {}
+    if any('optimality_error_dispersed' in r for r in records):
+        values = [r['optimality_error_dispersed'] for r in successes if r.get('optimality_error_dispersed') is not None]
+        dispersed = {'optimality_error_dispersed': float(np.mean(values)) if values else None,
+                     'optimality_error_dispersed_median': float(np.median(values)) if values else None}
     return {
         'n': n,
         'success_rate': len(successes) / n if n else None,
@@ -102,6 +157,7 @@ def summarise_law(records: list[dict]) -> dict:
         'guidance_per_landing_s': float(np.mean([r['guidance_s'] for r in records])) if n else None,
         'end_reasons': {reason: sum(1 for r in records if r['end_reason'] == reason)
                         for reason in sorted({r['end_reason'] for r in records})},
+        **dispersed,
     }
 
 
@@ -119,10 +175,12 @@ def summarise(*, records: list[dict], laws: tuple[str, ...], levels: tuple[float
 def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, seed: int,
                    dispersions: DispersionSet, laws: tuple[str, ...], workers: int | None = None,
                    scheduler: str | None = None, progress: bool = True, thrust_margin: float = 0.0,
-                   compensate_delay: bool = False, filter_navigation: bool = False) -> list[dict]:
+                   compensate_delay: bool = False, filter_navigation: bool = False,
+                   dispersed_reference: bool = False) -> list[dict]:
     """``fly_state`` of every initial state on the backend (``open_backend``), in index order; the DNN with that
     thrust margin (``learning.margin``), with ``compensate_delay`` its delay compensation
-    (``learning.prediction``) and with ``filter_navigation`` its navigation filter (``learning.filtering``)."""
+    (``learning.prediction``) and with ``filter_navigation`` its navigation filter (``learning.filtering``);
+    with ``dispersed_reference`` each flight also measured against its dispersed vehicle's optimum."""
     from tqdm import tqdm
 
     from lander_guidance.parallel import open_backend, run_tasks
@@ -133,7 +191,8 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
     tasks = ((index, {'problem_name': problem, 'model_dir': str(model_dir),
                       'initial_state': np.asarray(x0, dtype=float), 'index': index, 'seed': seed,
                       'dispersions': dispersions, 'levels': levels, 'laws': laws, 'thrust_margin': thrust_margin,
-                      'compensate_delay': compensate_delay, 'filter_navigation': filter_navigation})
+                      'compensate_delay': compensate_delay, 'filter_navigation': filter_navigation,
+                      'dispersed_reference': dispersed_reference})
              for index, x0 in enumerate(states))
     failed = True
     try:

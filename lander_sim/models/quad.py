@@ -26,6 +26,7 @@ C2 = 2.0  # rad/s, maximum pitch rate
 U1_MIN = 0.05  # minimum thrust fraction
 U1_MAX = 1.0
 U2_MAX = 1.0
+U2_MIN = -1.0  # the pitch-rate bounds apart: a dispersed vehicle's may be off centre (optimal/dispersed.py)
 GAMMA1 = 1.0  # 1/N^2
 GAMMA2 = 1.0  # s^2/rad^2
 
@@ -110,10 +111,10 @@ def _box_control(y, alpha):
     on σ1, σ2 at α = 1 (a zero switching function gives the lower bound of u1, u2 = 0)."""
     if alpha >= 1.0:
         sigma1, sigma2 = thrust_switching(y, alpha), pitch_switching(y, alpha)
-        u2 = -U2_MAX if sigma2 > 0.0 else U2_MAX if sigma2 < 0.0 else 0.0
+        u2 = U2_MIN if sigma2 > 0.0 else U2_MAX if sigma2 < 0.0 else 0.0
         return (U1_MAX if sigma1 < 0.0 else U1_MIN), u2
     u1, u2 = unconstrained_control(y, alpha)
-    return min(max(u1, U1_MIN), U1_MAX), min(max(u2, -U2_MAX), U2_MAX)
+    return min(max(u1, U1_MIN), U1_MAX), min(max(u2, U2_MIN), U2_MAX)
 
 
 @jitable
@@ -133,7 +134,7 @@ def switching_functions(y, alpha, out):
     u1, u2 = unconstrained_control(y, alpha)
     out[0] = u1 - U1_MIN
     out[1] = u1 - U1_MAX
-    out[2] = u2 + U2_MAX
+    out[2] = u2 - U2_MIN
     out[3] = u2 - U2_MAX
 
 
@@ -168,7 +169,7 @@ QUAD = LandingModel(
     state_units=('m', 'm', 'm/s', 'm/s', 'rad'),
     control_names=('u1', 'u2'),
     control_units=('1 (thrust / 20 N)', '1 (pitch rate / 2 rad/s)'),
-    control_lower=(U1_MIN, -U2_MAX),
+    control_lower=(U1_MIN, U2_MIN),
     control_upper=(U1_MAX, U2_MAX),
     target=(0.0, 0.0, 0.0, 0.0, 0.0),
     initial_area_lower=(-5.0, 2.5, -1.0, -1.0, -math.pi / 10),

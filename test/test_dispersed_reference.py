@@ -1,0 +1,132 @@
+"""The optimum of a dispersed vehicle (``optimal.dispersed``): the vehicle it poses is the one the dispersed plant
+flies, with no errors it is the nominal problem, a weaker thrust lands later and a stronger one sooner, and
+``lander robustness --dispersed-reference`` measures each flight against it."""
+import json
+import math
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from lander_guidance.evaluation.robustness import NOMINAL_ERRORS, fly_state
+from lander_guidance.optimal.dispersed import dispersed_model, dispersed_optimum, dispersed_problem
+from lander_guidance.optimal.solve import IndirectSolver
+from lander_guidance.learning.policy import default_model_dir
+from lander_sim.dispersions import (DispersedPlant, DispersionSet, LandingErrors, default_dispersions, landing_errors,
+                                    landing_seed)
+from lander_sim.integrator import Propagator
+from lander_sim.problems import get_problem
+
+QUAD_TOC = get_problem('quad-toc')
+X0 = np.array([-2.0, 10.0, 0.4, -0.6, 0.1])  # a QUAD state in A, off its mirror symmetry (x = vx = θ = 0)
+
+
+def _errors(**changes) -> LandingErrors:
+    return replace(NOMINAL_ERRORS, **changes)
+
+
+def test_with_no_errors_the_dispersed_vehicle_is_the_nominal_one_bit_for_bit():
+    nominal, copy = QUAD_TOC.model, dispersed_model(model=QUAD_TOC.model, errors=NOMINAL_ERRORS)
+    assert copy.name != nominal.name  # its compiled kernels are its own
+    assert (copy.control_lower, copy.control_upper) == (nominal.control_lower, nominal.control_upper)
+    rng = np.random.default_rng(0)
+    sizes = {'rhs_with_control': 10, 'augmented_rhs': 10, 'switching_functions': 4, 'optimal_control': 2}
+    for _ in range(50):
+        y, u = rng.normal(size=10), rng.uniform(-1.0, 1.0, size=2)
+        for alpha in (0.0, 0.5, 1.0):
+            for name, size in sizes.items():
+                args = (y, u, alpha) if name == 'rhs_with_control' else (y, alpha)
+                out_a, out_b = np.empty(size), np.empty(size)
+                getattr(nominal, name)(*args, out_a)
+                getattr(copy, name)(*args, out_b)
+                assert np.array_equal(out_a, out_b), name
+            assert nominal.hamiltonian(y, u, alpha) == copy.hamiltonian(y, u, alpha)
+
+
+def test_the_dispersed_vehicle_is_the_one_the_dispersed_plant_flies():
+    # a plant with only the constant errors (no noise, latency or delay): one period of each command is the
+    # dispersed model's RK4 under the control the actuators apply, to rounding; its bounds are the applied ones
+    dispersions = DispersionSet(thrust_scale_sigma=0.02, mass_sigma=0.02, steering_scale_sigma=0.01,
+                                steering_bias_sigma=0.01, gravity_sigma=0.001)
+    seed = landing_seed(0, 4)
+    errors = landing_errors(dispersions=dispersions, model=QUAD_TOC.model, seed=seed)
+    vehicle = dispersed_model(model=QUAD_TOC.model, errors=errors)
+    plant = DispersedPlant(problem=QUAD_TOC, dispersions=dispersions, seed=seed, initial_state=X0,
+                           control_rate_hz=100.0, physics_dt_s=0.001)
+    step = Propagator(model=vehicle, duration=0.01, physics_dt=0.001)
+    lower, upper = plant.applied(np.array(QUAD_TOC.model.control_lower)), plant.applied(
+        np.array(QUAD_TOC.model.control_upper))
+    np.testing.assert_allclose(vehicle.control_lower, lower, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(vehicle.control_upper, upper, rtol=0, atol=1e-15)
+    x = X0.copy()
+    for command in ([1.0, 1.0], [0.05, -1.0], [0.6, 0.3], [1.0, -0.2]):
+        expected = step(x, plant.applied(np.array(command)))
+        x = plant.advance(np.array(command))
+        np.testing.assert_allclose(x, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_with_no_dispersions_the_dispersed_optimum_is_the_nominal_one():
+    # the nominal optimum comes from the project's solver on the nominal model, the other from the same solver on
+    # the dispersed model of a zero draw: the same extremal to the acceptance tolerances (1e-6)
+    nominal = IndirectSolver(problem=QUAD_TOC).solve(initial_state=X0)
+    optimum = dispersed_optimum(problem=QUAD_TOC, dispersions=DispersionSet(name='none'), seed=landing_seed(0, 0),
+                                initial_state=X0)  # cold: no warm start to lean on
+    assert optimum.accepted and optimum.errors == NOMINAL_ERRORS
+    assert optimum.cost == pytest.approx(nominal.cost, abs=1e-6)
+    assert optimum.solution.final_time == pytest.approx(nominal.final_time, abs=1e-6)
+
+
+def test_a_weaker_thrust_lands_later_and_a_stronger_one_sooner_on_an_extremal():
+    # QUAD-TOC's cost is its landing time: with 3 % less thrust acceleration no control lands as soon as the
+    # nominal optimum (every admissible control of the weak vehicle is one of the nominal vehicle's, scaled down),
+    # with 3 % more it lands sooner; both solves pass the acceptance (|H| <= 1e-6 along the extremal, as H ≡ 0 at
+    # a free final time, and the final-state error <= 1e-6)
+    solver = IndirectSolver(problem=QUAD_TOC)
+    nominal = solver.solve(initial_state=X0)
+    for factor in (0.97, 1.03):
+        vehicle = dispersed_problem(problem=QUAD_TOC, errors=_errors(thrust_scale=factor))
+        weak = IndirectSolver(problem=vehicle)
+        solution = weak.solve(initial_state=X0, previous=nominal)
+        assert weak.criteria.rejects(solution) is None
+        assert solution.max_abs_hamiltonian <= 1e-6
+        assert (solution.final_time > nominal.final_time + 1e-3) == (factor < 1.0)
+        assert (solution.final_time < nominal.final_time - 1e-3) == (factor > 1.0)
+
+
+def test_bad_draws_and_models_are_refused_clearly():
+    with pytest.raises(ValueError, match='thrust_scale must be > 0'):
+        dispersed_model(model=QUAD_TOC.model, errors=_errors(thrust_scale=0.0))
+    with pytest.raises(ValueError, match='no steering of both signs'):
+        dispersed_model(model=QUAD_TOC.model, errors=_errors(steering_bias=1.5))
+    with pytest.raises(ValueError, match='must be finite'):
+        dispersed_model(model=QUAD_TOC.model, errors=_errors(gravity_ratio=math.nan))
+    with pytest.raises(ValueError, match="model 'ssc' is not posed"):
+        dispersed_model(model=get_problem('ssc-moc').model, errors=NOMINAL_ERRORS)
+    result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'robustness', '--problem', 'ssc-moc',
+                             '--n', '1', '--dispersed-reference'], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "model 'ssc' is not posed" in result.stderr
+    assert 'Traceback' not in result.stderr
+
+
+def test_robustness_records_the_excess_over_the_dispersed_optimum():
+    # one state, the DNN at ×0 and ×1: at ×0 the dispersed optimum is the nominal one (the same excess); at ×1
+    # the flight is measured against its own draw's optimum (that optimum's cost is not the nominal one)
+    dispersions = default_dispersions(QUAD_TOC)
+    records = fly_state(problem_name='quad-toc', model_dir=str(default_model_dir('quad-toc')), initial_state=X0,
+                        index=0, seed=0, dispersions=dispersions, levels=(0.0, 1.0), laws=('dnn',),
+                        compensate_delay=True, dispersed_reference=True)
+    undispersed, dispersed = records
+    assert undispersed['optimality_error_dispersed'] == undispersed['optimality_error']
+    assert undispersed['landing_errors'] == NOMINAL_ERRORS.as_dict()
+    assert dispersed['dispersed_optimal_solved'] and dispersed['success']
+    assert dispersed['landing_errors'] == landing_errors(dispersions=dispersions, model=QUAD_TOC.model,
+                                                         seed=landing_seed(0, 0)).as_dict()
+    # the same flight cost against two optima: (1 + e) times the optimum to the same distance is the cost
+    assert dispersed['optimality_error_dispersed'] != dispersed['optimality_error']
+    json.dumps(dispersed)  # a record is JSON
+    plain = fly_state(problem_name='quad-toc', model_dir=str(default_model_dir('quad-toc')), initial_state=X0,
+                      index=0, seed=0, dispersions=dispersions, levels=(1.0,), laws=('dnn',), compensate_delay=True)
+    assert 'optimality_error_dispersed' not in plain[0]  # off by default: the records of before
+    assert plain[0]['optimality_error'] == dispersed['optimality_error']
