@@ -1,6 +1,7 @@
 """The optimum of a dispersed vehicle (``optimal.dispersed``): the vehicle it poses is the one the dispersed plant
-flies, with no errors it is the nominal problem, a weaker thrust lands later and a stronger one sooner, and
-``lander robustness --dispersed-reference`` measures each flight against it."""
+flies (QUAD, SSC), with no errors it is the nominal problem, a weaker QUAD thrust lands later and a stronger one
+sooner, a lower SSC exhaust speed burns more, and ``lander robustness --dispersed-reference`` measures each flight
+against it."""
 import json
 import math
 import subprocess
@@ -21,20 +22,26 @@ from lander_sim.problems import get_problem
 
 QUAD_TOC = get_problem('quad-toc')
 X0 = np.array([-2.0, 10.0, 0.4, -0.6, 0.1])  # a QUAD state in A, off its mirror symmetry (x = vx = θ = 0)
+SSC_MOC = get_problem('ssc-moc')
+SSC_X0 = np.array([100.0, 1500.0, -5.0, -20.0, 10000.0])  # an SSC state in A (SI: m, m/s, kg)
 
 
 def _errors(**changes) -> LandingErrors:
     return replace(NOMINAL_ERRORS, **changes)
 
 
-def test_with_no_errors_the_dispersed_vehicle_is_the_nominal_one_bit_for_bit():
-    nominal, copy = QUAD_TOC.model, dispersed_model(model=QUAD_TOC.model, errors=NOMINAL_ERRORS)
+@pytest.mark.parametrize('nominal', [QUAD_TOC.model, SSC_MOC.model], ids=lambda model: model.name)
+def test_with_no_errors_the_dispersed_vehicle_is_the_nominal_one_bit_for_bit(nominal):
+    copy = dispersed_model(model=nominal, errors=NOMINAL_ERRORS)
     assert copy.name != nominal.name  # its compiled kernels are its own
     assert (copy.control_lower, copy.control_upper) == (nominal.control_lower, nominal.control_upper)
+    n = nominal.n_state
+    sizes = {'rhs_with_control': 2 * n, 'augmented_rhs': 2 * n, 'switching_functions': nominal.n_switching,
+             'optimal_control': nominal.n_control}
     rng = np.random.default_rng(0)
-    sizes = {'rhs_with_control': 10, 'augmented_rhs': 10, 'switching_functions': 4, 'optimal_control': 2}
     for _ in range(50):
-        y, u = rng.normal(size=10), rng.uniform(-1.0, 1.0, size=2)
+        y, u = rng.normal(size=2 * n), rng.uniform(0.0, 1.0, size=2)
+        y[n - 1] = abs(y[n - 1]) + 0.5  # SSC: a mass > 0; QUAD: any pitch
         for alpha in (0.0, 0.5, 1.0):
             for name, size in sizes.items():
                 args = (y, u, alpha) if name == 'rhs_with_control' else (y, alpha)
@@ -43,6 +50,17 @@ def test_with_no_errors_the_dispersed_vehicle_is_the_nominal_one_bit_for_bit():
                 getattr(copy, name)(*args, out_b)
                 assert np.array_equal(out_a, out_b), name
             assert nominal.hamiltonian(y, u, alpha) == copy.hamiltonian(y, u, alpha)
+            assert nominal.running_cost(u, alpha) == copy.running_cost(u, alpha)
+
+
+def _plant_and_vehicle(*, problem, dispersions, index, initial_state):
+    """Landing ``index`` (seed 0) flown by the plant, its draw, its posed vehicle and one control period of it."""
+    seed = landing_seed(0, index)
+    errors = landing_errors(dispersions=dispersions, model=problem.model, seed=seed)
+    vehicle = dispersed_model(model=problem.model, errors=errors)
+    plant = DispersedPlant(problem=problem, dispersions=dispersions, seed=seed, initial_state=initial_state,
+                           control_rate_hz=100.0, physics_dt_s=0.001)
+    return plant, errors, vehicle, Propagator(model=vehicle, duration=0.01, physics_dt=0.001)
 
 
 def test_the_dispersed_vehicle_is_the_one_the_dispersed_plant_flies():
@@ -50,12 +68,7 @@ def test_the_dispersed_vehicle_is_the_one_the_dispersed_plant_flies():
     # dispersed model's RK4 under the control the actuators apply, to rounding; its bounds are the applied ones
     dispersions = DispersionSet(thrust_scale_sigma=0.02, mass_sigma=0.02, steering_scale_sigma=0.01,
                                 steering_bias_sigma=0.01, gravity_sigma=0.001)
-    seed = landing_seed(0, 4)
-    errors = landing_errors(dispersions=dispersions, model=QUAD_TOC.model, seed=seed)
-    vehicle = dispersed_model(model=QUAD_TOC.model, errors=errors)
-    plant = DispersedPlant(problem=QUAD_TOC, dispersions=dispersions, seed=seed, initial_state=X0,
-                           control_rate_hz=100.0, physics_dt_s=0.001)
-    step = Propagator(model=vehicle, duration=0.01, physics_dt=0.001)
+    plant, _, vehicle, step = _plant_and_vehicle(problem=QUAD_TOC, dispersions=dispersions, index=4, initial_state=X0)
     lower, upper = plant.applied(np.array(QUAD_TOC.model.control_lower)), plant.applied(
         np.array(QUAD_TOC.model.control_upper))
     np.testing.assert_allclose(vehicle.control_lower, lower, rtol=0, atol=1e-15)
@@ -98,15 +111,15 @@ def test_a_weaker_thrust_lands_later_and_a_stronger_one_sooner_on_an_extremal():
 def test_bad_draws_and_models_are_refused_clearly():
     with pytest.raises(ValueError, match='thrust_scale must be > 0'):
         dispersed_model(model=QUAD_TOC.model, errors=_errors(thrust_scale=0.0))
-    with pytest.raises(ValueError, match='no steering of both signs'):
+    with pytest.raises(ValueError, match='no pitch rate of both signs'):
         dispersed_model(model=QUAD_TOC.model, errors=_errors(steering_bias=1.5))
     with pytest.raises(ValueError, match='must be finite'):
         dispersed_model(model=QUAD_TOC.model, errors=_errors(gravity_ratio=math.nan))
-    with pytest.raises(ValueError, match="model 'ssc' is not posed"):
-        dispersed_model(model=get_problem('ssc-moc').model, errors=NOMINAL_ERRORS)
-    result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'robustness', '--problem', 'ssc-moc',
+    with pytest.raises(ValueError, match="model 'tvr' is not posed"):
+        dispersed_model(model=get_problem('tvr-moc').model, errors=NOMINAL_ERRORS)
+    result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'robustness', '--problem', 'rwsc-moc',
                              '--n', '1', '--dispersed-reference'], capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2 and "model 'ssc' is not posed" in result.stderr
+    assert result.returncode == 2 and "model 'rwsc' is not posed" in result.stderr
     assert 'Traceback' not in result.stderr
 
 
@@ -130,3 +143,35 @@ def test_robustness_records_the_excess_over_the_dispersed_optimum():
                       index=0, seed=0, dispersions=dispersions, levels=(1.0,), laws=('dnn',), compensate_delay=True)
     assert 'optimality_error_dispersed' not in plain[0]  # off by default: the records of before
     assert plain[0]['optimality_error'] == dispersed['optimality_error']
+
+
+
+def test_the_dispersed_lander_is_the_one_the_dispersed_plant_flies_and_its_cost_is_a_landings():
+    # SSC with thrust, Isp and gravity errors (its steering errors turn the direction, which the optimum chooses
+    # freely, and its mass error is the navigation's): one period of each command is the posed model's RK4 of the
+    # command itself, to rounding; the posed running cost times 1 + ε_Isp is the landing's (nominal c2, applied u1)
+    dispersions = DispersionSet(thrust_scale_sigma=0.01, isp_sigma=0.01, gravity_sigma=0.001)
+    plant, errors, vehicle, step = _plant_and_vehicle(problem=SSC_MOC, dispersions=dispersions, index=2,
+                                                      initial_state=SSC_X0)
+    x = SSC_X0.copy()
+    for command in ([1.0, 0.3], [0.0, -0.2], [0.6, 0.05]):
+        expected = step(x, np.array(command))
+        x = plant.advance(np.array(command))
+        np.testing.assert_allclose(x, expected, rtol=1e-12, atol=1e-9)
+        for alpha in (0.0, 1.0):
+            landing = SSC_MOC.model.running_cost(plant.last_applied, alpha)
+            posed = vehicle.running_cost(np.array(command), alpha)
+            assert errors.isp_ratio * posed == pytest.approx(landing, rel=1e-12)
+
+
+def test_a_weaker_lander_engine_spends_more_propellant_on_an_extremal():
+    # SSC-MOC: the same vehicle with 2 % less exhaust speed burns 1/0.98 of the propellant of any given landing
+    # per unit of thrust, so the optimum costs more (both solves pass the acceptance, |H| <= 1e-6)
+    solver = IndirectSolver(problem=SSC_MOC)
+    nominal = solver.solve(initial_state=SSC_X0)
+    assert solver.criteria.rejects(nominal) is None
+    vehicle = dispersed_problem(problem=SSC_MOC, errors=_errors(isp_ratio=0.98))
+    weak = IndirectSolver(problem=vehicle)
+    solution = weak.solve(initial_state=SSC_X0, previous=nominal)
+    assert weak.criteria.rejects(solution) is None
+    assert solution.cost > nominal.cost * 1.001

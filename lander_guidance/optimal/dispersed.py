@@ -2,16 +2,15 @@
 
 A dispersed landing (``lander_sim.dispersions``) flies a vehicle whose constants are not the nominal ones: for the
 QUAD, the thrust applied is (1 + ε_T) u1 on a mass of (1 + ε_m) kg, the pitch rate applied (1 + ε_s) u2 + b, and
-the gravity (1 + ε_g) g. The time (or cost) optimum of *that* vehicle from the same true initial state is what a
-guidance law that knew the truth exactly could do at best; its excess over it is the guidance's loss, and the
-excess of that optimum over the nominal one is what the dispersion costs whatever the guidance does.
+the gravity (1 + ε_g) g; for the SSC, the thrust (1 + ε_T) c1 u1, the exhaust speed (1 + ε_Isp) c2 and the gravity
+(1 + ε_g) g. The optimum of *that* vehicle from the same true initial state is what a guidance law that knew the
+truth exactly could do at best: a flight's excess over it is the guidance's loss, and the excess of that optimum
+over the nominal one is what the dispersion costs whatever the guidance does.
 
-The dispersed problem is the nominal one, posed in the control the actuators apply (the one a landing's cost is
-taken on, ``evaluation.metrics.evaluate_landing``): the same dynamics and running cost, the bounds of the applied
-control and the true gravity. For the QUAD: u1' = k u1 ∈ [k U1_MIN, k U1_MAX] with k = (1 + ε_T)/(1 + ε_m) (the
-thrust acceleration's factor), u2' = (1 + ε_s) u2 + b ∈ [b - (1 + ε_s), b + (1 + ε_s)] (pitch-rate fractions of
-C2), g' = (1 + ε_g) g. It is solved by the project's own indirect solver (``IndirectSolver``: the time-optimal
-problem over its singular arcs, as the nominal one), warm from the nominal optimum where one is given.
+The dispersed problem is the nominal one with those constants (``vehicle_posing``): the same objective, target
+and tolerances, its cost taken as a landing's is (``evaluation.metrics.evaluate_landing``: the nominal running cost
+of the control the actuators applied). It is solved by the project's own indirect solver (``IndirectSolver``:
+QUAD-TOC over its singular arcs, as the nominal problem), warm from the nominal optimum where one is given.
 
 The state latency, the control delay and the navigation noise have no place in it: an open-loop optimum from the
 true initial state knows the state exactly and applies its control when it means to. They are losses of the
@@ -28,11 +27,13 @@ import numpy as np
 
 from lander_guidance.optimal.solution import OptimalSolution
 from lander_sim.dispersions import DispersionSet, LandingErrors, landing_errors
-from lander_sim.models import quad
-from lander_sim.models.base import LandingModel, SingularArcLaw, jitable
+from lander_sim.models import quad, ssc
+from lander_sim.models.base import LandingModel, jitable
 from lander_sim.problems import Problem
 
-DISPERSED_MODELS = ('quad',)  # the models whose dispersed vehicle ``dispersed_model`` can pose
+DISPERSED_MODELS = ('quad', 'ssc')  # the models whose dispersed vehicle ``dispersed_model`` poses
+FUNCTION_FIELDS = ('dynamics', 'optimal_control', 'augmented_rhs', 'rhs_with_control', 'switching_functions',
+                   'hamiltonian', 'running_cost', 'thrust_axis')  # a model's functions, each its module's own
 
 
 def _rebound(module: types.ModuleType, constants: dict[str, float]) -> dict[str, object]:
@@ -58,13 +59,53 @@ def _checked_errors(errors: LandingErrors) -> None:
     for name in ('thrust_scale', 'steering_scale', 'mass_ratio', 'isp_ratio', 'gravity_ratio'):
         if values[name] <= 0.0:
             raise ValueError(f'{name} must be > 0 (a factor 1 + ε), got {values[name]!r}')
-    if abs(errors.steering_bias) >= errors.steering_scale:
-        raise ValueError(f'a steering bias {errors.steering_bias!r} at or beyond the steering scale '
-                         f'{errors.steering_scale!r} leaves no steering of both signs')
+
+
+@dataclass(frozen=True, kw_only=True)
+class VehiclePosing:
+    """How one draw's vehicle differs from the nominal model: ``constants`` of the model's module replaced, its
+    control bounds, and ``cost_factor``, a landing's cost (the nominal running cost of the applied control) per
+    unit of the posed problem's own cost."""
+
+    module: types.ModuleType
+    constants: dict[str, float]
+    control_lower: tuple[float, ...]
+    control_upper: tuple[float, ...]
+    cost_factor: float = 1.0
+
+
+def vehicle_posing(*, model: LandingModel, errors: LandingErrors) -> VehiclePosing:
+    """The posing of ``errors``' vehicle for ``model`` (module docstring).
+
+    QUAD, in the applied control: u1' = k u1, k = (1 + ε_T)/(1 + ε_m), u2' = (1 + ε_s) u2 + b, g' = (1 + ε_g) g.
+    SSC, in the commanded control: c1' = (1 + ε_T) c1, c2' = (1 + ε_Isp) c2 (the mass flow 1/(1 + ε_Isp) of the
+    nominal), g' = (1 + ε_g) g; the mass error is the navigation's belief, not the vehicle's, and the steering
+    errors leave the thrust direction free over the whole circle, so neither changes the optimum. A landing's cost
+    (c1 (1 + ε_T) u1 / c2, the nominal c2) is then 1 + ε_Isp times the posed problem's (its true propellant).
+    """
+    if model.name == 'quad':
+        thrust = errors.thrust_scale / errors.mass_ratio
+        scale, bias = errors.steering_scale, errors.steering_bias
+        if abs(bias) >= scale:
+            raise ValueError(f'a pitch-rate bias {bias!r} at or beyond the steering scale {scale!r} leaves no '
+                             'pitch rate of both signs')
+        constants = {'U1_MIN': thrust * quad.U1_MIN, 'U1_MAX': thrust * quad.U1_MAX,
+                     'U2_MIN': bias + scale * quad.U2_MIN, 'U2_MAX': bias + scale * quad.U2_MAX,
+                     'GRAVITY': errors.gravity_ratio * quad.GRAVITY}
+        return VehiclePosing(module=quad, constants=constants,
+                             control_lower=(constants['U1_MIN'], constants['U2_MIN']),
+                             control_upper=(constants['U1_MAX'], constants['U2_MAX']))
+    if model.name == 'ssc':
+        constants = {'C1': errors.thrust_scale * ssc.C1, 'C2': errors.isp_ratio * ssc.C2,
+                     'GRAVITY': errors.gravity_ratio * ssc.GRAVITY}
+        return VehiclePosing(module=ssc, constants=constants, control_lower=model.control_lower,
+                             control_upper=model.control_upper, cost_factor=errors.isp_ratio)
+    raise ValueError(f'the dispersed vehicle of model {model.name!r} is not posed; '
+                     f'known: {", ".join(DISPERSED_MODELS)}')
 
 
 def dispersed_model(*, model: LandingModel, errors: LandingErrors) -> LandingModel:
-    """The vehicle of one dispersion draw (module docstring), in the control its actuators apply.
+    """The vehicle of one dispersion draw (``vehicle_posing``).
 
     :param model: the nominal model (one of ``DISPERSED_MODELS``).
     :param errors: the draw's constant errors (``lander_sim.dispersions.landing_errors``): factors 1 + ε, the
@@ -76,30 +117,24 @@ def dispersed_model(*, model: LandingModel, errors: LandingErrors) -> LandingMod
         raise ValueError(f'the dispersed vehicle of model {model.name!r} is not posed; '
                          f'known: {", ".join(DISPERSED_MODELS)}')
     _checked_errors(errors)
-    thrust = errors.thrust_scale / errors.mass_ratio
-    scale, bias = errors.steering_scale, errors.steering_bias
-    constants = {'U1_MIN': thrust * quad.U1_MIN, 'U1_MAX': thrust * quad.U1_MAX,
-                 'U2_MIN': bias + scale * quad.U2_MIN, 'U2_MAX': bias + scale * quad.U2_MAX,
-                 'GRAVITY': errors.gravity_ratio * quad.GRAVITY}
-    f = _rebound(quad, constants)
+    posing = vehicle_posing(model=model, errors=errors)
+    f = _rebound(posing.module, posing.constants)
+    functions = {name: f[getattr(model, name).__name__] for name in FUNCTION_FIELDS if getattr(model, name) is not None}
     law = model.singular_arc
-    digest = hashlib.sha1(repr(sorted((k, float(v)) for k, v in constants.items())).encode()).hexdigest()[:16]
-    name = f'quad_dispersed_{digest}'  # a name of the constants: the compiled kernels and transcriptions are keyed by it
-    return replace(
-        model, name=name,
-        control_lower=(constants['U1_MIN'], constants['U2_MIN']),
-        control_upper=(constants['U1_MAX'], constants['U2_MAX']),
-        parameters={**model.parameters, 'u1_min': constants['U1_MIN'], 'u1_max': constants['U1_MAX'],
-                    'u2_min': constants['U2_MIN'], 'u2_max': constants['U2_MAX'],
-                    'gravity_m_s2': constants['GRAVITY']},
-        dynamics=f['dynamics'], optimal_control=f['optimal_control'], augmented_rhs=f['augmented_rhs'],
-        rhs_with_control=f['rhs_with_control'], switching_functions=f['switching_functions'],
-        hamiltonian=f['hamiltonian'], running_cost=f['running_cost'],
-        control_guess=(quad.MASS * constants['GRAVITY'] / quad.C1, 0.0),
-        singular_arc=SingularArcLaw(control_index=law.control_index, switching=f['pitch_switching'],
-                                    switching_rate=f['pitch_switching_rate'], control=f['singular_u2_control'],
-                                    secondary_index=law.secondary_index,
-                                    secondary_switching=f['thrust_switching']))
+    if law is not None:
+        functions['singular_arc'] = replace(
+            law, switching=f[law.switching.__name__], switching_rate=f[law.switching_rate.__name__],
+            control=f[law.control.__name__],
+            secondary_switching=None if law.secondary_switching is None else f[law.secondary_switching.__name__])
+    constants = sorted((k, float(v)) for k, v in posing.constants.items())
+    digest = hashlib.sha1(repr(constants).encode()).hexdigest()[:16]
+    guess = model.control_guess
+    if model.name == 'quad':  # hover, in the applied thrust fraction
+        guess = (quad.MASS * posing.constants['GRAVITY'] / quad.C1, 0.0)
+    return replace(model, name=f'{model.name}_dispersed_{digest}',  # the compiled kernels are keyed by the name
+                   control_lower=tuple(posing.control_lower), control_upper=tuple(posing.control_upper),
+                   parameters={**model.parameters, 'dispersed_constants': dict(constants)}, control_guess=guess,
+                   **functions)
 
 
 def dispersed_problem(*, problem: Problem, errors: LandingErrors) -> Problem:
@@ -111,18 +146,20 @@ def dispersed_problem(*, problem: Problem, errors: LandingErrors) -> Problem:
 @dataclass(frozen=True, kw_only=True)
 class DispersedOptimum:
     """The optimum of one draw's vehicle: its problem, the draw, the solution and whether it passed the solver's
-    acceptance; ``dense`` (times [s], rows of x [SI] and λ, ∫L dt) when it did."""
+    acceptance; ``dense`` (times [s], rows of x [SI] and λ, ∫L dt as a landing's cost is taken) when it did."""
 
     problem: Problem
     errors: LandingErrors
     solution: OptimalSolution
     accepted: bool
     dense: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+    cost_factor: float = 1.0  # a landing's cost per unit of the posed problem's (``VehiclePosing``)
 
     @property
     def cost(self) -> float:
-        """The optimal cost (QUAD-TOC: the landing time [s]); NaN when not accepted."""
-        return float(self.solution.cost) if self.accepted else math.nan
+        """The optimal cost as a landing's cost is taken (QUAD-TOC: the landing time [s]); NaN when not
+        accepted."""
+        return self.cost_factor * float(self.solution.cost) if self.accepted else math.nan
 
 
 def dispersed_optimum(*, problem: Problem, dispersions: DispersionSet, seed: np.random.SeedSequence,
@@ -142,8 +179,13 @@ def dispersed_optimum(*, problem: Problem, dispersions: DispersionSet, seed: np.
 
     errors = landing_errors(dispersions=dispersions.checked_for(problem.model), model=problem.model, seed=seed)
     vehicle = dispersed_problem(problem=problem, errors=errors)
+    factor = vehicle_posing(model=problem.model, errors=errors).cost_factor
     solver = IndirectSolver(problem=vehicle)
     solution = solver.solve(initial_state=np.asarray(initial_state, dtype=float), previous=nominal)
     accepted = solver.criteria.rejects(solution) is None
-    return DispersedOptimum(problem=vehicle, errors=errors, solution=solution, accepted=accepted,
-                            dense=solver.dense_trajectory(solution) if accepted else None)
+    dense = None
+    if accepted:
+        times, rows, cost = solver.dense_trajectory(solution)
+        dense = (times, rows, factor * cost)
+    return DispersedOptimum(problem=vehicle, errors=errors, solution=solution, accepted=accepted, dense=dense,
+                            cost_factor=factor)
