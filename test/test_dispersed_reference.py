@@ -134,6 +134,9 @@ def test_robustness_records_the_excess_over_the_dispersed_optimum():
     assert undispersed['optimality_error_dispersed'] == undispersed['optimality_error']
     assert undispersed['landing_errors'] == NOMINAL_ERRORS.as_dict()
     assert dispersed['dispersed_optimal_solved'] and dispersed['success']
+    # QUAD-TOC's cost is its landing time: both optima land within 1.4-3.6 s (QUAD_LIMITS), and differ
+    assert 1.0 < undispersed['dispersed_optimal_cost'] < 4.0 and 1.0 < dispersed['dispersed_optimal_cost'] < 4.0
+    assert dispersed['dispersed_optimal_cost'] != undispersed['dispersed_optimal_cost']
     assert dispersed['landing_errors'] == landing_errors(dispersions=dispersions, model=QUAD_TOC.model,
                                                          seed=landing_seed(0, 0)).as_dict()
     # the same flight cost against two optima: (1 + e) times the optimum to the same distance is the cost

@@ -101,10 +101,11 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
 @dataclass(frozen=True, kw_only=True)
 class DispersedReference:
     """The optimum a level's dispersed vehicle could fly from the state (``optimal.dispersed``): the solution,
-    its dense trajectory (None where it was not accepted) and the draw."""
+    its dense trajectory and its cost as a landing's is taken (None where it was not accepted), and the draw."""
 
     optimal: object
     dense: tuple | None
+    cost: float | None
     errors: dict
 
     def record(self, *, problem, run) -> dict:
@@ -116,7 +117,7 @@ class DispersedReference:
                                       controls=run.applied_controls, optimal=self.optimal if solved else None,
                                       optimal_dense=self.dense)
         return {'optimality_error_dispersed': evaluation.optimality_error,
-                'dispersed_optimal_cost': float(self.optimal.cost) if solved else None,
+                'dispersed_optimal_cost': self.cost if solved else None,
                 'dispersed_optimal_solved': solved, 'landing_errors': self.errors}
 
 
@@ -130,10 +131,12 @@ def dispersed_reference_of(*, problem, dispersions: DispersionSet, seed: int, in
     landing = landing_seed(seed, index)
     errors = landing_errors(dispersions=dispersions, model=problem.model, seed=landing)
     if errors == NOMINAL_ERRORS:
-        return DispersedReference(optimal=nominal, dense=nominal_dense, errors=errors.as_dict())
+        return DispersedReference(optimal=nominal, dense=nominal_dense, errors=errors.as_dict(),
+                                  cost=float(nominal.cost) if nominal_dense is not None else None)
     optimum = dispersed_optimum(problem=problem, dispersions=dispersions, seed=landing,
                                 initial_state=initial_state, nominal=nominal)
-    return DispersedReference(optimal=optimum.solution, dense=optimum.dense, errors=errors.as_dict())
+    return DispersedReference(optimal=optimum.solution, dense=optimum.dense, errors=errors.as_dict(),
+                              cost=optimum.cost if optimum.accepted else None)
 
 
 def summarise_law(records: list[dict]) -> dict:
