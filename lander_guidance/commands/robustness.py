@@ -53,8 +53,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_dnn_options(parser, per_level=True)
     parser.add_argument('--dispersed-reference', action='store_true',
                         help="each flight's cost excess also over the optimum of its dispersed vehicle itself (the "
-                             "draw's thrust, mass, steering and gravity; QUAD problems): optimality_error_dispersed "
-                             '(docs/robustness.md)')
+                             "draw's thrust, mass, steering and gravity; QUAD and SSC problems): "
+                             'optimality_error_dispersed (docs/robustness.md)')
     parser.add_argument('--out', default='runs/robustness', help='folder for the JSON, the records and the PNG')
     parser.add_argument('--workers', type=positive_int, default=None,
                         help='local processes (default: all cores); not with --scheduler')
