@@ -35,20 +35,25 @@ def parse_laws(text: str, *, problem: str) -> tuple[str, ...]:
 
 
 def keeps_landing_state(*, law: str, compensated_delay_s: float = 0.0,
-                        navigation_filter: DispersionSet | None = None) -> bool:
+                        navigation_filter: DispersionSet | None = None, thrust_margin: float = 0.0,
+                        thrust_margin_rule: str = 'stateless') -> bool:
     """Whether ``make_policy`` with these settings gives a policy that keeps state over a landing (a plan, the
-    commands in flight, a filter's estimate), so that a caller flying several landings needs a fresh one for each."""
-    return law in STATEFUL_LAWS or bool(compensated_delay_s) or navigation_filter is not None
+    commands in flight, a filter's estimate, the phase of the final-burn margin), so that a caller flying several
+    landings needs a fresh one for each."""
+    return (law in STATEFUL_LAWS or bool(compensated_delay_s) or navigation_filter is not None
+            or (bool(thrust_margin) and thrust_margin_rule == 'final-burn'))
 
 
 def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float,
                 thrust_margin: float = 0.0, compensated_delay_s: float = 0.0,
-                navigation_filter: DispersionSet | None = None) -> Callable:
+                navigation_filter: DispersionSet | None = None, thrust_margin_rule: str = 'stateless') -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
     there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
     ``thrust_margin`` (a fraction of the thrust): the DNN flown with that margin on its final burn
-    (``learning.margin.ThrustMarginPolicy``; 0: the network itself); ``compensated_delay_s`` [s], the known state
+    (``learning.margin.ThrustMarginPolicy``; 0: the network itself), by ``thrust_margin_rule``: 'stateless' (that
+    one) or 'final-burn' (``learning.final_burn.FinalBurnMarginPolicy``, latched over the landing, its stop band half
+    the problem's position tolerance; a fresh one per landing); ``compensated_delay_s`` [s], the known state
     latency plus control delay: the DNN asked at the state predicted that far ahead
     (``learning.prediction.DelayCompensatedPolicy``, a fresh one per landing; 0: off); ``navigation_filter``, the
     dispersion set the navigation filter is designed for (its ``navigation_sigma`` [SI] the measurement noise, its
@@ -56,6 +61,9 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     compensation then predicts ahead (``learning.filtering.NavigationFilterPolicy``, a fresh one per landing;
     None: off). ValueError for any of them on another law, or for a bad setting."""
     check_law(law, problem=problem.name)
+    from lander_guidance.learning.final_burn import check_margin_rule
+
+    check_margin_rule(thrust_margin_rule)
     if (thrust_margin or compensated_delay_s or navigation_filter is not None) and law != 'dnn':
         raise ValueError(f'a thrust margin, a compensated delay and a navigation filter are settings of the dnn law, '
                          f'not of {law}')
@@ -63,7 +71,12 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
         if dnn is None:
             raise ValueError('the dnn law needs its loaded network')
         policy = dnn
-        if thrust_margin:
+        if thrust_margin and thrust_margin_rule == 'final-burn':
+            from lander_guidance.learning.final_burn import FinalBurnMarginPolicy
+
+            policy = FinalBurnMarginPolicy(policy=policy, model=problem.model, margin=thrust_margin,
+                                           stop_band_m=problem.tolerances.position_m / 2.0)
+        elif thrust_margin:
             from lander_guidance.learning.margin import ThrustMarginPolicy
 
             policy = ThrustMarginPolicy(policy=policy, model=problem.model, margin=thrust_margin)

@@ -95,6 +95,10 @@ def dnn_law_settings(*, args: argparse.Namespace, problem, dispersions, spec: st
     check_thrust_margin(model=problem.model, margin=args.thrust_margin)
     if args.thrust_margin:
         settings['thrust_margin'] = parameters['thrust_margin'] = float(args.thrust_margin)
+    if args.margin_rule != 'stateless':
+        if not args.thrust_margin:
+            raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
+        settings['thrust_margin_rule'] = parameters['thrust_margin_rule'] = args.margin_rule
     if args.compensate_delay:
         delay = dispersions.state_latency_s + dispersions.control_delay_s
         delay_periods(delay_s=delay, control_rate_hz=LoopSettings().control_rate_hz)

@@ -26,11 +26,17 @@ def add_dispersions_option(parser: argparse.ArgumentParser) -> None:
 
 
 def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None:
-    """The DNN law's options: --thrust-margin, --compensate-delay, --filter-navigation (``per_level``: the
-    known delay is each dispersion level's, else the set's as given)."""
+    """The DNN law's options: --thrust-margin, --margin-rule, --compensate-delay, --filter-navigation
+    (``per_level``: the known delay is each dispersion level's, else the set's as given)."""
+    from lander_guidance.learning.final_burn import MARGIN_RULES
+
     parser.add_argument('--thrust-margin', type=float, default=0.0, metavar='FRACTION',
                         help='the DNN flown with this fraction of the thrust in reserve for its final burn (landers; '
                              '0: off; docs/robustness.md)')
+    parser.add_argument('--margin-rule', choices=MARGIN_RULES, default='stateless',
+                        help="how the thrust margin is flown: 'stateless' (on the stopping curve of the weaker "
+                             "engine, state by state) or 'final-burn' (latched over the final burn, spent at its end; "
+                             'docs/robustness.md)')
     delay = "each level's" if per_level else "the --dispersions set's"
     parser.add_argument('--compensate-delay', action='store_true',
                         help=f'the DNN asked at its state predicted over {delay} state latency plus control delay '
@@ -99,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
         check_thrust_margin(model=problem.model, margin=args.thrust_margin)
         if args.thrust_margin and 'dnn' not in laws:
             raise ValueError('--thrust-margin is a setting of the dnn law, which --laws does not fly')
+        if args.margin_rule != 'stateless' and not args.thrust_margin:
+            raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
         if args.compensate_delay:
             if 'dnn' not in laws:
                 raise ValueError('--compensate-delay is a setting of the dnn law, which --laws does not fly')
@@ -120,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         records = run_robustness(problem=args.problem, model_dir=model_dir, states=states, seed=args.seed,
                                  dispersions=dispersions, laws=laws, workers=args.workers, scheduler=args.scheduler,
                                  progress=not args.json, thrust_margin=args.thrust_margin,
+                                 thrust_margin_rule=args.margin_rule,
                                  compensate_delay=args.compensate_delay,
                                  filter_navigation=args.filter_navigation)
     except ValueError as error:  # an unreachable scheduler, a worker without the package
@@ -130,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result = {'problem': args.problem, 'dispersions': dispersions.as_dict(), 'n': args.n, 'seed': args.seed,
               'levels': list(levels), 'model': str(model_dir) if 'dnn' in laws else None,
-              'thrust_margin': args.thrust_margin, 'compensate_delay': args.compensate_delay,
+              'thrust_margin': args.thrust_margin, 'thrust_margin_rule': args.margin_rule,
+              'compensate_delay': args.compensate_delay,
               'filter_navigation': args.filter_navigation,
               'laws': summary}
     write_json(out / 'robustness.json', result)

@@ -40,9 +40,10 @@ class TimedPolicy:
 def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, index: int, seed: int,
               dispersions: DispersionSet, levels: tuple[float, ...], laws: tuple[str, ...],
               thrust_margin: float = 0.0, compensate_delay: bool = False,
-              filter_navigation: bool = False) -> list[dict]:
+              filter_navigation: bool = False, thrust_margin_rule: str = 'stateless') -> list[dict]:
     """One initial state: its undispersed optimum, then every law at every level; one record per flight. The DNN
-    is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``), with ``compensate_delay``
+    is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``, by ``thrust_margin_rule``:
+    'stateless' or 'final-burn', ``learning.final_burn``), with ``compensate_delay``
     its state predicted over the level's latency plus delay (``learning.prediction``), and with
     ``filter_navigation`` through the navigation filter designed for ``dispersions`` as given (×1) at every level
     (``learning.filtering``)."""
@@ -60,7 +61,8 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
     for level in levels:
         scaled = dispersions.scaled(level)
         known_delay = scaled.state_latency_s + scaled.control_delay_s if compensate_delay else 0.0
-        dnn_options = {'thrust_margin': thrust_margin, 'compensated_delay_s': known_delay,
+        dnn_options = {'thrust_margin': thrust_margin, 'thrust_margin_rule': thrust_margin_rule,
+                       'compensated_delay_s': known_delay,
                        'navigation_filter': dispersions if filter_navigation else None}
         for law in laws:
             policy = TimedPolicy(make_policy(law=law, problem=problem, dnn=dnn,
@@ -119,9 +121,10 @@ def summarise(*, records: list[dict], laws: tuple[str, ...], levels: tuple[float
 def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, seed: int,
                    dispersions: DispersionSet, laws: tuple[str, ...], workers: int | None = None,
                    scheduler: str | None = None, progress: bool = True, thrust_margin: float = 0.0,
-                   compensate_delay: bool = False, filter_navigation: bool = False) -> list[dict]:
+                   compensate_delay: bool = False, filter_navigation: bool = False,
+                   thrust_margin_rule: str = 'stateless') -> list[dict]:
     """``fly_state`` of every initial state on the backend (``open_backend``), in index order; the DNN with that
-    thrust margin (``learning.margin``), with ``compensate_delay`` its delay compensation
+    thrust margin by that rule (``learning.margin``, ``learning.final_burn``), with ``compensate_delay`` its delay compensation
     (``learning.prediction``) and with ``filter_navigation`` its navigation filter (``learning.filtering``)."""
     from tqdm import tqdm
 
@@ -133,7 +136,8 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
     tasks = ((index, {'problem_name': problem, 'model_dir': str(model_dir),
                       'initial_state': np.asarray(x0, dtype=float), 'index': index, 'seed': seed,
                       'dispersions': dispersions, 'levels': levels, 'laws': laws, 'thrust_margin': thrust_margin,
-                      'compensate_delay': compensate_delay, 'filter_navigation': filter_navigation})
+                      'compensate_delay': compensate_delay, 'filter_navigation': filter_navigation,
+                      'thrust_margin_rule': thrust_margin_rule})
              for index, x0 in enumerate(states))
     failed = True
     try:

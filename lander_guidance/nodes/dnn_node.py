@@ -6,7 +6,9 @@ Laws (parameter ``law``, ``lander_guidance.baselines.laws``): 'dnn' (the default
 this node with that law as the default, under the same node name, so the problems' parameter files apply to each.
 A baseline loads no model: ``problem`` names its problem ('' = quad-qc). ``thrust_margin`` (a fraction of the
 maximum thrust, 0 = off; the 'dnn' law on a lander only) flies the network with that reserve on its final burn
-(``lander_guidance.learning.margin``). ``compensated_delay_s`` [s] (the known state latency plus control delay,
+(``lander_guidance.learning.margin``); ``thrust_margin_rule`` 'final-burn' latches it over the final burn
+(``lander_guidance.learning.final_burn``; it keeps the burn's phase, and starts afresh at each /lander/episode).
+``compensated_delay_s`` [s] (the known state latency plus control delay,
 whole periods of ``rate_hz``; 0 = off; the 'dnn' law only) asks the network at its state predicted that far ahead
 with the commands in flight (``lander_guidance.learning.prediction``; it keeps them, and starts afresh at each
 /lander/episode). ``navigation_filter`` ('' = off; 'default' or a dispersion YAML file, as the simulator's
@@ -119,6 +121,7 @@ class DnnNode(Node):
         self.declare_parameter('min_control_subscribers', 0, _descriptor('matched readers [count] of /lander/control needed before states are taken', p.PARAMETER_INTEGER))
         self.declare_parameter('envelope_sigmas', 4.0, _descriptor('envelope: also mean ± this many standard deviations of the training states', p.PARAMETER_DOUBLE))
         self.declare_parameter('thrust_margin', 0.0, _descriptor('dnn law: thrust held in reserve for the final burn [fraction of the maximum thrust c1, 0 = off; landers only] (lander_guidance.learning.margin)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('thrust_margin_rule', 'stateless', _descriptor("dnn law: how thrust_margin is flown: 'stateless' (state by state on the stopping curve of the weaker engine) or 'final-burn' (latched over the final burn, spent at its end; afresh at each /lander/episode) (lander_guidance.learning.final_burn)", p.PARAMETER_STRING))
         self.declare_parameter('compensated_delay_s', 0.0, _descriptor('dnn law: the known state latency plus control delay [s], whole periods of rate_hz; the network is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
         self.declare_parameter('navigation_filter', '', _descriptor("dnn law: the dispersion set the navigation filter is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its navigation_sigma [SI unit of each state: m, m/s, rad, rad/s] is the measurement noise, its thrust, mass, Isp, gravity [fractions] and steering [fraction; rad/s or rad] sigmas the process noise; the network is asked at the filtered state ('' = off) (lander_guidance.learning.filtering)", p.PARAMETER_STRING))
 
@@ -150,11 +153,13 @@ class DnnNode(Node):
             model_dir = 'none'
         self.model = self.problem.model
         self.thrust_margin = float(gp('thrust_margin').value)
+        self.thrust_margin_rule = str(gp('thrust_margin_rule').value)  # checked by make_policy below
         self.compensated_delay_s = float(gp('compensated_delay_s').value)  # checked by make_policy below
         filter_spec = gp('navigation_filter').value
         self.navigation_filter = (resolve_dispersions(filter_spec, problem=self.problem) if filter_spec else None)
         self._new_policy = lambda: make_policy(law=self.law, problem=self.problem, dnn=network, optimal=None,
                                                control_rate_hz=self.rate_hz, thrust_margin=self.thrust_margin,
+                                               thrust_margin_rule=self.thrust_margin_rule,
                                                compensated_delay_s=self.compensated_delay_s,
                                                navigation_filter=self.navigation_filter)
         self.policy = self._new_policy()
@@ -163,7 +168,9 @@ class DnnNode(Node):
         self._answered: tuple[tuple[int, int], list[float]] | None = None  # the last stamp answered, its control
         self.episode_sub = (self.create_subscription(String, EPISODE_TOPIC, self._on_episode, RELIABLE_QOS)
                             if keeps_landing_state(law=self.law, compensated_delay_s=self.compensated_delay_s,
-                                                   navigation_filter=self.navigation_filter)
+                                                   navigation_filter=self.navigation_filter,
+                                                   thrust_margin=self.thrust_margin,
+                                                   thrust_margin_rule=self.thrust_margin_rule)
                             else None)
 
         self._latest: JointStateData | None = None  # the last valid state message
@@ -185,7 +192,7 @@ class DnnNode(Node):
         self.timeout_timer = self.create_timer(min(self.state_timeout_s / 4.0, 0.25), self._on_timeout_check)
         self.rate_timer = (self.create_timer(1.0 / self.rate_hz, self._on_rate_timer)
                            if self.trigger == 'timer' else None)
-        margin = f', thrust margin {self.thrust_margin:g}' if self.thrust_margin else ''
+        margin = f', thrust margin {self.thrust_margin:g} ({self.thrust_margin_rule})' if self.thrust_margin else ''
         if self.compensated_delay_s:
             margin += f', state predicted {self.compensated_delay_s:g} s ahead'
         if self.navigation_filter is not None:
