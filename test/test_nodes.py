@@ -239,6 +239,27 @@ def test_a_baseline_law_through_the_nodes_lands_and_equals_its_offline_flight(tm
     assert f'law {law}' in (tmp_path / 'run' / 'dnn_node.log').read_text()
 
 
+def test_the_final_burn_margin_through_the_guidance_node_equals_its_offline_flight(tmp_path, domain_id):
+    """``dnn_node -p thrust_margin:=0.03 -p thrust_margin_rule:=final-burn`` flies SSC-MOC's fixed state as the
+    offline flight of the same setting (make_policy, as the node builds it): the same states tick by tick, the latch
+    kept over the landing in the node as offline."""
+    from lander_guidance.baselines.laws import make_policy
+    from lander_guidance.learning.policy import default_model_dir
+
+    problem = get_problem('ssc-moc')
+    x0 = problem.default_initial_state
+    settings = {'thrust_margin': 0.03, 'thrust_margin_rule': 'final-burn'}
+    path = run_landing(problem='ssc-moc', initial_state=x0, out_dir=tmp_path / 'run', domain_id=domain_id,
+                       timeout_s=120.0, guidance_parameters=settings)
+    run = read_run(path)
+    offline = fly(problem=problem, initial_state=x0,
+                  policy=make_policy(law='dnn', problem=problem, dnn=load_policy(default_model_dir('ssc-moc')),
+                                     optimal=None, control_rate_hz=100.0, **settings))
+    assert run.episode['reason'] == offline.end_reason == 'target'
+    assert run.states.shape == offline.states.shape
+    np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
+    assert 'thrust margin 0.03 (final-burn)' in (tmp_path / 'run' / 'dnn_node.log').read_text()
+
 def test_a_sigint_right_after_delivery_loses_no_message(tmp_path, domain_id):
     """The recorder, stopped by SIGINT as soon as its reader has acknowledged a burst (delivered to its process,
     not yet taken by its callbacks), writes every message of the burst before it closes the file: the end of a

@@ -57,6 +57,8 @@ def test_robustness_writes_every_law_at_every_level_and_its_nominal_row_is_the_p
     (('--dispersions', 'DISPERSION_FILE'), 'unknown key(s) thrust_sigma'),
     (('--thrust-margin', '0.03'), 'not quad (no mass state)'),
     (('--thrust-margin', '0.6'), 'thrust margin must be a fraction in [0, 0.5)'),
+    (('--margin-rule', 'final-burn'), '--margin-rule final-burn needs a --thrust-margin > 0'),
+    (('--margin-rule', 'latched'), "invalid choice: 'latched'"),
     (('--laws', 'zem-zev', '--compensate-delay'), '--compensate-delay is a setting of the dnn law'),
     (('--dispersions', 'HALF_PERIOD_FILE', '--compensate-delay'), 'only whole periods are compensated'),
     (('--filter-navigation',), 'needs a navigation_sigma > 0'),  # --dispersions none: nothing to filter
