@@ -4,9 +4,9 @@ margin can stop outside the success region.
 The stateless margin (``margin.ThrustMarginPolicy``) replaces the network's thrust only where the vehicle is on or past
 the stopping curve of an engine δ weaker (u_stop ≥ 1 − δ, ``stopping_throttle``). Ahead of that curve the network
 flies, and on the final burn of a mass-optimal landing the network gives full thrust there: an engine stronger than
-believed (or a mass lighter) decelerates more than the curve, falls ahead of it, gets the network's full thrust back
-and stops h (1 − a_curve / a_full) above the landing point — 10-12 m from a hand-back about 150 m up, just outside
-the landers' 10 m position tolerance (docs/robustness.md). Navigation noise hid it: a noisy state switches the
+believed (or a vehicle lighter than the navigation reports) decelerates more than the curve, falls ahead of it, gets
+the network's full thrust back and stops h (1 − a_curve / a_full) above the landing point — 11-14 m for an engine
+3 % strong handed back 125-150 m up, outside the landers' 10 m position tolerance (docs/robustness.md). Navigation noise hid it: a noisy state switches the
 stateless rule on and off, and its lower throttle carries the vehicle down.
 
 This rule keeps state over a landing, in three phases:
