@@ -123,7 +123,7 @@ def test_a_campaign_flies_the_dnn_law_with_its_options_as_the_offline_flights_do
     assert 'state predicted 0.02 s ahead' in (tmp_path / 'dnn_node.log').read_text()
     assert summary['success_disagreements'] == [] and summary['ros']['n'] == 2
     assert abs(summary['optimality_error_difference']) < 1e-6
-    for extra, message in ((['--compensate-delay', '--law', 'zem-zev'], 'settings of the dnn law'),
+    for extra, message in ((['--compensate-delay', '--law', 'zem-zev'], 'is a setting of the dnn law, not of zem-zev'),
                            (['--thrust-margin', '0.03'], 'no mass state')):
         refused = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'campaign', '--problem', 'quad-qc',
                                   '--n', '1', '--dispersions', 'default', *extra, '--out', str(tmp_path / 'no')],

@@ -12,7 +12,7 @@ With ``--dispersions`` (as ``lander robustness``), landing i flies under the set
 ``landing_seed(seed, i)`` both through the nodes and offline; the recording holds what the guidance was shown, so
 each recorded landing is judged on its true states, replayed from its recorded controls
 (``lander_sim.dispersions.replay_true_states``), whose end agrees with the episode message's true final state.
-The DNN law's options (``--thrust-margin``, ``--compensate-delay``: the set's latency plus delay,
+The DNN law's options (``--thrust-margin``, ``--margin-rule``, ``--compensate-delay``: the set's latency plus delay,
 ``--filter-navigation``: the filter designed for the set) are ``dnn_node``'s parameters and the offline flights'
 ``make_policy`` settings alike.
 """
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from lander_guidance.commands.common import add_arc_structures_option, positive_int
-from lander_guidance.commands.robustness import add_dispersions_option, add_dnn_options
+from lander_guidance.commands.robustness import add_dispersions_option, add_dnn_options, check_dnn_options
 from lander_guidance.commands.run import add_law_option
 from lander_guidance.files import write_json
 from lander_sim.problems import PROBLEMS
@@ -85,30 +85,20 @@ def true_flight(*, problem, dispersions, seed, initial_state, recorded: tuple, e
 
 def dnn_law_settings(*, args: argparse.Namespace, problem, dispersions, spec: str) -> tuple[dict, dict]:
     """The dnn law's options of ``args`` as (``make_policy`` settings, ``dnn_node`` parameters); ``spec`` the
-    dispersion set as the simulator is given it. ValueError for a bad one, or one with another law."""
-    from lander_guidance.evaluation.closed_loop import LoopSettings
-    from lander_guidance.learning.filtering import check_filter_set
-    from lander_guidance.learning.margin import check_thrust_margin
-    from lander_guidance.learning.prediction import delay_periods
-
+    dispersion set as the simulator is given it. ValueError for a bad one, or one with another law
+    (``check_dnn_options``)."""
+    check_dnn_options(args=args, problem=problem, dispersions=dispersions, levels=(1.0,),
+                      flown_instead=None if args.law == 'dnn' else args.law)
     settings, parameters = {}, {}
-    check_thrust_margin(model=problem.model, margin=args.thrust_margin)
     if args.thrust_margin:
         settings['thrust_margin'] = parameters['thrust_margin'] = float(args.thrust_margin)
     if args.margin_rule != 'stateless':
-        if not args.thrust_margin:
-            raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
         settings['thrust_margin_rule'] = parameters['thrust_margin_rule'] = args.margin_rule
     if args.compensate_delay:
         delay = dispersions.state_latency_s + dispersions.control_delay_s
-        delay_periods(delay_s=delay, control_rate_hz=LoopSettings().control_rate_hz)
         settings['compensated_delay_s'] = parameters['compensated_delay_s'] = float(delay)
     if args.filter_navigation:
-        check_filter_set(model=problem.model, dispersions=dispersions)
         settings['navigation_filter'], parameters['navigation_filter'] = dispersions, spec
-    if settings and args.law != 'dnn':
-        raise ValueError(f'--thrust-margin, --compensate-delay and --filter-navigation are settings of the dnn law, '
-                         f'not of {args.law}')
     return settings, parameters
 
 

@@ -47,6 +47,36 @@ def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None
                              'process noise)' + (' at every level' if per_level else '') + ' (docs/robustness.md)')
 
 
+def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels: tuple[float, ...],
+                      flown_instead: str | None) -> None:
+    """ValueError for a bad DNN law option of ``args`` (``add_dnn_options``): a margin the model cannot fly, a margin
+    rule without a margin, a latency plus delay that is not whole control periods at one of the dispersion
+    ``levels``, a set the navigation filter cannot be designed for; or any of them given where the DNN does not fly
+    (``flown_instead``: what flies instead, e.g. 'zem-zev'; None where the DNN flies)."""
+    from lander_guidance.evaluation.closed_loop import LoopSettings
+    from lander_guidance.learning.filtering import check_filter_set
+    from lander_guidance.learning.margin import check_thrust_margin
+    from lander_guidance.learning.prediction import delay_periods
+
+    given = [name for name, on in (('--thrust-margin', args.thrust_margin),
+                                   ('--margin-rule', args.margin_rule != 'stateless'),
+                                   ('--compensate-delay', args.compensate_delay),
+                                   ('--filter-navigation', args.filter_navigation)) if on]
+    if given and flown_instead is not None:
+        setting = 'is a setting' if len(given) == 1 else 'are settings'
+        raise ValueError(f'{", ".join(given)} {setting} of the dnn law, not of {flown_instead}')
+    check_thrust_margin(model=problem.model, margin=args.thrust_margin)
+    if args.margin_rule != 'stateless' and not args.thrust_margin:
+        raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
+    if args.compensate_delay:
+        for level in levels:
+            scaled = dispersions.scaled(level)
+            delay_periods(delay_s=scaled.state_latency_s + scaled.control_delay_s,
+                          control_rate_hz=LoopSettings().control_rate_hz)
+    if args.filter_navigation:
+        check_filter_set(model=problem.model, dispersions=dispersions)
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser('robustness', help='guidance laws side by side, nominal and under dispersions')
     parser.add_argument('--problem', required=True, choices=sorted(PROBLEMS))
@@ -94,10 +124,6 @@ def run(args: argparse.Namespace) -> int:
     from lander_guidance.baselines.laws import parse_laws
     from lander_guidance.evaluation.offline import draw_initial_states
     from lander_guidance.evaluation.robustness import plot_levels, run_robustness, summarise
-    from lander_guidance.learning.margin import check_thrust_margin
-    from lander_guidance.evaluation.closed_loop import LoopSettings
-    from lander_guidance.learning.filtering import check_filter_set
-    from lander_guidance.learning.prediction import delay_periods
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
     from lander_sim.dispersions import DISPERSION_LEVELS, DispersionError, resolve_dispersions
     from lander_guidance.optimal.dispersed import DISPERSED_MODELS
@@ -115,22 +141,8 @@ def run(args: argparse.Namespace) -> int:
         levels = (0.0,) if dispersions.is_zero else DISPERSION_LEVELS
         if 'dnn' in laws:
             load_policy(model_dir)
-        check_thrust_margin(model=problem.model, margin=args.thrust_margin)
-        if args.thrust_margin and 'dnn' not in laws:
-            raise ValueError('--thrust-margin is a setting of the dnn law, which --laws does not fly')
-        if args.margin_rule != 'stateless' and not args.thrust_margin:
-            raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
-        if args.compensate_delay:
-            if 'dnn' not in laws:
-                raise ValueError('--compensate-delay is a setting of the dnn law, which --laws does not fly')
-            for level in levels:
-                scaled = dispersions.scaled(level)
-                delay_periods(delay_s=scaled.state_latency_s + scaled.control_delay_s,
-                              control_rate_hz=LoopSettings().control_rate_hz)
-        if args.filter_navigation:
-            if 'dnn' not in laws:
-                raise ValueError('--filter-navigation is a setting of the dnn law, which --laws does not fly')
-            check_filter_set(model=problem.model, dispersions=dispersions)
+        check_dnn_options(args=args, problem=problem, dispersions=dispersions, levels=levels,
+                          flown_instead=None if 'dnn' in laws else ','.join(laws))
         if args.dispersed_reference and problem.model.name not in DISPERSED_MODELS:
             raise ValueError(f'--dispersed-reference: the dispersed vehicle of model {problem.model.name!r} is not '
                              f'posed; known: {", ".join(DISPERSED_MODELS)}')
