@@ -57,6 +57,29 @@ def test_the_stopping_throttle_replaces_u1_on_the_stopping_curve_of_the_weaker_e
     assert tilted(x)[0] == pytest.approx(0.985, rel=1e-12)
 
 
+@pytest.mark.parametrize('problem', ['ssc-moc', 'rwsc-moc', 'tvr-moc'])
+def test_the_one_state_stopping_throttle_is_the_batch_one_bit_for_bit(problem):
+    """``stopping_throttle_one`` (floats, the one-state path of both margin rules) against ``stopping_throttle``
+    (arrays) on 2,000 states spread over descents and climbs, heights down to below the floor and tilted axes: equal
+    bit for bit, NaN in the same places (the rule does not apply)."""
+    model = get_problem(problem).model
+    rng = np.random.default_rng(7)
+    n = 2000
+    states = rng.uniform(-100.0, 100.0, (n, model.n_state))
+    states[:, model.altitude_index] = rng.uniform(-1.0, 1500.0, n)
+    states[:, model.velocity_indices[-1]] = rng.uniform(-80.0, 10.0, n)
+    states[:, model.state_names.index('m')] = rng.uniform(6000.0, 12000.0, n)
+    for k, name in enumerate(model.state_names):
+        if name in ('theta', 'phi', 'omega'):
+            states[:, k] = rng.uniform(-1.8, 1.8, n)
+    controls = np.column_stack([rng.uniform(0.0, 1.0, n)] + [rng.uniform(-1.8, 1.8, n)] * (model.n_control - 1))
+    policy = ThrustMarginPolicy(policy=_Fixed(np.zeros(model.n_control)), model=model, margin=0.03)
+    batch = policy.stopping_throttle(states, controls)
+    one = np.array([policy.stopping_throttle_one(x, u) for x, u in zip(states, controls)])
+    assert np.array_equal(one, batch, equal_nan=True)
+    assert 0.2 * n < np.count_nonzero(np.isnan(one)) < 0.8 * n  # both kinds of state are in the sample
+
+
 def test_no_margin_is_the_network_itself():
     dnn = load_policy(default_model_dir('ssc-moc'))
     assert make_policy(law='dnn', problem=SSC_MOC, dnn=dnn, optimal=None, control_rate_hz=100.0) is dnn

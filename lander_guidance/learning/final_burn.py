@@ -88,7 +88,7 @@ class FinalBurnMarginPolicy:
             raise ValueError(f'the final-burn rule keeps state over one landing: one state (n,) at a time, '
                              f'got shape {np.shape(state)}')
         u = self.policy(state)
-        u_stop = float(self._stopping.stopping_throttle(state, u))  # NaN where the rule does not apply
+        u_stop = self._stopping.stopping_throttle_one(state, u)  # NaN where the rule does not apply
         network_u1 = float(u[0])
         on_curve = 1.0 - self.margin
         if not self.on_final_burn:

@@ -93,18 +93,22 @@ class ThrustMarginPolicy:
             u[..., 0] = np.where(on_curve, np.minimum(1.0, u_stop), u[..., 0])
         return u
 
-    def _one(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``__call__`` for one state, on floats: the same operations as ``stopping_throttle`` (np.cos on a scalar
-        there too), a few µs instead of tens."""
+    def stopping_throttle_one(self, state: np.ndarray, u: np.ndarray) -> float:
+        """``stopping_throttle`` of one state (n,), on floats: the same operations (np.cos on a scalar there too),
+        a few µs instead of tens; NaN where the rule does not apply."""
         vz = float(state[self._vz])
         if not vz < 0.0:
-            return u
+            return math.nan
         cos_axis = float(np.cos(self._axis(np.asarray(state), np.asarray(u))))
         if not cos_axis > MIN_COS_AXIS:
-            return u
+            return math.nan
         height = max(float(state[self._z]) - self._z_target, MIN_HEIGHT_M)
-        u_stop = float(state[self._m]) * (self._g + vz * vz / (2.0 * height)) / (self._c1 * cos_axis)
-        if not u_stop >= 1.0 - self.margin:
+        return float(state[self._m]) * (self._g + vz * vz / (2.0 * height)) / (self._c1 * cos_axis)
+
+    def _one(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``__call__`` for one state, on floats (``stopping_throttle_one``)."""
+        u_stop = self.stopping_throttle_one(state, u)
+        if not u_stop >= 1.0 - self.margin:  # NaN (the rule does not apply) compares False
             return u
         u = np.array(u, dtype=float)
         u[0] = min(1.0, u_stop)
