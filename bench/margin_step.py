@@ -14,16 +14,14 @@ import numpy as np
 from guidance_step import median_time
 
 
-class ArrayPathFinalBurn:
-    """The final-burn rule with its stopping throttle through the array path (the former one-state arithmetic)."""
+def array_path_final_burn(**settings):
+    """A final-burn rule whose one-state stopping throttle goes through the array path (the former arithmetic)."""
+    from lander_guidance.learning.final_burn import FinalBurnMarginPolicy
 
-    def __new__(cls, **kwargs):
-        from lander_guidance.learning.final_burn import FinalBurnMarginPolicy
-
-        policy = FinalBurnMarginPolicy(**kwargs)
-        stopping = policy._stopping
-        stopping.stopping_throttle_one = lambda state, u: float(stopping.stopping_throttle(state, u))
-        return policy
+    policy = FinalBurnMarginPolicy(**settings)
+    stopping = policy._stopping
+    stopping.stopping_throttle_one = lambda state, u: float(stopping.stopping_throttle(state, u))
+    return policy
 
 
 def run(*, problem_name: str, margin: float, seed: int) -> dict:
@@ -45,7 +43,7 @@ def run(*, problem_name: str, margin: float, seed: int) -> dict:
         'stateless': lambda: ThrustMarginPolicy(policy=network, model=problem.model, margin=margin),
         'final-burn': lambda: FinalBurnMarginPolicy(policy=network, model=problem.model, margin=margin,
                                                     stop_band_m=band),
-        'final-burn, array path': lambda: ArrayPathFinalBurn(policy=network, model=problem.model, margin=margin,
+        'final-burn, array path': lambda: array_path_final_burn(policy=network, model=problem.model, margin=margin,
                                                              stop_band_m=band),
     }
     times = {}
@@ -60,7 +58,7 @@ def run(*, problem_name: str, margin: float, seed: int) -> dict:
         times[name] = median_time(landing, repeat=7, number=3) / len(states)
     same = all(np.array_equal(FinalBurnMarginPolicy(policy=network, model=problem.model, margin=margin,
                                                     stop_band_m=band)(x),
-                              ArrayPathFinalBurn(policy=network, model=problem.model, margin=margin,
+                              array_path_final_burn(policy=network, model=problem.model, margin=margin,
                                                  stop_band_m=band)(x)) for x in states)
     return {'problem': problem_name, 'states': len(states), 'step_us': {k: v * 1e6 for k, v in times.items()},
             'ratio_to_network': {k: v / times['network'] for k, v in times.items()},

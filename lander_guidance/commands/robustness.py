@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     from lander_guidance.evaluation.robustness import plot_levels, run_robustness, summarise
     from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
     from lander_sim.dispersions import DISPERSION_LEVELS, DispersionError, resolve_dispersions
-    from lander_guidance.optimal.dispersed import DISPERSED_MODELS
+    from lander_guidance.optimal.dispersed import check_dispersed_model
     from lander_sim.problems import get_problem
 
     problem = get_problem(args.problem)
@@ -143,9 +143,8 @@ def run(args: argparse.Namespace) -> int:
             load_policy(model_dir)
         check_dnn_options(args=args, problem=problem, dispersions=dispersions, levels=levels,
                           flown_instead=None if 'dnn' in laws else ','.join(laws))
-        if args.dispersed_reference and problem.model.name not in DISPERSED_MODELS:
-            raise ValueError(f'--dispersed-reference: the dispersed vehicle of model {problem.model.name!r} is not '
-                             f'posed; known: {", ".join(DISPERSED_MODELS)}')
+        if args.dispersed_reference:
+            check_dispersed_model(problem.model)
         if args.seed < 0:
             raise ValueError(f'--seed must be >= 0, got {args.seed}')
     except (DispersionError, PolicyLoadError, ValueError) as error:

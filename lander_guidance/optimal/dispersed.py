@@ -52,6 +52,13 @@ def _rebound(module: types.ModuleType, constants: dict[str, float]) -> dict[str,
     return namespace
 
 
+def check_dispersed_model(model: LandingModel) -> None:
+    """ValueError unless ``model``'s dispersed vehicle is posed (``DISPERSED_MODELS``)."""
+    if model.name not in DISPERSED_MODELS:
+        raise ValueError(f'the dispersed vehicle of model {model.name!r} is not posed; '
+                         f'known: {", ".join(DISPERSED_MODELS)}')
+
+
 def _checked_errors(errors: LandingErrors) -> None:
     values = errors.as_dict()
     if not all(math.isfinite(v) for v in values.values()):
@@ -83,6 +90,7 @@ def vehicle_posing(*, model: LandingModel, errors: LandingErrors) -> VehiclePosi
     errors leave the thrust direction free over the whole circle, so neither changes the optimum. A landing's cost
     (c1 (1 + ε_T) u1 / c2, the nominal c2) is then 1 + ε_Isp times the posed problem's (its true propellant).
     """
+    check_dispersed_model(model)
     if model.name == 'quad':
         thrust = errors.thrust_scale / errors.mass_ratio
         scale, bias = errors.steering_scale, errors.steering_bias
@@ -95,13 +103,10 @@ def vehicle_posing(*, model: LandingModel, errors: LandingErrors) -> VehiclePosi
         return VehiclePosing(module=quad, constants=constants,
                              control_lower=(constants['U1_MIN'], constants['U2_MIN']),
                              control_upper=(constants['U1_MAX'], constants['U2_MAX']))
-    if model.name == 'ssc':
-        constants = {'C1': errors.thrust_scale * ssc.C1, 'C2': errors.isp_ratio * ssc.C2,
-                     'GRAVITY': errors.gravity_ratio * ssc.GRAVITY}
-        return VehiclePosing(module=ssc, constants=constants, control_lower=model.control_lower,
-                             control_upper=model.control_upper, cost_factor=errors.isp_ratio)
-    raise ValueError(f'the dispersed vehicle of model {model.name!r} is not posed; '
-                     f'known: {", ".join(DISPERSED_MODELS)}')
+    constants = {'C1': errors.thrust_scale * ssc.C1, 'C2': errors.isp_ratio * ssc.C2,  # the SSC
+                 'GRAVITY': errors.gravity_ratio * ssc.GRAVITY}
+    return VehiclePosing(module=ssc, constants=constants, control_lower=model.control_lower,
+                         control_upper=model.control_upper, cost_factor=errors.isp_ratio)
 
 
 def dispersed_model(*, model: LandingModel, errors: LandingErrors) -> LandingModel:
@@ -113,9 +118,7 @@ def dispersed_model(*, model: LandingModel, errors: LandingErrors) -> LandingMod
     :returns: a model of its own name (every compiled kernel is its own); with no errors, the nominal arithmetic.
     :raises ValueError: another model, or errors that are not a vehicle (a factor <= 0, a bias beyond the scale).
     """
-    if model.name not in DISPERSED_MODELS:
-        raise ValueError(f'the dispersed vehicle of model {model.name!r} is not posed; '
-                         f'known: {", ".join(DISPERSED_MODELS)}')
+    check_dispersed_model(model)
     _checked_errors(errors)
     posing = vehicle_posing(model=model, errors=errors)
     f = _rebound(posing.module, posing.constants)
