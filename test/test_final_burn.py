@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from lander_guidance.baselines.laws import keeps_landing_state, make_policy
-from lander_guidance.learning.final_burn import FinalBurnMarginPolicy, check_margin_rule
+from lander_guidance.learning.final_burn import FinalBurnMarginPolicy, check_margin_rule, idle_rule_note
 from lander_guidance.learning.margin import ThrustMarginPolicy
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_sim.integrator import Propagator
@@ -152,6 +152,14 @@ def test_bad_settings_are_clear_errors(settings, message):
     arguments = {'policy': _Scripted([0.0, 0.0]), 'model': SSC_MOC.model, 'margin': MARGIN, 'stop_band_m': BAND_M}
     with pytest.raises(ValueError, match=message):
         FinalBurnMarginPolicy(**{**arguments, **settings})
+
+
+def test_a_rule_on_no_margin_is_named_as_idle():
+    """The guidance node logs this note and the CLI refuses the pair: the rule alone would fly the bare network."""
+    assert idle_rule_note(thrust_margin=0.0, rule='final-burn') == (
+        "thrust margin rule 'final-burn' with a thrust margin of 0 flies the network bare")
+    assert idle_rule_note(thrust_margin=MARGIN, rule='final-burn') is None
+    assert idle_rule_note(thrust_margin=0.0, rule='stateless') is None  # the default rule on no margin: nothing asked
 
 
 def test_an_unknown_rule_and_a_batch_of_states_are_clear_errors():

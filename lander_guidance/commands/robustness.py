@@ -55,6 +55,7 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
     (``flown_instead``: what flies instead, e.g. 'zem-zev'; None where the DNN flies)."""
     from lander_guidance.evaluation.closed_loop import LoopSettings
     from lander_guidance.learning.filtering import check_filter_set
+    from lander_guidance.learning.final_burn import idle_rule_note
     from lander_guidance.learning.margin import check_thrust_margin
     from lander_guidance.learning.prediction import delay_periods
 
@@ -66,7 +67,7 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
         setting = 'is a setting' if len(given) == 1 else 'are settings'
         raise ValueError(f'{", ".join(given)} {setting} of the dnn law, not of {flown_instead}')
     check_thrust_margin(model=problem.model, margin=args.thrust_margin)
-    if args.margin_rule != 'stateless' and not args.thrust_margin:
+    if idle_rule_note(thrust_margin=args.thrust_margin, rule=args.margin_rule) is not None:
         raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
     if args.compensate_delay:
         for level in levels:

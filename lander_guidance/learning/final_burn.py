@@ -48,6 +48,14 @@ def check_margin_rule(rule: str) -> str:
     return rule
 
 
+def idle_rule_note(*, thrust_margin: float, rule: str) -> str | None:
+    """Why ``rule`` does nothing with ``thrust_margin`` (a fraction of the thrust), or None: a rule other than the
+    default on a margin of 0 flies the bare network, which a caller should refuse or say."""
+    if rule != MARGIN_RULES[0] and not thrust_margin:
+        return f'thrust margin rule {rule!r} with a thrust margin of 0 flies the network bare'
+    return None
+
+
 class FinalBurnMarginPolicy:
     """``policy`` flown with a thrust margin latched on its final burn: SI state (n,) -> control (module docstring).
 

@@ -63,6 +63,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from lander_guidance.baselines.laws import LAWS, check_law, keeps_landing_state, make_policy
+from lander_guidance.learning.final_burn import idle_rule_note
 from lander_guidance.learning.policy import PolicyLoadError, default_model_dir, load_policy
 from lander_guidance.nodes.guidance_checks import StaleStateWatch, StateCheck, check_control, check_state, outside
 from lander_sim.dispersions import resolve_dispersions
@@ -199,6 +200,9 @@ class DnnNode(Node):
             margin += f', navigation filtered for {self.navigation_filter.name!r}'
         self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}'
                                f'{margin}')
+        idle_rule = idle_rule_note(thrust_margin=self.thrust_margin, rule=self.thrust_margin_rule)
+        if self.law == 'dnn' and idle_rule is not None:
+            self.get_logger().warning(f'{idle_rule}: set thrust_margin > 0 for it to act')
 
     def _on_subscribe_check(self) -> None:
         try:
