@@ -260,6 +260,30 @@ def test_the_final_burn_margin_through_the_guidance_node_equals_its_offline_flig
     np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
     assert 'thrust margin 0.03 (final-burn)' in (tmp_path / 'run' / 'dnn_node.log').read_text()
 
+
+def test_the_terminal_regulator_through_the_guidance_node_equals_its_offline_flight(tmp_path, domain_id):
+    """``dnn_node -p terminal_radius_tu:=3.0`` flies SSC-MOC's fixed state as the offline flight of the same
+    setting, tick by tick, and not as the bare network: the handover acts on the landing's last approach."""
+    from lander_guidance.baselines.laws import make_policy
+    from lander_guidance.learning.policy import default_model_dir
+
+    problem = get_problem('ssc-moc')
+    x0 = problem.default_initial_state
+    settings = {'terminal_radius_tu': 3.0}
+    path = run_landing(problem='ssc-moc', initial_state=x0, out_dir=tmp_path / 'run', domain_id=domain_id,
+                       timeout_s=120.0, guidance_parameters=settings)
+    run = read_run(path)
+    dnn = load_policy(default_model_dir('ssc-moc'))
+    offline = fly(problem=problem, initial_state=x0,
+                  policy=make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=100.0,
+                                     **settings))
+    bare = fly(problem=problem, initial_state=x0, policy=dnn)
+    assert run.episode['reason'] == offline.end_reason == 'target'
+    assert run.states.shape == offline.states.shape
+    np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
+    assert bare.states.shape != offline.states.shape or not np.allclose(bare.states, offline.states)
+    assert 'terminal regulator within 3 tolerance units' in (tmp_path / 'run' / 'dnn_node.log').read_text()
+
 def test_a_sigint_right_after_delivery_loses_no_message(tmp_path, domain_id):
     """The recorder, stopped by SIGINT as soon as its reader has acknowledged a burst (delivered to its process,
     not yet taken by its callbacks), writes every message of the burst before it closes the file: the end of a

@@ -46,7 +46,8 @@ def keeps_landing_state(*, law: str, compensated_delay_s: float = 0.0,
 
 def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float,
                 thrust_margin: float = 0.0, compensated_delay_s: float = 0.0,
-                navigation_filter: DispersionSet | None = None, thrust_margin_rule: str = 'stateless') -> Callable:
+                navigation_filter: DispersionSet | None = None, thrust_margin_rule: str = 'stateless',
+                terminal_radius_tu: float = 0.0) -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
     there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
@@ -59,18 +60,26 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     dispersion set the navigation filter is designed for (its ``navigation_sigma`` [SI] the measurement noise, its
     thrust, mass, steering, gravity and Isp σ the process noise): the DNN asked at the filtered state, which the
     compensation then predicts ahead (``learning.filtering.NavigationFilterPolicy``, a fresh one per landing;
-    None: off). ValueError for any of them on another law, or for a bad setting."""
+    None: off); ``terminal_radius_tu`` [tolerance units]: the network handing over to a linear-quadratic regulator
+    about hover at the target within that distance of it (``learning.terminal.TerminalHandoverPolicy``, stateless,
+    asked at the state the filter and the compensation give; 0: off). ValueError for any of them on another law, or
+    for a bad setting."""
     check_law(law, problem=problem.name)
     from lander_guidance.learning.final_burn import check_margin_rule
 
     check_margin_rule(thrust_margin_rule)
-    if (thrust_margin or compensated_delay_s or navigation_filter is not None) and law != 'dnn':
-        raise ValueError(f'a thrust margin, a compensated delay and a navigation filter are settings of the dnn law, '
-                         f'not of {law}')
+    if (thrust_margin or compensated_delay_s or navigation_filter is not None or terminal_radius_tu) and law != 'dnn':
+        raise ValueError(f'a thrust margin, a compensated delay, a navigation filter and a terminal regulator are '
+                         f'settings of the dnn law, not of {law}')
     if law == 'dnn':
         if dnn is None:
             raise ValueError('the dnn law needs its loaded network')
         policy = dnn
+        if terminal_radius_tu:
+            from lander_guidance.learning.terminal import TerminalHandoverPolicy
+
+            policy = TerminalHandoverPolicy(policy=policy, problem=problem, control_rate_hz=control_rate_hz,
+                                            radius_tu=terminal_radius_tu)
         if thrust_margin and thrust_margin_rule == 'final-burn':
             from lander_guidance.learning.final_burn import FinalBurnMarginPolicy
 

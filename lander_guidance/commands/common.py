@@ -70,3 +70,18 @@ def add_arc_structures_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-arc-structures', dest='arc_structures', action='store_false',
                         help='leave the arc-structure shooting (singular arcs) out of the optimal solves: much '
                              'faster where many of them fail (TVR-MOC from A), fewer of them solved')
+
+
+def non_negative_float(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f'must be a finite number >= 0, got {text}')
+    return value
+
+
+def add_terminal_option(parser: argparse.ArgumentParser) -> None:
+    """``--terminal-radius TU`` (dest ``terminal_radius``) for the commands that fly the DNN law."""
+    parser.add_argument('--terminal-radius', type=non_negative_float, default=0.0, metavar='TU',
+                        help='the DNN hands over to a linear-quadratic regulator about hover at the target within '
+                             'this distance of it, in tolerance units (alone inside half of it; 0: off; '
+                             'lander_guidance/learning/terminal.py)')

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from lander_guidance.commands.common import add_arc_structures_option, positive_int
+from lander_guidance.commands.common import add_arc_structures_option, add_terminal_option, positive_int
 from lander_sim.problems import AREA_LEVELS, PROBLEMS
 
 
@@ -24,6 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              'instead of uniform in an area')
     parser.add_argument('--workers', type=positive_int, default=None)
     add_arc_structures_option(parser)
+    add_terminal_option(parser)
     parser.add_argument('--records', default=None, help='write every landing as JSON lines here')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.set_defaults(handler=run)
@@ -40,7 +41,9 @@ def run(args: argparse.Namespace) -> int:
         summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
                                            workers=args.workers, progress=not args.json,
                                            area_level=AREA_LEVELS[args.area], states_from=args.states_from,
-                                           arc_structures=args.arc_structures)
+                                           arc_structures=args.arc_structures,
+                                           dnn_options=({'terminal_radius_tu': args.terminal_radius}
+                                                        if args.terminal_radius else None))
     except (PolicyLoadError, DatasetError, ValueError) as error:
         print(f'lander evaluate: {error}', file=sys.stderr)
         return 2

@@ -26,8 +26,9 @@ def add_dispersions_option(parser: argparse.ArgumentParser) -> None:
 
 
 def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None:
-    """The DNN law's options: --thrust-margin, --margin-rule, --compensate-delay, --filter-navigation
-    (``per_level``: the known delay is each dispersion level's, else the set's as given)."""
+    """The DNN law's options: --thrust-margin, --margin-rule, --compensate-delay, --filter-navigation,
+    --terminal-radius (``per_level``: the known delay is each dispersion level's, else the set's as given)."""
+    from lander_guidance.commands.common import add_terminal_option
     from lander_guidance.learning.final_burn import MARGIN_RULES
 
     parser.add_argument('--thrust-margin', type=float, default=0.0, metavar='FRACTION',
@@ -45,6 +46,7 @@ def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None
                         help='the DNN asked at its navigation state filtered by a Kalman filter on the nominal model, '
                              "designed for the --dispersions set as given (its navigation σ, its model errors as "
                              'process noise)' + (' at every level' if per_level else '') + ' (docs/robustness.md)')
+    add_terminal_option(parser)
 
 
 def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels: tuple[float, ...],
@@ -62,7 +64,8 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
     given = [name for name, on in (('--thrust-margin', args.thrust_margin),
                                    ('--margin-rule', args.margin_rule != 'stateless'),
                                    ('--compensate-delay', args.compensate_delay),
-                                   ('--filter-navigation', args.filter_navigation)) if on]
+                                   ('--filter-navigation', args.filter_navigation),
+                                   ('--terminal-radius', args.terminal_radius)) if on]
     if given and flown_instead is not None:
         setting = 'is a setting' if len(given) == 1 else 'are settings'
         raise ValueError(f'{", ".join(given)} {setting} of the dnn law, not of {flown_instead}')
@@ -159,7 +162,8 @@ def run(args: argparse.Namespace) -> int:
                                  thrust_margin_rule=args.margin_rule,
                                  compensate_delay=args.compensate_delay,
                                  filter_navigation=args.filter_navigation,
-                                 dispersed_reference=args.dispersed_reference)
+                                 dispersed_reference=args.dispersed_reference,
+                                 terminal_radius_tu=args.terminal_radius)
     except ValueError as error:  # an unreachable scheduler, a worker without the package
         print(f'lander robustness: {error}', file=sys.stderr)
         return 2
@@ -171,6 +175,7 @@ def run(args: argparse.Namespace) -> int:
               'thrust_margin': args.thrust_margin, 'thrust_margin_rule': args.margin_rule,
               'compensate_delay': args.compensate_delay,
               'filter_navigation': args.filter_navigation,
+              **({'terminal_radius_tu': args.terminal_radius} if args.terminal_radius else {}),
               **({'dispersed_reference': True} if args.dispersed_reference else {}),
               'laws': summary}
     write_json(out / 'robustness.json', result)

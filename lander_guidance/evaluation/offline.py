@@ -134,12 +134,14 @@ def summarise(records: list[dict]) -> dict:
 def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, workers: int | None = None,
                     progress: bool = True, area_level: int = 0, states_from: str | Path | None = None,
                     arc_structures: bool = True, kept: dict[int, dict] | None = None,
-                    on_record: Callable[[int, dict], None] | None = None) -> tuple[dict, list[dict]]:
+                    on_record: Callable[[int, dict], None] | None = None,
+                    dnn_options: dict | None = None) -> tuple[dict, list[dict]]:
     """Evaluate the model on ``n`` landings from A (or from A_level less A_(level-1)), or with ``states_from``
     from the initial states of that dataset's validation walks (``walk_initial_states``); returns (summary,
     per-landing records). ``arc_structures`` False leaves the arc-structure shooting out of the optimal
     solves (``IndirectSolver``): faster where many of them fail (TVR-MOC from A), fewer of them solved.
-    ``kept``, ``on_record``: landings already evaluated, and each landing as it finishes (``evaluate_states``)."""
+    ``kept``, ``on_record``: landings already evaluated, and each landing as it finishes; ``dnn_options``: the dnn
+    law's settings (``evaluate_states``)."""
     if states_from is not None and area_level:
         raise ValueError('initial states from a dataset or from an area, not both')
     if states_from is not None:
@@ -150,9 +152,11 @@ def evaluate_policy(*, problem: str, model_dir: str | Path, n: int, seed: int, w
         where = {'area': f'A{area_level}' if area_level else 'A'}
     records = evaluate_states(problem=problem, model_dir=model_dir, states=states, workers=workers,
                               progress=progress, area_level=area_level, arc_structures=arc_structures, kept=kept,
-                              on_record=on_record)
+                              on_record=on_record, dnn_options=dnn_options)
     summary = summarise(records)
     summary.update(problem=problem, model=str(model_dir), seed=seed, arc_structures=arc_structures, **where)
+    if dnn_options:
+        summary['dnn_options'] = dict(dnn_options)
     return summary, records
 
 
@@ -169,7 +173,7 @@ def evaluate_states(*, problem: str, model_dir: str | Path, states: np.ndarray, 
     ``lander_guidance.baselines.laws``, ``model_dir`` read for 'dnn' only). ``kept``: records of landings already
     evaluated, by index, not flown again; ``on_record(i, record)`` in this process as each landing finishes (in
     any order), so that a caller can keep it. ``dnn_options``: the dnn law's settings, as ``make_policy`` takes them
-    (``thrust_margin``, ``compensated_delay_s``, ``navigation_filter``)."""
+    (``thrust_margin``, ``compensated_delay_s``, ``navigation_filter``, ``terminal_radius_tu``)."""
     from tqdm import tqdm
 
     from lander_guidance.baselines.laws import check_law

@@ -13,7 +13,10 @@ whole periods of ``rate_hz``; 0 = off; the 'dnn' law only) asks the network at i
 with the commands in flight (``lander_guidance.learning.prediction``; it keeps them, and starts afresh at each
 /lander/episode). ``navigation_filter`` ('' = off; 'default' or a dispersion YAML file, as the simulator's
 ``dispersions``; the 'dnn' law only) asks the network at the navigation state filtered by a Kalman filter designed for
-that set (``lander_guidance.learning.filtering``; one per landing, afresh at each /lander/episode). The laws that keep a plan ('mpc',
+that set (``lander_guidance.learning.filtering``; one per landing, afresh at each /lander/episode).
+``terminal_radius_tu`` (tolerance units, 0 = off; the 'dnn' law only) hands the network over to a linear-quadratic
+regulator about hover at the target within that distance of it (``lander_guidance.learning.terminal``; stateless).
+The laws that keep a plan ('mpc',
 'convex') count calls in control periods of ``rate_hz`` [Hz] (the simulator's control rate in lockstep) and start
 a fresh plan at each /lander/episode message (the next landing of a campaign). A state sent again with the stamp
 just answered (a lockstep simulator re-sending it) is answered with the same control, without a new guidance step.
@@ -123,6 +126,7 @@ class DnnNode(Node):
         self.declare_parameter('envelope_sigmas', 4.0, _descriptor('envelope: also mean ± this many standard deviations of the training states', p.PARAMETER_DOUBLE))
         self.declare_parameter('thrust_margin', 0.0, _descriptor('dnn law: thrust held in reserve for the final burn [fraction of the maximum thrust c1, 0 = off; landers only] (lander_guidance.learning.margin)', p.PARAMETER_DOUBLE))
         self.declare_parameter('thrust_margin_rule', 'stateless', _descriptor("dnn law: how thrust_margin is flown: 'stateless' (state by state on the stopping curve of the weaker engine) or 'final-burn' (latched over the final burn, spent at its end; afresh at each /lander/episode) (lander_guidance.learning.final_burn)", p.PARAMETER_STRING))
+        self.declare_parameter('terminal_radius_tu', 0.0, _descriptor('dnn law: distance to the target within which the network hands over to a linear-quadratic regulator about hover there [tolerance units; 0 = off] (lander_guidance.learning.terminal)', p.PARAMETER_DOUBLE))
         self.declare_parameter('compensated_delay_s', 0.0, _descriptor('dnn law: the known state latency plus control delay [s], whole periods of rate_hz; the network is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
         self.declare_parameter('navigation_filter', '', _descriptor("dnn law: the dispersion set the navigation filter is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its navigation_sigma [SI unit of each state: m, m/s, rad, rad/s] is the measurement noise, its thrust, mass, Isp, gravity [fractions] and steering [fraction; rad/s or rad] sigmas the process noise; the network is asked at the filtered state ('' = off) (lander_guidance.learning.filtering)", p.PARAMETER_STRING))
 
@@ -156,13 +160,15 @@ class DnnNode(Node):
         self.thrust_margin = float(gp('thrust_margin').value)
         self.thrust_margin_rule = str(gp('thrust_margin_rule').value)  # checked by make_policy below
         self.compensated_delay_s = float(gp('compensated_delay_s').value)  # checked by make_policy below
+        self.terminal_radius_tu = float(gp('terminal_radius_tu').value)  # checked by make_policy below
         filter_spec = gp('navigation_filter').value
         self.navigation_filter = (resolve_dispersions(filter_spec, problem=self.problem) if filter_spec else None)
         self._new_policy = lambda: make_policy(law=self.law, problem=self.problem, dnn=network, optimal=None,
                                                control_rate_hz=self.rate_hz, thrust_margin=self.thrust_margin,
                                                thrust_margin_rule=self.thrust_margin_rule,
                                                compensated_delay_s=self.compensated_delay_s,
-                                               navigation_filter=self.navigation_filter)
+                                               navigation_filter=self.navigation_filter,
+                                               terminal_radius_tu=self.terminal_radius_tu)
         self.policy = self._new_policy()
         self.envelope = state_envelope(self.problem, network, scale=float(gp('envelope_scale').value),
                                        sigmas=float(gp('envelope_sigmas').value))
@@ -198,6 +204,8 @@ class DnnNode(Node):
             margin += f', state predicted {self.compensated_delay_s:g} s ahead'
         if self.navigation_filter is not None:
             margin += f', navigation filtered for {self.navigation_filter.name!r}'
+        if self.terminal_radius_tu:
+            margin += f', terminal regulator within {self.terminal_radius_tu:g} tolerance units'
         self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}'
                                f'{margin}')
         idle_rule = idle_rule_note(thrust_margin=self.thrust_margin, rule=self.thrust_margin_rule)

@@ -1,0 +1,241 @@
+"""A terminal regulator for a policy: near the target the network hands over to a linear-quadratic regulator about
+hover at the target.
+
+Why. A network that imitates optimal landings has few examples in the last tolerance units before the target (its
+trajectories end there), and some landings linger there: TVR's attitude tolerances are 0.02° and 0.004°/s, and a
+network that brings the vehicle within two tolerance units can take a minute more to null θ and ω. Close to the
+target the dynamics are nearly linear, and the classical answer is a local linear feedback in a terminal set
+(dual-mode control).
+
+The regulator. The regulated states are those with a fixed final value (``LandingModel.fixed_final_indices``; the
+mass, free at t_f, is a parameter read from the state shown). At the shown mass m:
+
+- the hover control u_h solves f(x*, u_h) = 0 on the regulated states within the control box (x* the target);
+- A = ∂f/∂x, B = ∂f/∂u there (central differences, SI), discretised for the control period T with a zero-order
+  hold: [A_d B_d] from exp([[A, B], [0, 0]] T);
+- weights by Bryson's rule: Q = diag(1/τ_i²), τ_i the success tolerance of the state's group (m, m/s, rad, rad/s),
+  so that one tolerance unit on any state weighs alike; R = diag(1/Δu_j²), Δu_j the room of control j: the
+  distance from u_h to the nearer bound, or less where the linear model stops holding before it (the largest Δu
+  with |f(x*, u_h ± Δu e_j) − f(x*, u_h) ∓ B Δu e_j| ≤ 10 % of |B Δu e_j|: a thrust angle's sine, about 0.77 rad);
+- K = (R + B_dᵀ P B_d)⁻¹ B_dᵀ P A_d from the discrete algebraic Riccati equation; u = u_h + clip(−K (x − x*), ±Δu),
+  within the control box.
+
+The gain depends on the mass only through hover; it is computed once per mass bucket (``MASS_BUCKET`` relative)
+and kept.
+
+The handover, state by state (no memory: a guidance node needs no reset between landings): with d the distance to
+the target in tolerance units (``Problem.tolerance_units_distance``) and the outer radius d_o (``radius_tu``),
+u = w u_LQR + (1 − w) u_network, w = clip(2 (d_o − d) / d_o, 0, 1): the network alone outside d_o, the regulator
+alone inside d_o / 2, a linear blend between, so the command is continuous in the state.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from lander_sim.problems import Problem
+
+MASS_BUCKET = 0.01  # relative width of the mass buckets over which one gain is kept
+LINEAR_TOLERANCE = 0.1  # relative error of B Δu against the true change of f that bounds the linear room Δu
+DIFFERENCE_STEP = 1e-6  # relative step of the central differences (of the state's model unit, of a control's range)
+
+
+def state_tolerances(problem: Problem) -> np.ndarray:
+    """The success tolerance of each state's group (n_state,) [SI]; NaN for states in no group (the mass)."""
+    tolerances = np.full(problem.model.n_state, np.nan)
+    for group, tolerance in zip(problem.distance_groups, problem.tolerance_vector):
+        tolerances[list(group)] = tolerance
+    return tolerances
+
+
+class TerminalRegulator:
+    """Linear-quadratic regulator about hover at the target (module docstring): SI state (n,) -> control (m,).
+
+    :param problem: the landing problem (its model, target and success tolerances).
+    :param control_rate_hz: [Hz] > 0, the rate at which the control is held (zero-order hold).
+    :raises ValueError: a rate that is not positive and finite; a model whose target cannot be held (no hover
+        control within the box) or whose linearisation there is not stabilisable.
+    """
+
+    def __init__(self, *, problem: Problem, control_rate_hz: float) -> None:
+        if not (math.isfinite(control_rate_hz) and control_rate_hz > 0.0):
+            raise ValueError(f'the control rate must be positive and finite, not {control_rate_hz!r} Hz')
+        model = problem.model
+        self.problem = problem
+        self.period_s = 1.0 / control_rate_hz
+        self.regulated = np.asarray(model.fixed_final_indices, dtype=int)
+        self.target = np.asarray(model.target, dtype=float)[self.regulated]
+        self.lower = np.asarray(model.control_lower, dtype=float)
+        self.upper = np.asarray(model.control_upper, dtype=float)
+        tolerances = state_tolerances(problem)[self.regulated]
+        if not np.all(np.isfinite(tolerances)):
+            raise ValueError(f'{problem.name}: a regulated state has no success tolerance')
+        self.state_weights = 1.0 / tolerances ** 2
+        free = [i for i in range(model.n_state) if i not in set(self.regulated.tolist())]
+        self.parameter_indices = np.asarray(free, dtype=int)
+        self._gains: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._reference_parameters = np.asarray(
+            [model.initial_area_upper[i] for i in free], dtype=float)  # a scale for the mass buckets
+
+    def _bucket(self, parameters: np.ndarray) -> tuple[int, ...]:
+        return tuple(int(round(math.log(max(p, 1e-12) / ref) / math.log1p(MASS_BUCKET)))
+                     for p, ref in zip(parameters, self._reference_parameters))
+
+    def _full_state(self, regulated: np.ndarray, parameters: np.ndarray) -> np.ndarray:
+        x = np.empty(self.problem.model.n_state)
+        x[self.regulated] = regulated
+        x[self.parameter_indices] = parameters
+        return x
+
+    def _derivative(self, regulated: np.ndarray, u: np.ndarray, parameters: np.ndarray) -> np.ndarray:
+        x = self._full_state(regulated, parameters)
+        return self.problem.model.state_derivative(x, u)[self.regulated]
+
+    def hover_control(self, *, parameters: np.ndarray) -> np.ndarray:
+        """u_h: the control that holds the target at the free states ``parameters`` (the mass [kg]); ValueError
+        where none lies within the control box."""
+        model = self.problem.model
+        guess = np.clip(np.asarray(model.control_guess, dtype=float) if model.control_guess is not None
+                        else (self.lower + self.upper) / 2.0, self.lower, self.upper)
+        scale = self.upper - self.lower
+        solution = scipy.optimize.least_squares(
+            lambda u: self._derivative(self.target, u, parameters) / np.sqrt(self.state_weights),
+            guess, bounds=(self.lower, self.upper), x_scale=scale, xtol=1e-14, ftol=1e-14, gtol=1e-14)
+        residual = self._derivative(self.target, solution.x, parameters) * np.sqrt(self.state_weights)
+        if not np.all(np.abs(residual) * self.period_s < 1e-6):
+            raise ValueError(f'{self.problem.name}: no control within the box holds the target '
+                             f'(residual {residual.tolist()} tolerance units per second)')
+        return solution.x
+
+    def gain(self, *, parameters: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u_h (m,), K (m, r), Δu (m,)) at the free states ``parameters``, from the cache of its mass bucket."""
+        key = self._bucket(parameters)
+        if key not in self._gains:
+            self._gains[key] = self._design(np.asarray(parameters, dtype=float))
+        return self._gains[key]
+
+    def _design(self, parameters: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        model = self.problem.model
+        u_hover = self.hover_control(parameters=parameters)
+        r, m = self.regulated.size, model.n_control
+        steps_x = DIFFERENCE_STEP * model.scales[self.regulated]
+        steps_u = DIFFERENCE_STEP * (self.upper - self.lower)
+        a = np.empty((r, r))
+        for j in range(r):
+            e = np.zeros(r)
+            e[j] = steps_x[j]
+            a[:, j] = (self._derivative(self.target + e, u_hover, parameters)
+                       - self._derivative(self.target - e, u_hover, parameters)) / (2.0 * steps_x[j])
+        b = np.empty((r, m))
+        for j in range(m):
+            e = np.zeros(m)
+            e[j] = steps_u[j]
+            b[:, j] = (self._derivative(self.target, u_hover + e, parameters)
+                       - self._derivative(self.target, u_hover - e, parameters)) / (2.0 * steps_u[j])
+        block = np.zeros((r + m, r + m))
+        block[:r, :r], block[:r, r:] = a, b
+        discrete = scipy.linalg.expm(block * self.period_s)
+        a_d, b_d = discrete[:r, :r], discrete[:r, r:]
+        room = self._linear_room(u_hover=u_hover, b=b, parameters=parameters)
+        q, weights_u = np.diag(self.state_weights), np.diag(1.0 / room ** 2)
+        try:
+            p = scipy.linalg.solve_discrete_are(a_d, b_d, q, weights_u)
+        except (np.linalg.LinAlgError, ValueError) as error:
+            raise ValueError(f'{self.problem.name}: the linearisation at the target is not stabilisable '
+                             f'({error})') from error
+        k = np.linalg.solve(weights_u + b_d.T @ p @ b_d, b_d.T @ p @ a_d)
+        closed_loop = np.abs(np.linalg.eigvals(a_d - b_d @ k))
+        if not np.all(closed_loop < 1.0):
+            raise ValueError(f'{self.problem.name}: the regulator does not stabilise the target '
+                             f'(closed-loop |eigenvalues| up to {closed_loop.max():.6f})')
+        return u_hover, k, room
+
+    def _linear_room(self, *, u_hover: np.ndarray, b: np.ndarray, parameters: np.ndarray) -> np.ndarray:
+        """Δu (m,): per control, the deviation from hover up to which the linear model holds (module docstring)."""
+        model = self.problem.model
+        bound_room = np.minimum(u_hover - self.lower, self.upper - u_hover)
+        bound_room = np.where(bound_room > 0.0, bound_room, (self.upper - self.lower) / 2.0)
+        base = self._derivative(self.target, u_hover, parameters)
+        room = bound_room.copy()
+        for j in range(model.n_control):
+            def nonlinear(delta: float) -> bool:
+                e = np.zeros(model.n_control)
+                e[j] = delta
+                linear = b @ e
+                for sign in (1.0, -1.0):
+                    u = np.clip(u_hover + sign * e, self.lower, self.upper)
+                    true = self._derivative(self.target, u, parameters) - base
+                    if np.linalg.norm(true - sign * linear) > LINEAR_TOLERANCE * np.linalg.norm(linear):
+                        return True
+                return False
+
+            if nonlinear(bound_room[j]):
+                low, high = 0.0, bound_room[j]
+                for _ in range(40):
+                    middle = (low + high) / 2.0
+                    low, high = (low, middle) if nonlinear(middle) else (middle, high)
+                room[j] = max(low, 1e-6 * (self.upper[j] - self.lower[j]))
+        return room
+
+    def __call__(self, state: np.ndarray) -> np.ndarray:
+        x = np.asarray(state, dtype=float)
+        u_hover, k, room = self.gain(parameters=x[self.parameter_indices])
+        deviation = np.clip(-(k @ (x[self.regulated] - self.target)), -room, room)
+        return np.clip(u_hover + deviation, self.lower, self.upper)
+
+
+_REGULATORS: dict[tuple[str, float], TerminalRegulator] = {}
+
+
+def shared_regulator(*, problem: Problem, control_rate_hz: float) -> TerminalRegulator:
+    """The process's one ``TerminalRegulator`` of ``problem`` at ``control_rate_hz`` (its gains kept over landings),
+    designed at the upper mass of A on first use, so that a bad model fails when the policy is built."""
+    key = (problem.name, float(control_rate_hz))
+    if key not in _REGULATORS:
+        regulator = TerminalRegulator(problem=problem, control_rate_hz=control_rate_hz)
+        regulator.gain(parameters=np.asarray(
+            [problem.model.initial_area_upper[i] for i in regulator.parameter_indices], dtype=float))
+        _REGULATORS[key] = regulator
+    return _REGULATORS[key]
+
+
+class TerminalHandoverPolicy:
+    """``policy`` outside the radius ``radius_tu`` around the target, the ``TerminalRegulator`` inside half of it,
+    blended between (module docstring): SI state (n,) -> control (m,). Stateless.
+
+    :param policy: the network (or any policy), SI state -> control.
+    :param problem: the landing problem.
+    :param control_rate_hz: [Hz] the control rate (the regulator's hold period).
+    :param radius_tu: d_o > 0, the distance to the target [tolerance units] where the handover begins.
+    :raises ValueError: a radius that is not positive and finite; the regulator's errors.
+    """
+
+    def __init__(self, *, policy: Callable[[np.ndarray], np.ndarray], problem: Problem, control_rate_hz: float,
+                 radius_tu: float) -> None:
+        if not (math.isfinite(radius_tu) and radius_tu > 0.0):
+            raise ValueError(f'the terminal radius must be a positive number of tolerance units, not {radius_tu!r}')
+        self.policy = policy
+        self.problem = problem
+        self.radius_tu = float(radius_tu)
+        self.regulator = shared_regulator(problem=problem, control_rate_hz=control_rate_hz)
+
+    def weight(self, state: np.ndarray) -> float:
+        """w ∈ [0, 1]: the regulator's share of the command at ``state`` (SI)."""
+        distance = float(self.problem.tolerance_units_distance(np.asarray(state, dtype=float))) / self.radius_tu
+        return min(max(2.0 * (1.0 - distance), 0.0), 1.0)
+
+    def __call__(self, state: np.ndarray) -> np.ndarray:
+        x = np.asarray(state, dtype=float)
+        if x.ndim != 1:
+            raise ValueError(f'the terminal handover flies one state (n,), not an array of shape {x.shape}')
+        w = self.weight(x)
+        if w == 0.0:
+            return self.policy(x)
+        regulated = self.regulator(x)
+        if w == 1.0:
+            return regulated
+        return w * regulated + (1.0 - w) * np.asarray(self.policy(x), dtype=float)
