@@ -7,6 +7,10 @@ for the set (×1). No optimal solve (TVR-MOC's are slow): the cost excess is aga
 undispersed by the bare network, over the landings that land both ways.
 
     .venv/bin/python bench/walk_start_dispersed.py [--problem tvr-moc] [--n 5] [--seed 0] [--levels 1]
+        [--terminal-radius TU]
+
+``--terminal-radius``: every flight (the undispersed reference too) with the DNN law's terminal regulator
+(``lander_guidance.learning.terminal``).
 """
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ def main() -> None:
     parser.add_argument('--n', type=int, default=5)
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--levels', default='1')
+    parser.add_argument('--terminal-radius', type=float, default=0.0)
     args = parser.parse_args()
 
     from lander_guidance.baselines.laws import make_policy
@@ -38,7 +43,7 @@ def main() -> None:
 
     def flown(x0, index, dispersions, filtered):
         policy = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=100.0,
-                             navigation_filter=design if filtered else None)
+                             navigation_filter=design if filtered else None, terminal_radius_tu=args.terminal_radius)
         run = fly(problem=problem, policy=policy, initial_state=x0, dispersions=dispersions,
                   dispersion_seed=None if dispersions is None else landing_seed(args.seed, index))
         controls = run.controls if run.applied_controls is None else run.applied_controls
