@@ -64,6 +64,8 @@ def test_robustness_writes_every_law_at_every_level_and_its_nominal_row_is_the_p
     (('--filter-navigation',), 'needs a navigation_sigma > 0'),  # --dispersions none: nothing to filter
     (('--laws', 'zem-zev', '--dispersions', 'default', '--filter-navigation'),
      '--filter-navigation is a setting of the dnn law'),
+    (('--estimate-thrust',), 'needs a thrust_scale_sigma or mass_sigma > 0'),  # --dispersions none
+    (('--dispersions', 'default', '--estimate-thrust'), 'it needs --compensate-delay'),
 ])
 def test_robustness_refuses_bad_input_clearly(tmp_path, arguments, message):
     bad = tmp_path / 'bad.yaml'

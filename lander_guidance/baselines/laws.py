@@ -36,17 +36,18 @@ def parse_laws(text: str, *, problem: str) -> tuple[str, ...]:
 
 def keeps_landing_state(*, law: str, compensated_delay_s: float = 0.0,
                         navigation_filter: DispersionSet | None = None, thrust_margin: float = 0.0,
-                        thrust_margin_rule: str = 'stateless') -> bool:
+                        thrust_margin_rule: str = 'stateless', thrust_estimate: DispersionSet | None = None) -> bool:
     """Whether ``make_policy`` with these settings gives a policy that keeps state over a landing (a plan, the
-    commands in flight, a filter's estimate, the phase of the final-burn margin), so that a caller flying several
+    commands in flight, a filter's estimate, a thrust estimate, the phase of the final-burn margin), so that a caller flying several
     landings needs a fresh one for each."""
     return (law in STATEFUL_LAWS or bool(compensated_delay_s) or navigation_filter is not None
-            or (bool(thrust_margin) and thrust_margin_rule == 'final-burn'))
+            or thrust_estimate is not None or (bool(thrust_margin) and thrust_margin_rule == 'final-burn'))
 
 
 def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float,
                 thrust_margin: float = 0.0, compensated_delay_s: float = 0.0,
-                navigation_filter: DispersionSet | None = None, thrust_margin_rule: str = 'stateless') -> Callable:
+                navigation_filter: DispersionSet | None = None, thrust_margin_rule: str = 'stateless',
+                thrust_estimate: DispersionSet | None = None) -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
     there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
@@ -59,18 +60,31 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     dispersion set the navigation filter is designed for (its ``navigation_sigma`` [SI] the measurement noise, its
     thrust, mass, steering, gravity and Isp σ the process noise): the DNN asked at the filtered state, which the
     compensation then predicts ahead (``learning.filtering.NavigationFilterPolicy``, a fresh one per landing;
+    None: off); ``thrust_estimate``, the dispersion set the QUAD's thrust estimate is designed for (its thrust and
+    mass σ the prior, its navigation σ of the velocities the noise): the thrust acceleration estimated from the
+    states shown and the commands given, the network's thrust divided by it and, on the time-optimal problem, the
+    network asked at the state whose braking matches it (``learning.thrust_estimate``, a fresh one per landing;
     None: off). ValueError for any of them on another law, or for a bad setting."""
     check_law(law, problem=problem.name)
     from lander_guidance.learning.final_burn import check_margin_rule
 
     check_margin_rule(thrust_margin_rule)
-    if (thrust_margin or compensated_delay_s or navigation_filter is not None) and law != 'dnn':
-        raise ValueError(f'a thrust margin, a compensated delay and a navigation filter are settings of the dnn law, '
-                         f'not of {law}')
+    if (thrust_margin or compensated_delay_s or navigation_filter is not None
+            or thrust_estimate is not None) and law != 'dnn':
+        raise ValueError(f'a thrust margin, a compensated delay, a navigation filter and a thrust estimate are '
+                         f'settings of the dnn law, not of {law}')
     if law == 'dnn':
         if dnn is None:
             raise ValueError('the dnn law needs its loaded network')
         policy = dnn
+        estimator = None
+        if thrust_estimate is not None:
+            from lander_guidance.learning.thrust_estimate import ThrustAdaptedPolicy, ThrustEstimator
+
+            estimator = ThrustEstimator(model=problem.model, dispersions=thrust_estimate,
+                                        control_rate_hz=control_rate_hz, delay_s=compensated_delay_s)
+            policy = ThrustAdaptedPolicy(policy=policy, model=problem.model, estimator=estimator,
+                                         bang_bang=problem.alpha >= 1.0)
         if thrust_margin and thrust_margin_rule == 'final-burn':
             from lander_guidance.learning.final_burn import FinalBurnMarginPolicy
 
@@ -90,6 +104,10 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
 
             policy = NavigationFilterPolicy(policy=policy, model=problem.model, dispersions=navigation_filter,
                                             control_rate_hz=control_rate_hz, delay_s=compensated_delay_s)
+        if estimator is not None:
+            from lander_guidance.learning.thrust_estimate import ThrustEstimatingPolicy
+
+            policy = ThrustEstimatingPolicy(policy=policy, estimator=estimator)
         return policy
     if law == 'zem-zev':
         from lander_guidance.baselines.zem_zev import ZemZevPolicy

@@ -99,6 +99,8 @@ def dnn_law_settings(*, args: argparse.Namespace, problem, dispersions, spec: st
         settings['compensated_delay_s'] = parameters['compensated_delay_s'] = float(delay)
     if args.filter_navigation:
         settings['navigation_filter'], parameters['navigation_filter'] = dispersions, spec
+    if args.estimate_thrust:
+        settings['thrust_estimate'], parameters['thrust_estimate'] = dispersions, spec
     return settings, parameters
 
 

@@ -26,8 +26,8 @@ def add_dispersions_option(parser: argparse.ArgumentParser) -> None:
 
 
 def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None:
-    """The DNN law's options: --thrust-margin, --margin-rule, --compensate-delay, --filter-navigation
-    (``per_level``: the known delay is each dispersion level's, else the set's as given)."""
+    """The DNN law's options: --thrust-margin, --margin-rule, --compensate-delay, --filter-navigation,
+    --estimate-thrust (``per_level``: the known delay is each dispersion level's, else the set's as given)."""
     from lander_guidance.learning.final_burn import MARGIN_RULES
 
     parser.add_argument('--thrust-margin', type=float, default=0.0, metavar='FRACTION',
@@ -45,23 +45,32 @@ def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None
                         help='the DNN asked at its navigation state filtered by a Kalman filter on the nominal model, '
                              "designed for the --dispersions set as given (its navigation σ, its model errors as "
                              'process noise)' + (' at every level' if per_level else '') + ' (docs/robustness.md)')
+    parser.add_argument('--estimate-thrust', action='store_true',
+                        help="the QUAD's thrust acceleration estimated in flight from the states shown and the "
+                             'commands given (its prior and noise the --dispersions set as given'
+                             + (', at every level' if per_level else '') + '), the DNN corrected for it: its thrust '
+                             'divided by the estimate and, time-optimal, asked at the state whose braking matches '
+                             'it (with a latency or delay: with --compensate-delay; docs/robustness.md)')
 
 
 def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels: tuple[float, ...],
                       flown_instead: str | None) -> None:
     """ValueError for a bad DNN law option of ``args`` (``add_dnn_options``): a margin the model cannot fly, a margin
     rule without a margin, a latency plus delay that is not whole control periods at one of the dispersion
-    ``levels``, a set the navigation filter cannot be designed for; or any of them given where the DNN does not fly
+    ``levels``, a set the navigation filter or the thrust estimate cannot be designed for, a thrust estimate on a
+    set with a latency or delay but without its compensation; or any of them given where the DNN does not fly
     (``flown_instead``: what flies instead, e.g. 'zem-zev'; None where the DNN flies)."""
     from lander_guidance.evaluation.closed_loop import LoopSettings
     from lander_guidance.learning.filtering import check_filter_set
     from lander_guidance.learning.margin import check_thrust_margin
     from lander_guidance.learning.prediction import delay_periods
+    from lander_guidance.learning.thrust_estimate import check_estimator_set
 
     given = [name for name, on in (('--thrust-margin', args.thrust_margin),
                                    ('--margin-rule', args.margin_rule != 'stateless'),
                                    ('--compensate-delay', args.compensate_delay),
-                                   ('--filter-navigation', args.filter_navigation)) if on]
+                                   ('--filter-navigation', args.filter_navigation),
+                                   ('--estimate-thrust', args.estimate_thrust)) if on]
     if given and flown_instead is not None:
         setting = 'is a setting' if len(given) == 1 else 'are settings'
         raise ValueError(f'{", ".join(given)} {setting} of the dnn law, not of {flown_instead}')
@@ -75,6 +84,11 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
                           control_rate_hz=LoopSettings().control_rate_hz)
     if args.filter_navigation:
         check_filter_set(model=problem.model, dispersions=dispersions)
+    if args.estimate_thrust:
+        check_estimator_set(model=problem.model, dispersions=dispersions)
+        if (dispersions.state_latency_s or dispersions.control_delay_s) and not args.compensate_delay:
+            raise ValueError('--estimate-thrust pairs each state shown with the command that moved it: with a state '
+                             'latency or control delay it needs --compensate-delay (the delay known)')
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -158,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
                                  thrust_margin_rule=args.margin_rule,
                                  compensate_delay=args.compensate_delay,
                                  filter_navigation=args.filter_navigation,
+                                 estimate_thrust=args.estimate_thrust,
                                  dispersed_reference=args.dispersed_reference)
     except ValueError as error:  # an unreachable scheduler, a worker without the package
         print(f'lander robustness: {error}', file=sys.stderr)
@@ -170,6 +185,7 @@ def run(args: argparse.Namespace) -> int:
               'thrust_margin': args.thrust_margin, 'thrust_margin_rule': args.margin_rule,
               'compensate_delay': args.compensate_delay,
               'filter_navigation': args.filter_navigation,
+              **({'estimate_thrust': True} if args.estimate_thrust else {}),
               **({'dispersed_reference': True} if args.dispersed_reference else {}),
               'laws': summary}
     write_json(out / 'robustness.json', result)

@@ -46,13 +46,15 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
               dispersions: DispersionSet, levels: tuple[float, ...], laws: tuple[str, ...],
               thrust_margin: float = 0.0, compensate_delay: bool = False,
               filter_navigation: bool = False, thrust_margin_rule: str = 'stateless',
-              dispersed_reference: bool = False) -> list[dict]:
+              dispersed_reference: bool = False, estimate_thrust: bool = False) -> list[dict]:
     """One initial state: its undispersed optimum, then every law at every level; one record per flight. The DNN
     is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``, by ``thrust_margin_rule``:
     'stateless' or 'final-burn', ``learning.final_burn``), with ``compensate_delay``
     its state predicted over the level's latency plus delay (``learning.prediction``), and with
     ``filter_navigation`` through the navigation filter designed for ``dispersions`` as given (×1) at every level
-    (``learning.filtering``). With ``dispersed_reference`` each record also has ``optimality_error_dispersed``,
+    (``learning.filtering``), and with ``estimate_thrust`` corrected for its thrust acceleration estimated in
+    flight, the estimate designed for ``dispersions`` as given at every level (``learning.thrust_estimate``). With
+    ``dispersed_reference`` each record also has ``optimality_error_dispersed``,
     the cost excess over the optimum of the level's dispersed vehicle itself (``optimal.dispersed``; at ×0 the
     undispersed optimum), and that optimum's cost and draw."""
     from lander_guidance.learning.policy import load_policy
@@ -71,7 +73,8 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
         known_delay = scaled.state_latency_s + scaled.control_delay_s if compensate_delay else 0.0
         dnn_options = {'thrust_margin': thrust_margin, 'thrust_margin_rule': thrust_margin_rule,
                        'compensated_delay_s': known_delay,
-                       'navigation_filter': dispersions if filter_navigation else None}
+                       'navigation_filter': dispersions if filter_navigation else None,
+                       'thrust_estimate': dispersions if estimate_thrust else None}
         reference = (dispersed_reference_of(problem=problem, dispersions=scaled, seed=seed, index=index,
                                             initial_state=initial_state, nominal=optimal if accepted else None,
                                             nominal_dense=dense) if dispersed_reference else None)
@@ -182,11 +185,13 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
                    dispersions: DispersionSet, laws: tuple[str, ...], workers: int | None = None,
                    scheduler: str | None = None, progress: bool = True, thrust_margin: float = 0.0,
                    compensate_delay: bool = False, filter_navigation: bool = False,
-                   thrust_margin_rule: str = 'stateless', dispersed_reference: bool = False) -> list[dict]:
+                   thrust_margin_rule: str = 'stateless', dispersed_reference: bool = False,
+                   estimate_thrust: bool = False) -> list[dict]:
     """``fly_state`` of every initial state on the backend (``open_backend``), in index order; the DNN with that
     thrust margin by that rule (``learning.margin``, ``learning.final_burn``), with ``compensate_delay`` its delay
     compensation (``learning.prediction``) and with ``filter_navigation`` its navigation filter
-    (``learning.filtering``); with ``dispersed_reference`` each flight also measured against its dispersed
+    (``learning.filtering``), with ``estimate_thrust`` its thrust estimate (``learning.thrust_estimate``); with
+    ``dispersed_reference`` each flight also measured against its dispersed
     vehicle's optimum."""
     from tqdm import tqdm
 
@@ -199,7 +204,8 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
                       'initial_state': np.asarray(x0, dtype=float), 'index': index, 'seed': seed,
                       'dispersions': dispersions, 'levels': levels, 'laws': laws, 'thrust_margin': thrust_margin,
                       'compensate_delay': compensate_delay, 'filter_navigation': filter_navigation,
-                      'thrust_margin_rule': thrust_margin_rule, 'dispersed_reference': dispersed_reference})
+                      'thrust_margin_rule': thrust_margin_rule, 'dispersed_reference': dispersed_reference,
+                      'estimate_thrust': estimate_thrust})
              for index, x0 in enumerate(states))
     failed = True
     try:

@@ -13,7 +13,10 @@ whole periods of ``rate_hz``; 0 = off; the 'dnn' law only) asks the network at i
 with the commands in flight (``lander_guidance.learning.prediction``; it keeps them, and starts afresh at each
 /lander/episode). ``navigation_filter`` ('' = off; 'default' or a dispersion YAML file, as the simulator's
 ``dispersions``; the 'dnn' law only) asks the network at the navigation state filtered by a Kalman filter designed for
-that set (``lander_guidance.learning.filtering``; one per landing, afresh at each /lander/episode). The laws that keep a plan ('mpc',
+that set (``lander_guidance.learning.filtering``; one per landing, afresh at each /lander/episode).
+``thrust_estimate`` ('' = off; 'default' or a dispersion YAML file; the 'dnn' law on the QUAD only) corrects the
+network for the thrust acceleration estimated in flight, its prior and noise that set's
+(``lander_guidance.learning.thrust_estimate``; one per landing, afresh at each /lander/episode). The laws that keep a plan ('mpc',
 'convex') count calls in control periods of ``rate_hz`` [Hz] (the simulator's control rate in lockstep) and start
 a fresh plan at each /lander/episode message (the next landing of a campaign). A state sent again with the stamp
 just answered (a lockstep simulator re-sending it) is answered with the same control, without a new guidance step.
@@ -125,6 +128,8 @@ class DnnNode(Node):
         self.declare_parameter('compensated_delay_s', 0.0, _descriptor('dnn law: the known state latency plus control delay [s], whole periods of rate_hz; the network is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
         self.declare_parameter('navigation_filter', '', _descriptor("dnn law: the dispersion set the navigation filter is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its navigation_sigma [SI unit of each state: m, m/s, rad, rad/s] is the measurement noise, its thrust, mass, Isp, gravity [fractions] and steering [fraction; rad/s or rad] sigmas the process noise; the network is asked at the filtered state ('' = off) (lander_guidance.learning.filtering)", p.PARAMETER_STRING))
 
+        self.declare_parameter('thrust_estimate', '', _descriptor("dnn law, QUAD: the dispersion set the thrust estimate is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its thrust_scale_sigma and mass_sigma [fractions] the prior of the thrust acceleration factor, its navigation_sigma of vx, vz [m/s] the noise; the network's thrust is divided by the estimate and, time-optimal, the network is asked at the state whose braking matches it ('' = off) (lander_guidance.learning.thrust_estimate)", p.PARAMETER_STRING))
+
         gp = self.get_parameter
         problem_name = gp('problem').value
         model_dir = gp('model_dir').value or str(default_model_dir(problem_name or DEFAULT_PROBLEM))
@@ -157,11 +162,14 @@ class DnnNode(Node):
         self.compensated_delay_s = float(gp('compensated_delay_s').value)  # checked by make_policy below
         filter_spec = gp('navigation_filter').value
         self.navigation_filter = (resolve_dispersions(filter_spec, problem=self.problem) if filter_spec else None)
+        estimate_spec = gp('thrust_estimate').value
+        self.thrust_estimate = (resolve_dispersions(estimate_spec, problem=self.problem) if estimate_spec else None)
         self._new_policy = lambda: make_policy(law=self.law, problem=self.problem, dnn=network, optimal=None,
                                                control_rate_hz=self.rate_hz, thrust_margin=self.thrust_margin,
                                                thrust_margin_rule=self.thrust_margin_rule,
                                                compensated_delay_s=self.compensated_delay_s,
-                                               navigation_filter=self.navigation_filter)
+                                               navigation_filter=self.navigation_filter,
+                                               thrust_estimate=self.thrust_estimate)
         self.policy = self._new_policy()
         self.envelope = state_envelope(self.problem, network, scale=float(gp('envelope_scale').value),
                                        sigmas=float(gp('envelope_sigmas').value))
@@ -169,6 +177,7 @@ class DnnNode(Node):
         self.episode_sub = (self.create_subscription(String, EPISODE_TOPIC, self._on_episode, RELIABLE_QOS)
                             if keeps_landing_state(law=self.law, compensated_delay_s=self.compensated_delay_s,
                                                    navigation_filter=self.navigation_filter,
+                                                   thrust_estimate=self.thrust_estimate,
                                                    thrust_margin=self.thrust_margin,
                                                    thrust_margin_rule=self.thrust_margin_rule)
                             else None)
@@ -197,6 +206,8 @@ class DnnNode(Node):
             margin += f', state predicted {self.compensated_delay_s:g} s ahead'
         if self.navigation_filter is not None:
             margin += f', navigation filtered for {self.navigation_filter.name!r}'
+        if self.thrust_estimate is not None:
+            margin += f', thrust estimated for {self.thrust_estimate.name!r}'
         self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}'
                                f'{margin}')
 

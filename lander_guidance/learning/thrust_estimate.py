@@ -1,0 +1,209 @@
+"""The thrust acceleration estimated in flight, and the policy corrected for it (the QUAD).
+
+A dispersed QUAD flies v̇ = k C1 u1 i_θ / m + g, k = (1 + ε_T)/(1 + ε_m) the factor of its thrust acceleration
+(thrust scale over true mass, ``lander_sim.dispersions``), unknown to the guidance. A time-optimal landing's final burn
+is at full thrust from the last instant the *nominal* engine stops at the target, so an engine a few per cent weak
+stops below it and climbs back (docs/robustness.md). The remedy has two parts.
+
+**The estimate** (``ThrustEstimator``), from what the guidance sees: the states it is shown and the commands it gave.
+With the known latency plus delay L + D = n T (the compensated delay; whole control periods T), the velocity shown
+at call j + 1 less the one shown at call j is the true change over a period under the command given at call j − n.
+The nominal model (RK4 over T) propagates the state shown at call j under that command: Δv̂_j [m/s] its velocity
+change, φ_j = Δv̂_j − g T [m/s] the thrust's part of it (g = (0, −g)). The vehicle's velocity does not enter its
+derivative and θ(t) depends on u2 alone, so the true change is Δv̂_j + (k − 1) φ_j, and the shown velocities
+(v_j + n_j, n_j ~ N(0, σ_v²) per tick and component) give, summed from the first call whose state moved under a
+command (call n; the ones before may be the simulator's initial state held over the latency)
+
+    R_j = (v̂_j − v̂_n) − Σ_{i<j} Δv̂_i = c + (k − 1) I_j + n_j,   I_j = Σ_{i<j} φ_i     [m/s, both components],
+
+a straight line in I_j with an unknown intercept c per component (the noise of the first sample). The estimate
+is its maximum a posteriori slope under the prior k ~ N(1, σ_k²) of the design set, σ_k² = σ_T² + σ_m²::
+
+    k̂ − 1 = Σ_c S_IR,c / σ_c² / (Σ_c S_II,c / σ_c² + 1 / σ_k²),   σ(k̂) = (Σ_c S_II,c / σ_c² + 1 / σ_k²)^(−1/2),
+
+S the centred sums (co-moments) over the samples so far, σ_c the set's navigation σ of vx and vz [m/s] (a component
+without noise: ``EXACT_SIGMA``). No constant is fitted to a flight: the prior and the noise are the set's. Where the
+thrust is informative the estimate converges within a fraction of a second (at full thrust I grows 20 m/s per s; at
+the QUAD's minimum thrust, 1 m/s per s: σ(k̂) ≈ 0.4 % after a 1.5 s fall under 2 cm/s noise); before, the prior holds
+it near 1. Positions are not used (over a few seconds the velocities carry most of the information on k).
+
+**The correction** (``ThrustAdaptedPolicy``), the vehicle made to look nominal to the network:
+
+1. the thrust fraction is the network's over k̂, u1 / k̂ (clipped to the bounds): wherever the bounds allow it, the
+   applied thrust acceleration k u1 / k̂ is the nominal one the network asked for;
+2. where they cannot — an engine weak at full thrust, the time-optimal problem's burns (``bang_bang``), k̂ < 1 — the
+   network is asked at a virtual state whose nominal braking distance is the vehicle's own: a velocity v
+   braked at a constant deceleration b stops in v² / (2 b), so vx is shown as vx / √k̂ (the horizontal thrust's
+   deceleration is k̂ times the nominal) and vz as vz / √β̂, β̂ = (k̂ a − g) / (a − g), a = C1 U1_MAX / m the full
+   thrust acceleration (the vertical net deceleration at full thrust, upright, is β̂ times the nominal). The
+   network then starts its final burn where the estimated engine, not the nominal, stops at the target. A strong
+   engine (k̂ ≥ 1) needs only part 1; the quadratic-cost problem's thrust is inside its bounds, so part 1 too.
+
+With no dispersions the shown states move exactly as the nominal model predicts: every residual is rounding, k̂
+is 1 within ``ROUNDING_SCALE`` and is taken as 1, so the flight is the policy's own, bit for bit. k̂ is kept within
+1 ± ``SCALE_BOUND``. One estimator per landing (it keeps its sums and the commands in flight).
+"""
+from __future__ import annotations
+
+import collections
+import math
+from typing import Callable
+
+import numpy as np
+
+from lander_guidance.learning.prediction import delay_periods
+from lander_sim.dispersions import MASS_STATE, DispersionSet
+from lander_sim.integrator import Propagator
+from lander_sim.models import LandingModel
+
+EXACT_SIGMA = 1e-6  # [m/s] σ of a velocity the navigation shows without noise
+ROUNDING_SCALE = 1e-9  # |k̂ − 1| below this is rounding (no dispersions): k̂ = 1, the policy bit for bit
+SCALE_BOUND = 0.3  # k̂ within 1 ± this: beyond, a different vehicle, not a dispersion (and β̂ stays > 0)
+VELOCITY_STATES = ('vx', 'vz')
+THRUST_STATE = 'theta'
+
+
+def check_estimator_set(*, model: LandingModel, dispersions: DispersionSet) -> DispersionSet:
+    """``dispersions`` itself; ValueError for a model other than the QUAD's (a thrust u1 along θ, no mass state) or
+    a set without a thrust or mass σ (no thrust acceleration error to estimate)."""
+    dispersions.checked_for(model)
+    names = model.state_names
+    if MASS_STATE in names or not all(name in names for name in (*VELOCITY_STATES, THRUST_STATE)):
+        raise ValueError(f'the thrust estimate is for the QUAD (a thrust along θ, no mass state), not {model.name}')
+    if not (dispersions.thrust_scale_sigma > 0.0 or dispersions.mass_sigma > 0.0):
+        raise ValueError(f'a thrust estimate needs a thrust_scale_sigma or mass_sigma > 0 in its design set; '
+                         f'the set {dispersions.name!r} has neither')
+    return dispersions
+
+
+class ThrustEstimator:
+    """k̂, the factor of the thrust acceleration, from the states shown and the commands given (module docstring).
+
+    Per call: ``observe(state shown)``, then ``command(command given)``.
+
+    :param model: the QUAD's nominal model.
+    :param dispersions: the design set: its thrust and mass σ [fractions] the prior, its navigation σ of vx, vz [m/s]
+        the measurement noise.
+    :param control_rate_hz: the rate [Hz] of the calls, one per period.
+    :param delay_s: the known state latency plus control delay [s], whole periods.
+    :param physics_dt_s: the largest RK4 step [s] of the prediction.
+    :raises ValueError: see ``check_estimator_set``; a delay that is not whole periods.
+    """
+
+    def __init__(self, *, model: LandingModel, dispersions: DispersionSet, control_rate_hz: float,
+                 delay_s: float = 0.0, physics_dt_s: float = 0.001) -> None:
+        check_estimator_set(model=model, dispersions=dispersions)
+        self.model = model
+        self.periods = delay_periods(delay_s=delay_s, control_rate_hz=control_rate_hz)
+        self._v = [model.state_names.index(name) for name in VELOCITY_STATES]
+        sigma = [dispersions.navigation_sigma.get(name, 0.0) for name in VELOCITY_STATES]
+        self._weights = np.array([1.0 / max(s, EXACT_SIGMA) ** 2 for s in sigma])  # [(s/m)²]
+        self._prior = 1.0 / (dispersions.thrust_scale_sigma ** 2 + dispersions.mass_sigma ** 2)
+        self._gravity_step = np.array([0.0, -float(model.parameters['gravity_m_s2']) / control_rate_hz])  # g T
+        self._propagate = Propagator(model=model, duration=1.0 / control_rate_hz, physics_dt=physics_dt_s)
+        self._commands: collections.deque = collections.deque(maxlen=self.periods + 1)
+        self._calls = 0
+        self._previous: np.ndarray | None = None
+        self._impulse = np.zeros(2)  # I [m/s]
+        self._residual = np.zeros(2)  # R [m/s]
+        self._count = 0
+        self._mean_i = np.zeros(2)
+        self._mean_r = np.zeros(2)
+        self._s_ii = np.zeros(2)  # co-moments [m²/s²]
+        self._s_ir = np.zeros(2)
+        self.scale = 1.0  # k̂
+        self.sigma = math.sqrt(1.0 / self._prior)  # σ(k̂)
+
+    def observe(self, state: np.ndarray) -> float:
+        """Take the state shown at this call (SI); k̂ after it."""
+        call = self._calls
+        self._calls += 1
+        if call < self.periods:
+            return self.scale
+        x = np.asarray(state, dtype=float)
+        if not np.isfinite(x).all():
+            return self.scale
+        if self._previous is not None:
+            before = self._previous
+            predicted = self._propagate(before, self._commands[0])
+            change = predicted[self._v] - before[self._v]
+            self._impulse = self._impulse + (change - self._gravity_step)
+            self._residual = self._residual + ((x[self._v] - before[self._v]) - change)
+        self._previous = x
+        self._add_sample()
+        return self.scale
+
+    def command(self, command: np.ndarray) -> None:
+        """Take the command given at this call (control units; clipped to the bounds as the actuators clip it)."""
+        self._commands.append(self.model.clip_control(np.asarray(command, dtype=float)))
+
+    def _add_sample(self) -> None:
+        self._count += 1
+        d_i = self._impulse - self._mean_i
+        self._mean_i = self._mean_i + d_i / self._count
+        self._mean_r = self._mean_r + (self._residual - self._mean_r) / self._count
+        self._s_ii = self._s_ii + d_i * (self._impulse - self._mean_i)
+        self._s_ir = self._s_ir + d_i * (self._residual - self._mean_r)
+        information = float(self._weights @ self._s_ii) + self._prior
+        deviation = float(self._weights @ self._s_ir) / information
+        if abs(deviation) < ROUNDING_SCALE:
+            deviation = 0.0
+        self.scale = 1.0 + min(max(deviation, -SCALE_BOUND), SCALE_BOUND)
+        self.sigma = 1.0 / math.sqrt(information)
+
+
+class ThrustAdaptedPolicy:
+    """``policy`` corrected for the estimated thrust acceleration (module docstring): SI state (n,) -> control.
+
+    :param policy: SI state -> control (the network), u1 the thrust fraction of C1.
+    :param model: the QUAD's nominal model.
+    :param estimator: the landing's ``ThrustEstimator`` (fed by ``ThrustEstimatingPolicy``).
+    :param bang_bang: the time-optimal problem (its thrust at its bound on the burns): a weak engine's braking is
+        matched by the virtual state too.
+    """
+
+    def __init__(self, *, policy: Callable[[np.ndarray], np.ndarray], model: LandingModel,
+                 estimator: ThrustEstimator, bang_bang: bool) -> None:
+        self.policy = policy
+        self.model = model
+        self.estimator = estimator
+        self.bang_bang = bool(bang_bang)
+        self._vx, self._vz = (model.state_names.index(name) for name in VELOCITY_STATES)
+        p = model.parameters
+        self._full = float(p['c1_N']) * float(model.control_upper[0]) / float(p['mass_kg'])  # a [m/s²]
+        self._g = float(p['gravity_m_s2'])
+
+    def virtual_state(self, state: np.ndarray, scale: float) -> np.ndarray:
+        """The state whose nominal braking distances are those of an engine ``scale`` = k̂ < 1 (SI)."""
+        x = np.array(state, dtype=float)
+        braking = (scale * self._full - self._g) / (self._full - self._g)  # β̂
+        x[self._vx] /= math.sqrt(scale)
+        x[self._vz] /= math.sqrt(braking)
+        return x
+
+    def __call__(self, state: np.ndarray) -> np.ndarray:
+        scale = self.estimator.scale
+        if scale == 1.0:
+            return self.policy(state)
+        weak = self.bang_bang and scale < 1.0
+        u = np.array(self.policy(self.virtual_state(state, scale) if weak else state), dtype=float)
+        u[0] = min(max(u[0] / scale, self.model.control_lower[0]), self.model.control_upper[0])
+        return u
+
+
+class ThrustEstimatingPolicy:
+    """``policy`` whose states shown and commands given feed ``estimator``: SI state (n,) -> control. The outermost
+    wrapper of the chain, so that it sees the navigation state as shown and the command as given."""
+
+    def __init__(self, *, policy: Callable[[np.ndarray], np.ndarray], estimator: ThrustEstimator) -> None:
+        self.policy = policy
+        self.estimator = estimator
+
+    def __call__(self, state: np.ndarray) -> np.ndarray:
+        if np.ndim(state) != 1:
+            raise ValueError(f'the thrust estimate keeps state over one landing: one state (n,) at a time, '
+                             f'got shape {np.shape(state)}')
+        self.estimator.observe(state)
+        u = self.policy(state)
+        self.estimator.command(u)
+        return u
