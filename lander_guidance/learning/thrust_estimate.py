@@ -36,8 +36,12 @@ it near 1. Positions are not used (over a few seconds the velocities carry most 
    braked at a constant deceleration b stops in v² / (2 b), so vx is shown as vx / √k̂ (the horizontal thrust's
    deceleration is k̂ times the nominal) and vz as vz / √β̂, β̂ = (k̂ a − g) / (a − g), a = C1 U1_MAX / m the full
    thrust acceleration (the vertical net deceleration at full thrust, upright, is β̂ times the nominal). The
-   network then starts its final burn where the estimated engine, not the nominal, stops at the target. A strong
-   engine (k̂ ≥ 1) needs only part 1; the quadratic-cost problem's thrust is inside its bounds, so part 1 too.
+   network then starts its final burn where the estimated engine, not the nominal, stops at the target.
+
+On the time-optimal problem a strong engine (k̂ > 1) is left to the network: it brakes harder than the curve the
+network switches on, which leaves it a reserve on the burn against the navigation noise; dividing its thrust (tried
+first) made it the nominal vehicle without that reserve, and cost more than it saved under 2× the default set
+(docs/robustness.md). The quadratic-cost problem's thrust is inside its bounds: part 1 alone, either way.
 
 With no dispersions the shown states move exactly as the nominal model predicts: every residual is rounding, k̂
 is 1 within ``ROUNDING_SCALE`` and is taken as 1, so the flight is the policy's own, bit for bit. k̂ is kept within
@@ -159,7 +163,7 @@ class ThrustAdaptedPolicy:
     :param model: the QUAD's nominal model.
     :param estimator: the landing's ``ThrustEstimator`` (fed by ``ThrustEstimatingPolicy``).
     :param bang_bang: the time-optimal problem (its thrust at its bound on the burns): a weak engine's braking is
-        matched by the virtual state too.
+        matched by the virtual state too, a strong one is left to the policy.
     """
 
     def __init__(self, *, policy: Callable[[np.ndarray], np.ndarray], model: LandingModel,
@@ -183,10 +187,9 @@ class ThrustAdaptedPolicy:
 
     def __call__(self, state: np.ndarray) -> np.ndarray:
         scale = self.estimator.scale
-        if scale == 1.0:
+        if scale == 1.0 or (self.bang_bang and scale > 1.0):
             return self.policy(state)
-        weak = self.bang_bang and scale < 1.0
-        u = np.array(self.policy(self.virtual_state(state, scale) if weak else state), dtype=float)
+        u = np.array(self.policy(self.virtual_state(state, scale) if self.bang_bang else state), dtype=float)
         u[0] = min(max(u[0] / scale, self.model.control_lower[0]), self.model.control_upper[0])
         return u
 
