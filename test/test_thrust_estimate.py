@@ -97,7 +97,7 @@ class _Known:
     (0.96, True, 0.5, 0.5 / 0.96, True),  # weak, time-optimal: divided, the braking matched
     (0.96, True, 1.0, 1.0, True),  # at full thrust the division is clipped
     (0.96, False, 0.5, 0.5 / 0.96, False),  # quadratic cost: divided only
-    (1.04, True, 1.0, 1.0, False),  # strong, time-optimal: the policy itself (its reserve)
+    (1.04, True, 1.0, 1.0 / 1.04, False),  # strong: divided only
     (1.04, False, 0.5, 0.5 / 1.04, False),  # strong, quadratic cost: divided
     (1.04, False, quad.U1_MIN, quad.U1_MIN, False),  # below the lower bound: clipped
     (1.0, True, 0.7, 0.7, False),  # no error estimated: the policy itself

@@ -38,10 +38,8 @@ it near 1. Positions are not used (over a few seconds the velocities carry most 
    thrust acceleration (the vertical net deceleration at full thrust, upright, is β̂ times the nominal). The
    network then starts its final burn where the estimated engine, not the nominal, stops at the target.
 
-On the time-optimal problem a strong engine (k̂ > 1) is left to the network: it brakes harder than the curve the
-network switches on, which leaves it a reserve on the burn against the navigation noise; dividing its thrust (tried
-first) made it the nominal vehicle without that reserve, and cost more than it saved under 2× the default set
-(docs/robustness.md). The quadratic-cost problem's thrust is inside its bounds: part 1 alone, either way.
+A strong engine (k̂ > 1) needs part 1 alone: u1 / k̂ < 1 is within reach (only the minimum thrust, clipped, stays
+k̂ times the nominal one). The quadratic-cost problem's thrust is inside its bounds: part 1 alone, either way.
 
 With no dispersions the shown states move exactly as the nominal model predicts: every residual is rounding, k̂
 is 1 within ``ROUNDING_SCALE`` and is taken as 1, so the flight is the policy's own, bit for bit. k̂ is kept within
@@ -99,22 +97,30 @@ class ThrustEstimator:
         check_estimator_set(model=model, dispersions=dispersions)
         self.model = model
         self.periods = delay_periods(delay_s=delay_s, control_rate_hz=control_rate_hz)
-        self._v = [model.state_names.index(name) for name in VELOCITY_STATES]
+        self._vx, self._vz = (model.state_names.index(name) for name in VELOCITY_STATES)
         sigma = [dispersions.navigation_sigma.get(name, 0.0) for name in VELOCITY_STATES]
-        self._weights = np.array([1.0 / max(s, EXACT_SIGMA) ** 2 for s in sigma])  # [(s/m)²]
+        self._wx, self._wz = (1.0 / max(s, EXACT_SIGMA) ** 2 for s in sigma)  # [(s/m)²]
         self._prior = 1.0 / (dispersions.thrust_scale_sigma ** 2 + dispersions.mass_sigma ** 2)
-        self._gravity_step = np.array([0.0, -float(model.parameters['gravity_m_s2']) / control_rate_hz])  # g T
-        self._propagate = Propagator(model=model, duration=1.0 / control_rate_hz, physics_dt=physics_dt_s)
+        self._gravity_step = float(model.parameters['gravity_m_s2']) / control_rate_hz  # g T [m/s]
+        propagator = Propagator(model=model, duration=1.0 / control_rate_hz, physics_dt=physics_dt_s)
+        # its compiled RK4 called directly on a command already clipped: the same arithmetic, without the checks
+        self._propagator = propagator
+        self._rk4 = propagator._propagate  # None without numba: the propagator itself
+        self._rk4_args = (propagator._dt_model, propagator.steps, np.empty(0))
+        self._scales = propagator._scales
+        self._lower = tuple(float(v) for v in model.control_lower)
+        self._upper = tuple(float(v) for v in model.control_upper)
         self._commands: collections.deque = collections.deque(maxlen=self.periods + 1)
         self._calls = 0
-        self._previous: np.ndarray | None = None
-        self._impulse = np.zeros(2)  # I [m/s]
-        self._residual = np.zeros(2)  # R [m/s]
+        self._previous: tuple[np.ndarray, list[float]] | None = None  # the state shown last, and as floats
+        # per component (x, z): I and R [m/s], their means, the co-moments S_II and S_IR [m²/s²]
+        self._impulse = [0.0, 0.0]
+        self._residual = [0.0, 0.0]
         self._count = 0
-        self._mean_i = np.zeros(2)
-        self._mean_r = np.zeros(2)
-        self._s_ii = np.zeros(2)  # co-moments [m²/s²]
-        self._s_ir = np.zeros(2)
+        self._mean_i = [0.0, 0.0]
+        self._mean_r = [0.0, 0.0]
+        self._s_ii = [0.0, 0.0]
+        self._s_ir = [0.0, 0.0]
         self.scale = 1.0  # k̂
         self.sigma = math.sqrt(1.0 / self._prior)  # σ(k̂)
 
@@ -125,31 +131,37 @@ class ThrustEstimator:
         if call < self.periods:
             return self.scale
         x = np.asarray(state, dtype=float)
-        if not np.isfinite(x).all():
+        shown = x.tolist()
+        if not all(map(math.isfinite, shown)):
             return self.scale
         if self._previous is not None:
-            before = self._previous
-            predicted = self._propagate(before, self._commands[0])
-            change = predicted[self._v] - before[self._v]
-            self._impulse = self._impulse + (change - self._gravity_step)
-            self._residual = self._residual + ((x[self._v] - before[self._v]) - change)
-        self._previous = x
+            before, before_list = self._previous
+            command = self._commands[0]
+            predicted = (self._rk4(before / self._scales, command, *self._rk4_args) * self._scales
+                         if self._rk4 is not None else self._propagator(before, command)).tolist()
+            for c, i in enumerate((self._vx, self._vz)):
+                change = predicted[i] - before_list[i]
+                self._impulse[c] += change + (self._gravity_step if c else 0.0)
+                self._residual[c] += (shown[i] - before_list[i]) - change
+        self._previous = (x, shown)
         self._add_sample()
         return self.scale
 
     def command(self, command: np.ndarray) -> None:
         """Take the command given at this call (control units; clipped to the bounds as the actuators clip it)."""
-        self._commands.append(self.model.clip_control(np.asarray(command, dtype=float)))
+        self._commands.append(np.array([min(max(float(value), low), high)
+                                        for value, low, high in zip(command, self._lower, self._upper)]))
 
     def _add_sample(self) -> None:
         self._count += 1
-        d_i = self._impulse - self._mean_i
-        self._mean_i = self._mean_i + d_i / self._count
-        self._mean_r = self._mean_r + (self._residual - self._mean_r) / self._count
-        self._s_ii = self._s_ii + d_i * (self._impulse - self._mean_i)
-        self._s_ir = self._s_ir + d_i * (self._residual - self._mean_r)
-        information = float(self._weights @ self._s_ii) + self._prior
-        deviation = float(self._weights @ self._s_ir) / information
+        for c in (0, 1):
+            d_i = self._impulse[c] - self._mean_i[c]
+            self._mean_i[c] += d_i / self._count
+            self._mean_r[c] += (self._residual[c] - self._mean_r[c]) / self._count
+            self._s_ii[c] += d_i * (self._impulse[c] - self._mean_i[c])
+            self._s_ir[c] += d_i * (self._residual[c] - self._mean_r[c])
+        information = self._wx * self._s_ii[0] + self._wz * self._s_ii[1] + self._prior
+        deviation = (self._wx * self._s_ir[0] + self._wz * self._s_ir[1]) / information
         if abs(deviation) < ROUNDING_SCALE:
             deviation = 0.0
         self.scale = 1.0 + min(max(deviation, -SCALE_BOUND), SCALE_BOUND)
@@ -163,7 +175,7 @@ class ThrustAdaptedPolicy:
     :param model: the QUAD's nominal model.
     :param estimator: the landing's ``ThrustEstimator`` (fed by ``ThrustEstimatingPolicy``).
     :param bang_bang: the time-optimal problem (its thrust at its bound on the burns): a weak engine's braking is
-        matched by the virtual state too, a strong one is left to the policy.
+        matched by the virtual state too.
     """
 
     def __init__(self, *, policy: Callable[[np.ndarray], np.ndarray], model: LandingModel,
@@ -187,9 +199,10 @@ class ThrustAdaptedPolicy:
 
     def __call__(self, state: np.ndarray) -> np.ndarray:
         scale = self.estimator.scale
-        if scale == 1.0 or (self.bang_bang and scale > 1.0):
+        if scale == 1.0:
             return self.policy(state)
-        u = np.array(self.policy(self.virtual_state(state, scale) if self.bang_bang else state), dtype=float)
+        weak = self.bang_bang and scale < 1.0
+        u = np.array(self.policy(self.virtual_state(state, scale) if weak else state), dtype=float)
         u[0] = min(max(u[0] / scale, self.model.control_lower[0]), self.model.control_upper[0])
         return u
 
