@@ -117,6 +117,11 @@ def format_table(summary: dict) -> str:
             step = '-' if row['step_time_us'] is None else f'{row["step_time_us"]:.1f}'
             lines.append(f'{law:>8} {"x" + level:>6} {100 * row["success_rate"]:>7.1f}% {excess:>12}{over} {step:>10} '
                          f'{row["guidance_per_landing_s"]:>16.3f}')
+    for law, figures in summary.items():  # a re-planning law's re-plans by the kind of plan they flew
+        for level, row in figures['by_level'].items():
+            if row.get('replans'):
+                counts = ', '.join(f'{kind} {count}' for kind, count in row['replans'].items())
+                lines.append(f'{law} x{level} re-plans: {counts}')
     return '\n'.join(lines)
 
 

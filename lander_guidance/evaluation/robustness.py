@@ -96,9 +96,20 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
                             'step_time_max_s': float(np.max(policy.step_times)) if policy.step_times else None,
                             'guidance_s': float(np.sum(policy.step_times)), 'flight_s': compute,
                             'initial_state': [float(v) for v in initial_state]})
+            records[-1].update(replan_record(policy.policy))
             if reference is not None:
                 records[-1].update(reference.record(problem=problem, run=run))
     return records
+
+
+def replan_record(policy: Callable) -> dict:
+    """A re-planning policy's (MPC's) fields of a flight's record: ``replans``, its re-plans by the kind of plan
+    they flew (``baselines.mpc.PLAN_KINDS`` or 'failed'), and ``replan_log``, [tick, kind, why the problem's own
+    re-plan failed or None] of each; none for a policy without re-plans."""
+    kinds = getattr(policy, 'replan_kinds', None)
+    if kinds is None:
+        return {}
+    return {'replans': dict(kinds), 'replan_log': [[int(tick), kind, why] for tick, kind, why in policy.replan_log]}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -148,7 +159,11 @@ def summarise_law(records: list[dict]) -> dict:
     successes = [r for r in records if r['success']]
     excess = [r['optimality_error'] for r in successes if r['optimality_error'] is not None]
     medians = [r['step_time_median_s'] for r in records if r['step_time_median_s'] is not None]
-    dispersed = {}
+    dispersed, replans = {}, {}
+    if any('replans' in r for r in records):  # the re-plans of all its landings by kind (MPC)
+        kinds = [kind for r in records for kind in r.get('replans', {})]
+        replans = {'replans': {kind: sum(r.get('replans', {}).get(kind, 0) for r in records)
+                               for kind in dict.fromkeys(kinds)}}
     if any('optimality_error_dispersed' in r for r in records):
         values = [r['optimality_error_dispersed'] for r in successes if r.get('optimality_error_dispersed') is not None]
         dispersed = {'optimality_error_dispersed': float(np.mean(values)) if values else None,
@@ -164,6 +179,7 @@ def summarise_law(records: list[dict]) -> dict:
         'end_reasons': {reason: sum(1 for r in records if r['end_reason'] == reason)
                         for reason in sorted({r['end_reason'] for r in records})},
         **dispersed,
+        **replans,
     }
 
 

@@ -52,6 +52,14 @@ WARM_NEWTON_STEPS = 8
 WARM_STRUCTURE_ATTEMPTS = 12
 
 
+def regularised_problem(*, problem: Problem) -> Problem:
+    """The problem at its ``regularised_alpha`` (QUAD-TOC: α = 1 − 1e-3, smooth u2 and no singular arcs), solved
+    as any problem with α < 1."""
+    if problem.regularised_alpha is None:
+        raise ValueError(f'{problem.name} has no regularised alpha')
+    return replace(problem, alpha=problem.regularised_alpha, regularised_alpha=None)
+
+
 class IndirectSolver:
     """Solves ``problem`` from any initial state: multiple shooting, cold- or warm-started.
 
@@ -95,6 +103,8 @@ class IndirectSolver:
         self.archive_size = archive_size
         self.last_path = ''
         self.last_homotopy = None
+        # a 'regularised' stand-in (``solve_time_optimal``): whether it passed the criteria as the extremal of its α
+        self.last_stand_in_accepted = False
         # a time-optimal warm step: Newton over the neighbour's structure and those one short arc away first
         # (``warm_time_optimal``); False: the Levenberg-Marquardt start over its variants alone, as before
         self.warm_neighbours = warm_neighbours
@@ -185,11 +195,13 @@ class IndirectSolver:
         return self._shoot_structures(x0, guesses_from_direct(problem=self.problem, times_s=direct.times,
                                                               controls=direct.controls, costates=direct.costates))
 
-    def warm_arcs(self, previous: OptimalSolution, initial_state: np.ndarray) -> OptimalSolution:
+    def warm_arcs(self, previous: OptimalSolution, initial_state: np.ndarray) -> OptimalSolution | None:
         """From a neighbouring extremal with arcs: its λ0 and arc durations as the guess, its structure first,
         then simpler ones (``singular.structure_variants``: where an arc vanishes between the two states),
-        each mended where it breaks the minimum principle, as in ``solve_by_arcs``."""
-        from lander_guidance.optimal.singular import SINGULAR, SingularArcGuess, structure_variants
+        each mended where it breaks the minimum principle, as in ``solve_by_arcs``. A variant that starts on a
+        singular arc (whatever its secondary mode), which the arc shooting refuses, is left out; None where none
+        is left (the tail of a plan cut inside a singular arc)."""
+        from lander_guidance.optimal.singular import SINGULAR, SingularArcGuess, split_mode, structure_variants
 
         model = self.problem.model
         costate = np.asarray(previous.nodes[0, model.n_state:], dtype=float)
@@ -197,7 +209,8 @@ class IndirectSolver:
         final_time = previous.final_time / model.time_scale_s
         queue = [(tuple(mode for mode, _ in variant),
                   SingularArcGuess(costate=costate, durations=np.array([d for _, d in variant])))
-                 for variant in structure_variants(arcs, final_time=final_time) if variant[0][0] != SINGULAR]
+                 for variant in structure_variants(arcs, final_time=final_time)
+                 if split_mode(variant[0][0])[0] != SINGULAR]  # 'singular/upper' starts singular too
         return self._shoot_structures(np.asarray(initial_state, dtype=float), queue)
 
     def warm_time_optimal(self, previous: OptimalSolution, initial_state: np.ndarray) -> OptimalSolution | None:
@@ -300,13 +313,17 @@ class IndirectSolver:
         warm from there back (a state of mirror symmetry, x = vx = θ = 0 for QUAD, has a symmetric direct
         solution whose singular arc from t = 0 breaks Kelley's condition, between two mirrored optima); and
         where all fail the extremal of the regularised problem (the whole chain of ``solve`` at
-        ``regularised_alpha``), returned with ``converged`` False and a message that says so."""
+        ``regularised_alpha``), returned with ``converged`` False and a message that says so
+        (``last_stand_in_accepted``: whether it passed the criteria as that problem's extremal)."""
         x0 = np.asarray(initial_state, dtype=float)
         shot = None
         if previous is not None and previous.arcs:
             shot = self.warm_time_optimal(previous, x0) if self.warm_neighbours else self.warm_arcs(previous, x0)
-            if (shot is not None and self.criteria.rejects(shot) is None) or not fallback:
+            if shot is not None and (self.criteria.rejects(shot) is None or not fallback):
                 return self._checked(shot, 'warm')
+            if not fallback:  # every variant of its structure starts on a singular arc
+                self.last_path = 'warm'
+                return self._failed(x0, 'no arc structure of the neighbour that starts with a bang arc')
         arcs = self.solve_by_arcs(x0)
         shot = arcs if arcs is not None else shot
         if shot is not None and self.criteria.rejects(shot) is None:
@@ -321,11 +338,11 @@ class IndirectSolver:
             shot = back if back is not None else shot
         reason = ('no arc structure read off a direct solution' if shot is None
                   else self.criteria.rejects(shot))
-        regularised = IndirectSolver(problem=replace(self.problem, alpha=self.problem.regularised_alpha,
-                                                     regularised_alpha=None), config=self.config,
+        regularised = IndirectSolver(problem=regularised_problem(problem=self.problem), config=self.config,
                                      criteria=self.criteria, direct_intervals=self.direct_intervals,
                                      homotopy=self.homotopy)
         stand_in = regularised.solve(initial_state=x0)
+        self.last_stand_in_accepted = bool(stand_in.converged)  # checked by ``regularised`` at its own α
         stand_in.message = (f'time-optimal arcs failed ({reason}); regularised extremal '
                             f'(alpha = {self.problem.regularised_alpha:g}, {stand_in.message}), not the solution')
         stand_in.converged = False
@@ -374,7 +391,10 @@ class IndirectSolver:
         if solution is not None:
             return self._checked(solution, 'cold')
         self.last_path = 'cold'
-        return OptimalSolution(problem=self.problem.name, converged=False,
-                               message='direct transcription failed', initial_state=x0,
+        return self._failed(x0, 'direct transcription failed')
+
+    def _failed(self, x0: np.ndarray, message: str) -> OptimalSolution:
+        """A solution that is none: not converged, with ``message``."""
+        return OptimalSolution(problem=self.problem.name, converged=False, message=message, initial_state=x0,
                                final_time=float('nan'), nodes=np.full((1, 2 * x0.shape[0]), np.nan),
                                iterations=0, alpha=self.problem.alpha)
