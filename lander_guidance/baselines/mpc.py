@@ -16,12 +16,13 @@ starts where the vehicle is. Until a first plan is found it flies ZEM/ZEV as wel
 solve time of each re-plan (``solve_times_s``); what it buys is the feedback.
 
 A problem with a ``regularised_alpha`` (QUAD-TOC: time-optimal, u2 with singular arcs) re-plans warm over the
-plan's arcs alone (no cold arc solve: it takes seconds, and near the end it finds nothing either). The tail of a
-plan cut inside a singular arc starts on the singular surface, a structure the arc shooting cannot shoot (a bang
-arc led onto it does not converge). There, and wherever the time-optimal re-plan fails, MPC re-plans the
-regularised problem (α = ``regularised_alpha``, smooth u2; the multiple shooting warm from the plan's tail, then
-cold) and flies that plan, whose extremal lands 0.45-1.64 % later than the time optimum from the same state. A
-plan of the regularised problem is re-planned the same way: it has no arcs to warm the arc shooting from.
+plan's arcs alone (no cold arc solve: a direct solve on 300 intervals, which near the end found nothing
+either). The tail of a plan cut inside a singular arc starts on the singular surface, a structure the arc shooting
+cannot shoot (a bang arc led onto it does not converge). There, and wherever the time-optimal re-plan fails,
+MPC re-plans the regularised problem (α = ``regularised_alpha``, smooth u2; the multiple shooting warm from the
+plan's tail, then cold) and flies that plan, whose extremal lands 0.45-1.64 % later than the time optimum from
+the same state. A plan of the regularised problem is re-planned the same way: it has no arcs to warm the arc
+shooting from.
 
 Such plans are bang-bang in both controls, and a switch held from the start of a control period is up to a
 period (10 ms) early or late; at the thrust limit that leaves the states from which the plan's target is
