@@ -16,12 +16,13 @@ mass, free at t_f, is a parameter read from the state shown). At the shown mass 
 - weights by Bryson's rule: Q = diag(1/τ_i²), τ_i the success tolerance of the state's group (m, m/s, rad, rad/s),
   so that one tolerance unit on any state weighs alike; R = diag(1/Δu_j²), Δu_j the room of control j: the
   distance from u_h to the nearer bound, or less where the linear model stops holding before it (the largest Δu
-  with |f(x*, u_h ± Δu e_j) − f(x*, u_h) ∓ B Δu e_j| ≤ 10 % of |B Δu e_j|: a thrust angle's sine, about 0.77 rad);
+  with |f(x*, u_h ± Δu e_j) − f(x*, u_h) ∓ B Δu e_j| ≤ 10 % of |B Δu e_j|: SSC's thrust angle 0.20 rad, where the
+  vertical thrust lost to its cosine reaches a tenth of the lateral thrust gained);
 - K = (R + B_dᵀ P B_d)⁻¹ B_dᵀ P A_d from the discrete algebraic Riccati equation; u = u_h + clip(−K (x − x*), ±Δu),
   within the control box.
 
-The gain depends on the mass only through hover; it is computed once per mass bucket (``MASS_BUCKET`` relative)
-and kept.
+The gain depends on the mass (the hover thrust, the thrust acceleration per unit of control); it is computed once
+per mass bucket (``MASS_BUCKET`` relative) and kept.
 
 The handover, state by state (no memory: a guidance node needs no reset between landings): with d the distance to
 the target in tolerance units (``Problem.tolerance_units_distance``) and the outer radius d_o (``radius_tu``),
