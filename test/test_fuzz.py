@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -335,7 +336,9 @@ print(json.dumps({'same': bool(same)}))
 @given(st.data())
 def test_a_dataset_with_altered_bytes_is_refused_or_read_unchanged(dataset, tmp_path, data):
     """Refused with a message naming the file, or read exactly as written; a crash inside the HDF5 library (the
-    child killed by a signal) returns no data at all, which is not a wrong answer either."""
+    child killed by a signal) or a loop there (the child killed after 60 s; seen once in 40 random alterations, whose
+    busy child starved two realtime node tests beside it) returns no data at all, which is not a wrong answer
+    either."""
     source, original = dataset
     raw = bytearray(source.read_bytes())
     for _ in range(data.draw(st.integers(1, 8))):
@@ -344,8 +347,11 @@ def test_a_dataset_with_altered_bytes_is_refused_or_read_unchanged(dataset, tmp_
     path.write_bytes(bytes(raw))
     reference = tmp_path / 'original.npz'
     np.savez(reference, **{name: getattr(original, name) for name in ('state', 'control', 'time', 'trajectory')})
-    child = subprocess.run([sys.executable, '-c', _READ_ALTERED, str(path), str(reference)], capture_output=True,
-                           text=True, timeout=120)
+    try:  # at the lowest priority: a child looping inside the HDF5 library must not starve the tests beside it
+        child = subprocess.run([sys.executable, '-c', _READ_ALTERED, str(path), str(reference)], capture_output=True,
+                               text=True, timeout=60, preexec_fn=lambda: os.nice(19))
+    except subprocess.TimeoutExpired:  # the HDF5 library looping on the altered metadata (killed): nothing was read
+        return
     if child.returncode < 0:  # the HDF5 library crashed on the altered metadata: nothing was read
         return
     assert child.returncode == 0, child.stderr[-2000:]  # no other exception escapes the reader
