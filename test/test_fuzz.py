@@ -336,8 +336,8 @@ print(json.dumps({'same': bool(same)}))
 @given(st.data())
 def test_a_dataset_with_altered_bytes_is_refused_or_read_unchanged(dataset, tmp_path, data):
     """Refused with a message naming the file, or read exactly as written; a crash inside the HDF5 library (the
-    child killed by a signal) or a loop there (the child killed after 60 s; seen once in 40 random alterations, whose
-    busy child starved two realtime node tests beside it) returns no data at all, which is not a wrong answer
+    child killed by a signal) or a loop there (the child killed after 60 s; a fresh clone's run once timed out here,
+    while two realtime node tests beside it missed their timing) returns no data at all, which is not a wrong answer
     either."""
     source, original = dataset
     raw = bytearray(source.read_bytes())
