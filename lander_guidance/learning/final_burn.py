@@ -34,6 +34,7 @@ from typing import Callable
 
 import numpy as np
 
+from lander_guidance.learning.policy import check_one_state
 from lander_guidance.learning.margin import MASS_STATE, ThrustMarginPolicy
 from lander_sim.models import LandingModel
 
@@ -92,9 +93,7 @@ class FinalBurnMarginPolicy:
         self.at_full_thrust = False
 
     def __call__(self, state: np.ndarray) -> np.ndarray:
-        if np.ndim(state) != 1:
-            raise ValueError(f'the final-burn rule keeps state over one landing: one state (n,) at a time, '
-                             f'got shape {np.shape(state)}')
+        check_one_state(state, what='the final-burn rule (it keeps state over one landing)')
         u = self.policy(state)
         u_stop = self._stopping.stopping_throttle_one(state, u)  # NaN where the rule does not apply
         network_u1 = float(u[0])

@@ -362,3 +362,10 @@ def load_policy(path: str | Path) -> Policy:
         raise PolicyLoadError(f'{path}: {error}') from None
     except (TypeError, ValueError, KeyError, AttributeError) as error:  # a field of the wrong type or shape
         raise PolicyLoadError(f'{path / MODEL_FILE}: malformed model: {error!r}') from None
+
+
+def check_one_state(state, *, what: str) -> None:
+    """ValueError unless ``state`` is one state (n,): the wrappers that keep state over a landing, or fly one state
+    at a time, refuse a batch (``what`` names the wrapper in the message)."""
+    if np.ndim(state) != 1:
+        raise ValueError(f'{what} flies one state (n,) at a time, not an array of shape {np.shape(state)}')

@@ -38,6 +38,7 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
+from lander_guidance.learning.policy import check_one_state
 from lander_sim.problems import Problem
 
 MASS_BUCKET = 0.01  # relative width of the mass buckets over which one gain is kept
@@ -231,8 +232,7 @@ class TerminalHandoverPolicy:
 
     def __call__(self, state: np.ndarray) -> np.ndarray:
         x = np.asarray(state, dtype=float)
-        if x.ndim != 1:
-            raise ValueError(f'the terminal handover flies one state (n,), not an array of shape {x.shape}')
+        check_one_state(x, what='the terminal handover')
         w = self.weight(x)
         if w == 0.0:
             return self.policy(x)

@@ -53,6 +53,7 @@ from typing import Callable
 
 import numpy as np
 
+from lander_guidance.learning.policy import check_one_state
 from lander_guidance.learning.prediction import delay_periods
 from lander_sim.dispersions import MASS_STATE, DispersionSet
 from lander_sim.integrator import Propagator
@@ -216,9 +217,7 @@ class ThrustEstimatingPolicy:
         self.estimator = estimator
 
     def __call__(self, state: np.ndarray) -> np.ndarray:
-        if np.ndim(state) != 1:
-            raise ValueError(f'the thrust estimate keeps state over one landing: one state (n,) at a time, '
-                             f'got shape {np.shape(state)}')
+        check_one_state(state, what='the thrust estimate (it keeps state over one landing)')
         self.estimator.observe(state)
         u = self.policy(state)
         self.estimator.command(u)
