@@ -24,6 +24,7 @@ from rclpy.node import Node
 
 EXECUTOR_ENV = 'LANDER_EXECUTOR'
 EXECUTORS = ('events', 'single')
+DRAIN_EMPTY_SPINS = 4  # spins in a row that took nothing before :func:`drain` calls a node idle
 
 
 def executor_kind() -> str:
@@ -133,15 +134,23 @@ class StopRequest:
 
 def drain(node: Node, progress: Callable[[], int], *, idle_s: float, limit_s: float) -> None:
     """Run ``node``'s callbacks until ``progress()`` (a count of work done, e.g. messages written) has not changed for
-    ``idle_s`` [s] of wall time, or for at most ``limit_s`` [s]: what was delivered before a stop is handled."""
+    ``idle_s`` [s] of wall time, or for at most ``limit_s`` [s]: what was delivered before a stop is handled.
+
+    Idle also needs the executor to have come back empty-handed ``DRAIN_EMPTY_SPINS`` times in a row: on a loaded
+    machine the process can be descheduled for longer than ``idle_s`` between two ready messages, and wall time alone
+    would then close the file with messages still waiting to be taken."""
     start = last_change = time.monotonic()
     last = progress()
+    empty_spins = 0
 
     def settled() -> bool:
-        nonlocal last, last_change
+        nonlocal last, last_change, empty_spins
         now, count = time.monotonic(), progress()
         if count != last:
-            last, last_change = count, now
-        return now - last_change >= idle_s or now - start >= limit_s
+            last, last_change, empty_spins = count, now, 0
+        else:
+            empty_spins += 1
+        idle = now - last_change >= idle_s and empty_spins > DRAIN_EMPTY_SPINS
+        return idle or now - start >= limit_s
 
     spin_until(node, settled, timeout_sec=min(0.02, idle_s / 4))

@@ -14,8 +14,9 @@ leading stamp (``header.stamp``, or the time of a rosgraph_msgs/Clock: simulated
 the reception time otherwise. Subscriptions are reliable, volatile, depth 1000.
 
 SIGINT / SIGTERM end the recording: the messages already delivered to the node are written first (until none has
-come for 0.2 s, at most 3 s; a second signal cuts that short), then the file is closed cleanly (summary and footer
-written). A recorder that lags behind a loaded machine holds the end of a run (the episode message) that way.
+come for 0.2 s and the executor finds none waiting, at most 5 s; a second signal cuts that short), then the file is
+closed cleanly (summary and footer written). A recorder that lags behind a loaded machine holds the end of a run (the
+episode message) that way.
 """
 from __future__ import annotations
 
@@ -47,7 +48,7 @@ FLUSH_PERIOD_S = 0.25  # default: a kill loses at most about 0.31 s of messages 
 CHUNK_BYTES = 32 * 1024  # chunks cut by size alone (flush_period_s 0)
 CHUNK_CAP_BYTES = 1024 * 1024  # chunks cut by age: the size only a cap
 DRAIN_IDLE_S = 0.2  # wall time [s] without a new message after which a stopped recorder closes its file
-DRAIN_LIMIT_S = 3.0  # wall time [s] a stopped recorder spends at most on the messages delivered before the stop
+DRAIN_LIMIT_S = 5.0  # wall time [s] a stopped recorder spends at most on the messages delivered before the stop
 
 
 def message_class(type_name: str):
