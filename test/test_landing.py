@@ -111,7 +111,8 @@ def test_a_campaign_flies_the_dnn_law_with_its_options_as_the_offline_flights_do
     """`lander campaign --dispersions default --compensate-delay`: the guidance node is given the set's latency
     plus delay (QUAD: 10 + 10 ms) as its `compensated_delay_s`, the offline twins the same setting of
     `make_policy`, so the two agree landing by landing as without it (same successes, optimality within 1e-6);
-    a DNN option on another law, or a margin on the QUAD, is refused before any node starts."""
+    a DNN option on another law (the delay compensation is any law's), or a margin on the QUAD, is refused before
+    any node starts."""
     with reserve_domain_id(None) as domain:
         result = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'campaign', '--problem', 'quad-qc',
                                  '--n', '2', '--seed', '4', '--workers', '1', '--dispersions', 'default',
@@ -123,7 +124,7 @@ def test_a_campaign_flies_the_dnn_law_with_its_options_as_the_offline_flights_do
     assert 'state predicted 0.02 s ahead' in (tmp_path / 'dnn_node.log').read_text()
     assert summary['success_disagreements'] == [] and summary['ros']['n'] == 2
     assert abs(summary['optimality_error_difference']) < 1e-6
-    for extra, message in ((['--compensate-delay', '--law', 'zem-zev'], 'is a setting of the dnn law, not of zem-zev'),
+    for extra, message in ((['--filter-navigation', '--law', 'zem-zev'], 'is a setting of the dnn law, not of zem-zev'),
                            (['--thrust-margin', '0.03'], 'no mass state')):
         refused = subprocess.run([sys.executable, '-m', 'lander_guidance.cli', 'campaign', '--problem', 'quad-qc',
                                   '--n', '1', '--dispersions', 'default', *extra, '--out', str(tmp_path / 'no')],

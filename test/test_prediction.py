@@ -46,13 +46,50 @@ def test_bad_delays_are_clear_errors(delay_s, message):
     assert delay_periods(delay_s=0.03, control_rate_hz=RATE_HZ) == 3
 
 
-def test_no_delay_is_the_network_itself_and_a_baseline_refuses_one():
+def test_no_delay_is_the_network_itself_and_a_baseline_is_compensated_alike():
     dnn = load_policy(default_model_dir('quad-toc'))
     assert make_policy(law='dnn', problem=QUAD_TOC, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
                        compensated_delay_s=0.0) is dnn
-    with pytest.raises(ValueError, match='dnn law'):
+    baseline = make_policy(law='zem-zev', problem=QUAD_TOC, dnn=None, optimal=None, control_rate_hz=RATE_HZ,
+                           compensated_delay_s=0.02)
+    assert isinstance(baseline, DelayCompensatedPolicy) and baseline.periods == 2
+    with pytest.raises(ValueError, match='only whole periods'):
+        make_policy(law='mpc', problem=QUAD_TOC, dnn=None, optimal=None, control_rate_hz=RATE_HZ,
+                    compensated_delay_s=0.015)
+    with pytest.raises(ValueError, match='dnn law'):  # the DNN's own corrections stay its own
         make_policy(law='zem-zev', problem=QUAD_TOC, dnn=None, optimal=None, control_rate_hz=RATE_HZ,
-                    compensated_delay_s=0.02)
+                    terminal_radius_tu=3.0)
+
+
+@pytest.mark.parametrize('problem_name', ['ssc-moc', 'quad-qc'])
+def test_a_compensated_baseline_under_latency_and_delay_flies_its_undelayed_flight_late(problem_name):
+    """ZEM/ZEV (stateless feedback) with only a latency L and a delay D, compensated: with the nominal model exact,
+    the state it is asked at tick k >= L/T is the true x(t_k + D) (the test above), and the command acts from
+    t_k + D, so from tick L/T on it flies the undelayed landing from x(L + D), L + D late: the commands agree to
+    1e-9 over the whole landing (the reference: the same law flown without dispersions from x(L + D); over the first
+    L/T ticks the plant shows x_0 and the prediction is off)."""
+    problem = get_problem(problem_name)
+    latency_s, delay_s = 0.01, 0.02
+    dispersions = DispersionSet(name='latency and delay', state_latency_s=latency_s, control_delay_s=delay_s)
+    policy = make_policy(law='zem-zev', problem=problem, dnn=None, optimal=None, control_rate_hz=RATE_HZ,
+                         compensated_delay_s=latency_s + delay_s)
+    x0 = draw_initial_states(problem_name=problem_name, n=1, seed=0)[0]
+    delayed = fly(problem=problem, policy=policy, initial_state=x0, dispersions=dispersions,
+                  dispersion_seed=landing_seed(0))
+    ahead, first = round(delay_s * RATE_HZ), round(latency_s * RATE_HZ)
+    reference = fly(problem=problem, policy=make_policy(law='zem-zev', problem=problem, dnn=None, optimal=None,
+                                                        control_rate_hz=RATE_HZ),
+                    initial_state=delayed.states[first + ahead])
+    n = min(len(reference.controls), len(delayed.controls) - first) - 1
+    assert n > 100
+    scale = float(np.max(np.abs(problem.model.control_upper)))
+    np.testing.assert_allclose(delayed.controls[first:first + n], reference.controls[:n], rtol=1e-9,
+                               atol=1e-9 * scale)
+    uncompensated = fly(problem=problem, policy=make_policy(law='zem-zev', problem=problem, dnn=None, optimal=None,
+                                                            control_rate_hz=RATE_HZ),
+                        initial_state=x0, dispersions=dispersions, dispersion_seed=landing_seed(0))
+    m = min(n, len(uncompensated.controls) - first)
+    assert np.max(np.abs(uncompensated.controls[first:first + m] - reference.controls[:m])) > 1e-6 * scale
 
 
 # Landing 2 of `lander robustness --problem quad-toc --seed 0` under the default set (×1: 10 ms latency, 10 ms delay

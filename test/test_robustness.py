@@ -61,6 +61,8 @@ def test_robustness_writes_every_law_at_every_level_and_its_nominal_row_is_the_p
     (('--margin-rule', 'latched'), "invalid choice: 'latched'"),
     (('--laws', 'zem-zev', '--compensate-delay'), '--compensate-delay is a setting of the dnn law'),
     (('--dispersions', 'HALF_PERIOD_FILE', '--compensate-delay'), 'only whole periods are compensated'),
+    (('--laws', 'zem-zev', '--dispersions', 'HALF_PERIOD_FILE', '--compensate-baselines'),
+     'only whole periods are compensated'),
     (('--filter-navigation',), 'needs a navigation_sigma > 0'),  # --dispersions none: nothing to filter
     (('--laws', 'zem-zev', '--dispersions', 'default', '--filter-navigation'),
      '--filter-navigation is a setting of the dnn law'),
@@ -139,3 +141,27 @@ def test_robustness_on_a_dask_cluster_gives_the_json_of_the_local_run(tmp_path):
                       for line in (tmp_path / name / 'records.jsonl').read_text().splitlines()]
                for name in ('local', 'dask')}
     assert len(records['local']) == 2 * 2 * 4 and records['dask'] == records['local']
+
+
+def test_compensated_baselines_fly_as_make_policy_compensates_them():
+    """``fly_state(compensate_baselines=True)``: ZEM/ZEV at ×1 of the QUAD default set is the landing of
+    ``make_policy(compensated_delay_s=L + D)`` under the same draw (cost to 1e-12 relative), and differs from the
+    uncompensated one; the DNN's own compensation is left off."""
+    from lander_guidance.baselines.laws import make_policy
+    from lander_guidance.evaluation.robustness import fly_state
+    from lander_sim.dispersions import default_dispersions, landing_seed
+
+    problem = get_problem('quad-qc')
+    dispersions = default_dispersions(problem)
+    x0 = draw_initial_states(problem_name='quad-qc', n=1, seed=3)[0]
+    records = {flag: fly_state(problem_name='quad-qc', model_dir=str(default_model_dir('quad-qc')), initial_state=x0,
+                               index=0, seed=3, dispersions=dispersions, levels=(1.0,), laws=('zem-zev',),
+                               compensate_baselines=flag)[0]
+               for flag in (False, True)}
+    policy = make_policy(law='zem-zev', problem=problem, dnn=None, optimal=None, control_rate_hz=100.0,
+                         compensated_delay_s=dispersions.state_latency_s + dispersions.control_delay_s)
+    run = fly(problem=problem, policy=policy, initial_state=x0, dispersions=dispersions,
+              dispersion_seed=landing_seed(3, 0))
+    flown = evaluate_landing(problem=problem, times=run.times, states=run.states, controls=run.applied_controls)
+    assert records[True]['cost'] == pytest.approx(flown.cost, rel=1e-12)
+    assert records[False]['cost'] != pytest.approx(flown.cost, rel=1e-6)

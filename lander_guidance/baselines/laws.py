@@ -55,8 +55,8 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     (``learning.margin.ThrustMarginPolicy``; 0: the network itself), by ``thrust_margin_rule``: 'stateless' (that
     one) or 'final-burn' (``learning.final_burn.FinalBurnMarginPolicy``, latched over the landing, its stop band half
     the problem's position tolerance; a fresh one per landing); ``compensated_delay_s`` [s], the known state
-    latency plus control delay: the DNN asked at the state predicted that far ahead
-    (``learning.prediction.DelayCompensatedPolicy``, a fresh one per landing; 0: off); ``navigation_filter``, the
+    latency plus control delay: the law (any law: the DNN and the baselines alike) asked at the state predicted that
+    far ahead (``learning.prediction.DelayCompensatedPolicy``, a fresh one per landing; 0: off); ``navigation_filter``, the
     dispersion set the navigation filter is designed for (its ``navigation_sigma`` [SI] the measurement noise, its
     thrust, mass, steering, gravity and Isp σ the process noise): the DNN asked at the filtered state, which the
     compensation then predicts ahead (``learning.filtering.NavigationFilterPolicy``, a fresh one per landing;
@@ -66,57 +66,68 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     QUAD's thrust estimate is designed for (its thrust and mass σ the prior, its navigation σ of the velocities the
     noise): the thrust acceleration estimated from the states shown and the commands given, the network's thrust
     divided by it and, on the time-optimal problem, the network asked at the state whose braking matches it
-    (``learning.thrust_estimate``, a fresh one per landing; None: off). ValueError for any of them on another law, or
-    for a bad setting."""
+    (``learning.thrust_estimate``, a fresh one per landing; None: off). ValueError for any of them but the compensated
+    delay on another law, or for a bad setting."""
     check_law(law, problem=problem.name)
     from lander_guidance.learning.final_burn import check_margin_rule
 
     check_margin_rule(thrust_margin_rule)
-    if (thrust_margin or compensated_delay_s or navigation_filter is not None or terminal_radius_tu
+    if (thrust_margin or navigation_filter is not None or terminal_radius_tu
             or thrust_estimate is not None) and law != 'dnn':
-        raise ValueError(f'a thrust margin, a compensated delay, a navigation filter, a terminal regulator and a '
-                         f'thrust estimate are settings of the dnn law, not of {law}')
-    if law == 'dnn':
-        if dnn is None:
-            raise ValueError('the dnn law needs its loaded network')
-        policy = dnn
-        if terminal_radius_tu:
-            from lander_guidance.learning.terminal import TerminalHandoverPolicy
+        raise ValueError(f'a thrust margin, a navigation filter, a terminal regulator and a thrust estimate are '
+                         f'settings of the dnn law, not of {law}')
+    if law != 'dnn':
+        baseline = _baseline_policy(law=law, problem=problem, optimal=optimal, control_rate_hz=control_rate_hz)
+        if not compensated_delay_s:
+            return baseline
+        from lander_guidance.learning.prediction import DelayCompensatedPolicy
 
-            policy = TerminalHandoverPolicy(policy=policy, problem=problem, control_rate_hz=control_rate_hz,
-                                            radius_tu=terminal_radius_tu)
-        estimator = None
-        if thrust_estimate is not None:
-            from lander_guidance.learning.thrust_estimate import ThrustAdaptedPolicy, ThrustEstimator
+        return DelayCompensatedPolicy(policy=baseline, model=problem.model, delay_s=compensated_delay_s,
+                                      control_rate_hz=control_rate_hz)
+    if dnn is None:
+        raise ValueError('the dnn law needs its loaded network')
+    policy = dnn
+    if terminal_radius_tu:
+        from lander_guidance.learning.terminal import TerminalHandoverPolicy
 
-            estimator = ThrustEstimator(model=problem.model, dispersions=thrust_estimate,
+        policy = TerminalHandoverPolicy(policy=policy, problem=problem, control_rate_hz=control_rate_hz,
+                                        radius_tu=terminal_radius_tu)
+    estimator = None
+    if thrust_estimate is not None:
+        from lander_guidance.learning.thrust_estimate import ThrustAdaptedPolicy, ThrustEstimator
+
+        estimator = ThrustEstimator(model=problem.model, dispersions=thrust_estimate,
+                                    control_rate_hz=control_rate_hz, delay_s=compensated_delay_s)
+        policy = ThrustAdaptedPolicy(policy=policy, model=problem.model, estimator=estimator,
+                                     bang_bang=problem.alpha >= 1.0)
+    if thrust_margin and thrust_margin_rule == 'final-burn':
+        from lander_guidance.learning.final_burn import FinalBurnMarginPolicy
+
+        policy = FinalBurnMarginPolicy(policy=policy, model=problem.model, margin=thrust_margin,
+                                       stop_band_m=problem.tolerances.position_m / 2.0)
+    elif thrust_margin:
+        from lander_guidance.learning.margin import ThrustMarginPolicy
+
+        policy = ThrustMarginPolicy(policy=policy, model=problem.model, margin=thrust_margin)
+    if compensated_delay_s:
+        from lander_guidance.learning.prediction import DelayCompensatedPolicy
+
+        policy = DelayCompensatedPolicy(policy=policy, model=problem.model, delay_s=compensated_delay_s,
+                                        control_rate_hz=control_rate_hz)
+    if navigation_filter is not None:
+        from lander_guidance.learning.filtering import NavigationFilterPolicy
+
+        policy = NavigationFilterPolicy(policy=policy, model=problem.model, dispersions=navigation_filter,
                                         control_rate_hz=control_rate_hz, delay_s=compensated_delay_s)
-            policy = ThrustAdaptedPolicy(policy=policy, model=problem.model, estimator=estimator,
-                                         bang_bang=problem.alpha >= 1.0)
-        if thrust_margin and thrust_margin_rule == 'final-burn':
-            from lander_guidance.learning.final_burn import FinalBurnMarginPolicy
+    if estimator is not None:
+        from lander_guidance.learning.thrust_estimate import ThrustEstimatingPolicy
 
-            policy = FinalBurnMarginPolicy(policy=policy, model=problem.model, margin=thrust_margin,
-                                           stop_band_m=problem.tolerances.position_m / 2.0)
-        elif thrust_margin:
-            from lander_guidance.learning.margin import ThrustMarginPolicy
+        policy = ThrustEstimatingPolicy(policy=policy, estimator=estimator)
+    return policy
 
-            policy = ThrustMarginPolicy(policy=policy, model=problem.model, margin=thrust_margin)
-        if compensated_delay_s:
-            from lander_guidance.learning.prediction import DelayCompensatedPolicy
 
-            policy = DelayCompensatedPolicy(policy=policy, model=problem.model, delay_s=compensated_delay_s,
-                                            control_rate_hz=control_rate_hz)
-        if navigation_filter is not None:
-            from lander_guidance.learning.filtering import NavigationFilterPolicy
-
-            policy = NavigationFilterPolicy(policy=policy, model=problem.model, dispersions=navigation_filter,
-                                            control_rate_hz=control_rate_hz, delay_s=compensated_delay_s)
-        if estimator is not None:
-            from lander_guidance.learning.thrust_estimate import ThrustEstimatingPolicy
-
-            policy = ThrustEstimatingPolicy(policy=policy, estimator=estimator)
-        return policy
+def _baseline_policy(*, law: str, problem: Problem, optimal, control_rate_hz: float) -> Callable:
+    """A fresh ZEM/ZEV, MPC or convex policy (``make_policy``'s baselines, as they are given the state)."""
     if law == 'zem-zev':
         from lander_guidance.baselines.zem_zev import ZemZevPolicy
 

@@ -13,8 +13,8 @@ With ``--dispersions`` (as ``lander robustness``), landing i flies under the set
 each recorded landing is judged on its true states, replayed from its recorded controls
 (``lander_sim.dispersions.replay_true_states``), whose end agrees with the episode message's true final state.
 The DNN law's options (``--thrust-margin``, ``--margin-rule``, ``--compensate-delay``: the set's latency plus delay,
-``--filter-navigation``: the filter designed for the set) are ``dnn_node``'s parameters and the offline flights'
-``make_policy`` settings alike.
+also for a baseline law, ``--filter-navigation``: the filter designed for the set) are ``dnn_node``'s parameters and
+the offline flights' ``make_policy`` settings alike.
 """
 from __future__ import annotations
 
@@ -88,7 +88,7 @@ def dnn_law_settings(*, args: argparse.Namespace, problem, dispersions, spec: st
     dispersion set as the simulator is given it. ValueError for a bad one, or one with another law
     (``check_dnn_options``)."""
     check_dnn_options(args=args, problem=problem, dispersions=dispersions, levels=(1.0,),
-                      flown_instead=None if args.law == 'dnn' else args.law)
+                      flown_instead=None if args.law == 'dnn' else args.law, delay_for_any_law=True)
     settings, parameters = {}, {}
     if args.thrust_margin:
         settings['thrust_margin'] = parameters['thrust_margin'] = float(args.thrust_margin)

@@ -40,8 +40,9 @@ def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None
                              "engine, state by state) or 'final-burn' (latched over the final burn, spent at its end; "
                              'docs/robustness.md)')
     delay = "each level's" if per_level else "the --dispersions set's"
+    flown = 'the DNN' if per_level else 'the law flown'
     parser.add_argument('--compensate-delay', action='store_true',
-                        help=f'the DNN asked at its state predicted over {delay} state latency plus control delay '
+                        help=f'{flown} asked at its state predicted over {delay} state latency plus control delay '
                              '(known to the guidance; whole control periods)')
     parser.add_argument('--filter-navigation', action='store_true',
                         help='the DNN asked at its navigation state filtered by a Kalman filter on the nominal model, '
@@ -57,12 +58,13 @@ def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None
 
 
 def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels: tuple[float, ...],
-                      flown_instead: str | None) -> None:
+                      flown_instead: str | None, delay_for_any_law: bool = False) -> None:
     """ValueError for a bad DNN law option of ``args`` (``add_dnn_options``): a margin the model cannot fly, a margin
     rule without a margin, a latency plus delay that is not whole control periods at one of the dispersion
     ``levels``, a set the navigation filter or the thrust estimate cannot be designed for, a thrust estimate on a
     set with a latency or delay but without its compensation; or any of them given where the DNN does not fly
-    (``flown_instead``: what flies instead, e.g. 'zem-zev'; None where the DNN flies)."""
+    (``flown_instead``: what flies instead, e.g. 'zem-zev'; None where the DNN flies), the delay compensation
+    excepted with ``delay_for_any_law`` (a baseline is compensated as the DNN is)."""
     from lander_guidance.evaluation.closed_loop import LoopSettings
     from lander_guidance.learning.filtering import check_filter_set
     from lander_guidance.learning.final_burn import idle_rule_note
@@ -72,7 +74,7 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
 
     given = [name for name, on in (('--thrust-margin', args.thrust_margin),
                                    ('--margin-rule', args.margin_rule != 'stateless'),
-                                   ('--compensate-delay', args.compensate_delay),
+                                   ('--compensate-delay', args.compensate_delay and not delay_for_any_law),
                                    ('--filter-navigation', args.filter_navigation),
                                    ('--terminal-radius', args.terminal_radius),
                                    ('--estimate-thrust', args.estimate_thrust)) if on]
@@ -82,7 +84,7 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
     check_thrust_margin(model=problem.model, margin=args.thrust_margin)
     if idle_rule_note(thrust_margin=args.thrust_margin, rule=args.margin_rule) is not None:
         raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
-    if args.compensate_delay:
+    if args.compensate_delay or getattr(args, 'compensate_baselines', False):
         for level in levels:
             scaled = dispersions.scaled(level)
             delay_periods(delay_s=scaled.state_latency_s + scaled.control_delay_s,
@@ -106,6 +108,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--laws', default='dnn,zem-zev,mpc', help='comma-separated: dnn, zem-zev, mpc, convex')
     parser.add_argument('--model', default=None, help='model directory of the DNN (default: the shipped model)')
     add_dnn_options(parser, per_level=True)
+    parser.add_argument('--compensate-baselines', action='store_true',
+                        help="ZEM/ZEV, MPC and the convex guidance asked at their state predicted over each level's "
+                             'state latency plus control delay, the DNN\'s --compensate-delay prediction (known to '
+                             'the guidance; whole control periods)')
     parser.add_argument('--dispersed-reference', action='store_true',
                         help="each flight's cost excess also over the optimum of its dispersed vehicle itself (the "
                              "draw's thrust, mass, steering and gravity; QUAD and SSC problems): "
@@ -181,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
                                  progress=not args.json, thrust_margin=args.thrust_margin,
                                  thrust_margin_rule=args.margin_rule,
                                  compensate_delay=args.compensate_delay,
+                                 compensate_baselines=args.compensate_baselines,
                                  filter_navigation=args.filter_navigation,
                                  estimate_thrust=args.estimate_thrust,
                                  dispersed_reference=args.dispersed_reference,
@@ -195,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
               'levels': list(levels), 'model': str(model_dir) if 'dnn' in laws else None,
               'thrust_margin': args.thrust_margin, 'thrust_margin_rule': args.margin_rule,
               'compensate_delay': args.compensate_delay,
+              **({'compensate_baselines': True} if args.compensate_baselines else {}),
               'filter_navigation': args.filter_navigation,
               **({'terminal_radius_tu': args.terminal_radius} if args.terminal_radius else {}),
               **({'estimate_thrust': True} if args.estimate_thrust else {}),

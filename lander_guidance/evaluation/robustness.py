@@ -47,7 +47,7 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
               thrust_margin: float = 0.0, compensate_delay: bool = False,
               filter_navigation: bool = False, thrust_margin_rule: str = 'stateless',
               dispersed_reference: bool = False, terminal_radius_tu: float = 0.0,
-              estimate_thrust: bool = False) -> list[dict]:
+              estimate_thrust: bool = False, compensate_baselines: bool = False) -> list[dict]:
     """One initial state: its undispersed optimum, then every law at every level; one record per flight. The DNN
     is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``, by ``thrust_margin_rule``:
     'stateless' or 'final-burn', ``learning.final_burn``), with ``compensate_delay``
@@ -56,7 +56,8 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
     (``learning.filtering``), within ``terminal_radius_tu`` of the target handing over to the terminal regulator
     (``learning.terminal``; 0: off), and with ``estimate_thrust`` corrected for its thrust acceleration estimated
     in flight, the estimate designed for ``dispersions`` as given at every level (``learning.thrust_estimate``).
-    With ``dispersed_reference`` each record also has ``optimality_error_dispersed``,
+    With ``compensate_baselines`` the other laws are asked at their state predicted over the level's latency plus
+    delay as well (the same prediction). With ``dispersed_reference`` each record also has ``optimality_error_dispersed``,
     the cost excess over the optimum of the level's dispersed vehicle itself (``optimal.dispersed``; at ×0 the
     undispersed optimum), and that optimum's cost and draw."""
     from lander_guidance.learning.policy import load_policy
@@ -72,9 +73,10 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
     records = []
     for level in levels:
         scaled = dispersions.scaled(level)
-        known_delay = scaled.state_latency_s + scaled.control_delay_s if compensate_delay else 0.0
+        known_delay = scaled.state_latency_s + scaled.control_delay_s
+        baseline_options = {'compensated_delay_s': known_delay if compensate_baselines else 0.0}
         dnn_options = {'thrust_margin': thrust_margin, 'thrust_margin_rule': thrust_margin_rule,
-                       'compensated_delay_s': known_delay,
+                       'compensated_delay_s': known_delay if compensate_delay else 0.0,
                        'navigation_filter': dispersions if filter_navigation else None,
                        'terminal_radius_tu': terminal_radius_tu,
                        'thrust_estimate': dispersions if estimate_thrust else None}
@@ -85,7 +87,7 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
             policy = TimedPolicy(make_policy(law=law, problem=problem, dnn=dnn,
                                              optimal=optimal if accepted else None,
                                              control_rate_hz=settings.control_rate_hz,
-                                             **(dnn_options if law == 'dnn' else {})))
+                                             **(dnn_options if law == 'dnn' else baseline_options)))
             start = time.perf_counter()
             run = fly(problem=problem, policy=policy, initial_state=initial_state, settings=settings,
                       dispersions=scaled, dispersion_seed=landing_seed(seed, index))
@@ -112,6 +114,8 @@ def replan_record(policy: Callable) -> dict:
     """A re-planning policy's (MPC's) fields of a flight's record: ``replans``, its re-plans by the kind of plan
     they flew (``baselines.mpc.PLAN_KINDS`` or 'failed'), and ``replan_log``, [tick, kind, why the problem's own
     re-plan failed or None] of each; none for a policy without re-plans."""
+    while getattr(policy, 'replan_kinds', None) is None and hasattr(policy, 'policy'):
+        policy = policy.policy  # the re-planning policy inside a wrapper (the delay compensation)
     kinds = getattr(policy, 'replan_kinds', None)
     if kinds is None:
         return {}
@@ -205,12 +209,14 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
                    scheduler: str | None = None, progress: bool = True, thrust_margin: float = 0.0,
                    compensate_delay: bool = False, filter_navigation: bool = False,
                    thrust_margin_rule: str = 'stateless', dispersed_reference: bool = False,
-                   terminal_radius_tu: float = 0.0, estimate_thrust: bool = False) -> list[dict]:
+                   terminal_radius_tu: float = 0.0, estimate_thrust: bool = False,
+                   compensate_baselines: bool = False) -> list[dict]:
     """``fly_state`` of every initial state on the backend (``open_backend``), in index order; the DNN with that
     thrust margin by that rule (``learning.margin``, ``learning.final_burn``), with ``compensate_delay`` its delay
     compensation (``learning.prediction``) and with ``filter_navigation`` its navigation filter
     (``learning.filtering``), with ``terminal_radius_tu`` its terminal regulator (``learning.terminal``), with
-    ``estimate_thrust`` its thrust estimate (``learning.thrust_estimate``); with ``dispersed_reference`` each
+    ``estimate_thrust`` its thrust estimate (``learning.thrust_estimate``); with ``compensate_baselines`` the other
+    laws' delay compensation; with ``dispersed_reference`` each
     flight also measured against its dispersed vehicle's optimum."""
     from tqdm import tqdm
 
@@ -224,7 +230,8 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
                       'dispersions': dispersions, 'levels': levels, 'laws': laws, 'thrust_margin': thrust_margin,
                       'compensate_delay': compensate_delay, 'filter_navigation': filter_navigation,
                       'thrust_margin_rule': thrust_margin_rule, 'dispersed_reference': dispersed_reference,
-                      'terminal_radius_tu': terminal_radius_tu, 'estimate_thrust': estimate_thrust})
+                      'terminal_radius_tu': terminal_radius_tu, 'estimate_thrust': estimate_thrust,
+                      'compensate_baselines': compensate_baselines})
              for index, x0 in enumerate(states))
     failed = True
     try:

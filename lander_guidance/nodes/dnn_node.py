@@ -9,7 +9,7 @@ maximum thrust, 0 = off; the 'dnn' law on a lander only) flies the network with 
 (``lander_guidance.learning.margin``); ``thrust_margin_rule`` 'final-burn' latches it over the final burn
 (``lander_guidance.learning.final_burn``; it keeps the burn's phase, and starts afresh at each /lander/episode).
 ``compensated_delay_s`` [s] (the known state latency plus control delay,
-whole periods of ``rate_hz``; 0 = off; the 'dnn' law only) asks the network at its state predicted that far ahead
+whole periods of ``rate_hz``; 0 = off; any law) asks the law at its state predicted that far ahead
 with the commands in flight (``lander_guidance.learning.prediction``; it keeps them, and starts afresh at each
 /lander/episode). ``navigation_filter`` ('' = off; 'default' or a dispersion YAML file, as the simulator's
 ``dispersions``; the 'dnn' law only) asks the network at the navigation state filtered by a Kalman filter designed for
@@ -129,7 +129,7 @@ class DnnNode(Node):
         self.declare_parameter('thrust_margin', 0.0, _descriptor('dnn law: thrust held in reserve for the final burn [fraction of the maximum thrust c1, 0 = off; landers only] (lander_guidance.learning.margin)', p.PARAMETER_DOUBLE))
         self.declare_parameter('thrust_margin_rule', 'stateless', _descriptor("dnn law: how thrust_margin is flown: 'stateless' (state by state on the stopping curve of the weaker engine) or 'final-burn' (latched over the final burn, spent at its end; afresh at each /lander/episode) (lander_guidance.learning.final_burn)", p.PARAMETER_STRING))
         self.declare_parameter('terminal_radius_tu', 0.0, _descriptor('dnn law: distance to the target within which the network hands over to a linear-quadratic regulator about hover there [tolerance units; 0 = off] (lander_guidance.learning.terminal)', p.PARAMETER_DOUBLE))
-        self.declare_parameter('compensated_delay_s', 0.0, _descriptor('dnn law: the known state latency plus control delay [s], whole periods of rate_hz; the network is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('compensated_delay_s', 0.0, _descriptor('any law: the known state latency plus control delay [s], whole periods of rate_hz; the law is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
         self.declare_parameter('navigation_filter', '', _descriptor("dnn law: the dispersion set the navigation filter is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its navigation_sigma [SI unit of each state: m, m/s, rad, rad/s] is the measurement noise, its thrust, mass, Isp, gravity [fractions] and steering [fraction; rad/s or rad] sigmas the process noise; the network is asked at the filtered state ('' = off) (lander_guidance.learning.filtering)", p.PARAMETER_STRING))
 
         self.declare_parameter('thrust_estimate', '', _descriptor("dnn law, QUAD: the dispersion set the thrust estimate is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its thrust_scale_sigma and mass_sigma [fractions] the prior of the thrust acceleration factor, its navigation_sigma of vx, vz [m/s] the noise; the network's thrust is divided by the estimate and, time-optimal, the network is asked at the state whose braking matches it ('' = off) (lander_guidance.learning.thrust_estimate)", p.PARAMETER_STRING))
