@@ -42,12 +42,11 @@ from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-import h5py
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from lander_guidance.data.store import Split, read_attrs, read_split
+from lander_guidance.data.store import Split, read_attrs, read_split, split_checksums
 from lander_guidance.learning.checkpoint import TrainingCheckpoint
 from lander_guidance.learning.network import HIDDEN, OUTPUTS, ControlNetwork, normalisation
 from lander_guidance.learning.policy import save_policy
@@ -375,9 +374,8 @@ def _checked_train_split(problem: Problem, path: Path) -> tuple[Split, list[str]
     for key, expected in (('state_columns', model.state_names), ('control_columns', model.control_names)):
         if key in attrs and list(attrs[key]) != list(expected):
             raise TrainingError(f'{path}: {key} {list(attrs[key])} do not match {problem.name} {list(expected)}')
-    with h5py.File(path, 'r') as f:
-        splits = list(f.keys())
-        sha = {name: str(f[name].attrs.get('sha256', '')) for name in splits}
+    sha = split_checksums(path)  # through the dataset reader: the file's own checksum checked first
+    splits = list(sha)
     train = read_split(path, 'train')
     if train.n_pairs < 2:
         raise TrainingError(f'{path}: the train split has {train.n_pairs} pairs')
