@@ -305,7 +305,8 @@ def _verify_file(path: Path) -> None:
             raise DatasetError(f'{path}: the checksum header in its first {HEADER_SIZE} bytes is damaged '
                                f'(corrupt file)')
         if stat.st_size != size:
-            raise DatasetError(f'{path}: {stat.st_size} bytes, written with {size} (truncated or extended)')
+            raise DatasetError(f'{path}: checksum of the file does not match its content (corrupt file): '
+                               f'{stat.st_size} bytes, written with {size} (truncated or extended)')
         found = _hash_from(handle, HEADER_SIZE, stat.st_size, f'verify {path.name}')
     if found != expected:
         raise DatasetError(f'{path}: checksum of the file does not match its content (corrupt file): '
