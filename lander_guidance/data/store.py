@@ -307,7 +307,10 @@ def _verify_file(path: Path) -> None:
         if stat.st_size != size:
             raise DatasetError(f'{path}: checksum of the file does not match its content (corrupt file): '
                                f'{stat.st_size} bytes, written with {size} (truncated or extended)')
-        found = _hash_from(handle, HEADER_SIZE, stat.st_size, f'verify {path.name}')
+        try:
+            found = _hash_from(handle, HEADER_SIZE, stat.st_size, f'verify {path.name}')
+        except OSError as error:
+            raise DatasetError(f'{path}: cannot be read: {error}') from error
     if found != expected:
         raise DatasetError(f'{path}: checksum of the file does not match its content (corrupt file): '
                            f'SHA-256 {found}, written with {expected}')
