@@ -313,8 +313,9 @@ def test_a_truncated_dataset_is_refused(dataset, tmp_path, fraction):
         read_split(path, 'train')
 
 
-# read in a child process: altered HDF5 metadata can crash the HDF5 library itself (a segmentation fault in h5py,
-# seen on this machine), which no Python code can catch; the reader must still never return altered data
+# read in a child process: altered HDF5 metadata can crash the HDF5 library (a segmentation fault) or make it loop
+# for ever, which no Python code can catch; the file's own checksum, checked before HDF5 reads the file, is what
+# keeps both away (test_store.py has one byte of each)
 _READ_ALTERED = """
 import json, sys
 import numpy as np
@@ -335,10 +336,11 @@ print(json.dumps({'same': bool(same)}))
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.data())
 def test_a_dataset_with_altered_bytes_is_refused_or_read_unchanged(dataset, tmp_path, data):
-    """Refused with a message naming the file, or read exactly as written; a crash inside the HDF5 library (the
-    child killed by a signal) or a loop there (the child killed after 60 s; a fresh clone's run once timed out here,
-    while two realtime node tests beside it missed their timing) returns no data at all, which is not a wrong answer
-    either."""
+    """Refused with a message naming the file, or, where the alterations left every byte as it was, read exactly
+    as written. A loop inside the HDF5 library (the child killed after 60 s, where a read takes about 0.5 s) or a
+    crash there (the child killed by a signal) is a failure. Before the file checksum, 4 of 5,000 seeded
+    alterations of this file (1-8 random bytes each) hung and 1 crashed; since, none of 20,000, nor of 200 drawn
+    here (5 hypothesis seeds)."""
     source, original = dataset
     raw = bytearray(source.read_bytes())
     for _ in range(data.draw(st.integers(1, 8))):
@@ -350,11 +352,11 @@ def test_a_dataset_with_altered_bytes_is_refused_or_read_unchanged(dataset, tmp_
     try:  # at the lowest priority: a child looping inside the HDF5 library must not starve the tests beside it
         child = subprocess.run([sys.executable, '-c', _READ_ALTERED, str(path), str(reference)], capture_output=True,
                                text=True, timeout=60, preexec_fn=lambda: os.nice(19))
-    except subprocess.TimeoutExpired:  # the HDF5 library looping on the altered metadata (killed): nothing was read
-        return
-    if child.returncode < 0:  # the HDF5 library crashed on the altered metadata: nothing was read
-        return
+    except subprocess.TimeoutExpired:
+        pytest.fail(f'the reader did not return within 60 s (a loop inside the HDF5 library?) on {path}')
+    assert child.returncode >= 0, f'the reader crashed (signal {-child.returncode}): {child.stderr[-2000:]}'
     assert child.returncode == 0, child.stderr[-2000:]  # no other exception escapes the reader
     verdict = json.loads(child.stdout.strip().splitlines()[-1])
     assert verdict.get('same', True), 'altered data were read as if valid'
     assert 'refused' not in verdict or str(path) in verdict['refused']
+    assert 'refused' in verdict or bytes(raw) == source.read_bytes(), 'an altered file was read'
