@@ -22,9 +22,11 @@ block (which HDF5 skips; its superblock follows at byte 512) holding one line of
 
 Altered HDF5 metadata can make the library loop for ever or crash (seen: one byte of the size of a global heap
 object, in a file of 24 kB), which no check after opening can catch; a file whose size or digest does not match
-is refused with ``DatasetError`` instead, at about 600 MB/s of hashing. Files written before this header (their
+is refused with ``DatasetError`` instead. The check costs one SHA-256 of the file per process (0.11 s for 100 MB
+here, about 0.9 GB/s from the page cache; a progress bar from 1 GB on). Files written before this header (their
 HDF5 signature at byte 0) still read, with a logged warning that they are not protected; ``protect_dataset``
-rewrites one with the header, and ``append_group`` does so on the way.
+rewrites one with the header, and ``append_group`` does so on the way. Older versions of this code read the new
+files too (HDF5 finds the superblock after the user block), without the file check.
 
 On-policy data (``lander aggregate``) go into groups of their own, one per round, with the layout of a split
 and more columns in their table (where each trajectory starts on the flight that was picked from)::
