@@ -9,7 +9,7 @@ from lander_guidance.commands.common import attach_negative_values
 
 # subcommand name -> module under lander_guidance.commands with register(subparsers) and run(args) -> int
 SUBCOMMANDS = ('solve', 'verify', 'generate', 'coverage', 'train', 'study', 'evaluate', 'aggregate', 'report',
-               'run', 'campaign', 'export', 'robustness')
+               'run', 'campaign', 'export', 'robustness', 'protect')
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -190,3 +190,22 @@ def test_a_verified_file_is_not_hashed_again_until_it_changes(tmp_path, monkeypa
     path.write_bytes(bytes(raw))
     with pytest.raises(DatasetError, match='checksum of the file'):
         read_split(path, 'train')
+
+
+def test_lander_protect_adds_the_checksum_and_refuses_a_damaged_file_by_name(tmp_path, monkeypatch, capsys):
+    """`lander protect FILE...`: an old file gains the checksum (and reads bit for bit), a protected one is left
+    as it is, and a damaged one is a clear error (exit status 2, its name, no traceback) that leaves it unchanged."""
+    from lander_guidance.cli import main
+
+    old = _write_old_format(tmp_path / 'old.h5', monkeypatch)
+    assert main(['protect', str(old)]) == 0 and 'checksum added' in capsys.readouterr().out
+    assert old.read_bytes().startswith(HEADER_TAG)
+    _assert_same(read_split(old, 'train'), _split())
+    assert main(['protect', str(old)]) == 0 and 'already protected' in capsys.readouterr().out
+    damaged = _write_old_format(tmp_path / 'damaged.h5', monkeypatch)
+    damaged.write_bytes(damaged.read_bytes()[:len(damaged.read_bytes()) // 2])  # truncated
+    before = damaged.read_bytes()
+    assert main(['protect', str(damaged)]) == 2
+    err = capsys.readouterr().err
+    assert 'lander protect: ' in err and 'damaged.h5' in err and 'Traceback' not in err
+    assert damaged.read_bytes() == before

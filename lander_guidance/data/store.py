@@ -25,7 +25,7 @@ object, in a file of 24 kB), which no check after opening can catch; a file whos
 is refused with ``DatasetError`` instead. The check costs one SHA-256 of the file per process (0.11 s for 100 MB
 here, about 0.9 GB/s from the page cache; a progress bar from 1 GB on). Files written before this header (their
 HDF5 signature at byte 0) still read, with a logged warning that they are not protected; ``protect_dataset``
-rewrites one with the header, and ``append_group`` does so on the way. Older versions of this code read the new
+(``lander protect FILE...``) rewrites one with the header, and ``append_group`` does so on the way. Older versions of this code read the new
 files too (HDF5 finds the superblock after the user block), without the file check.
 
 On-policy data (``lander aggregate``) go into groups of their own, one per round, with the layout of a split
@@ -291,7 +291,7 @@ def _verify_file(path: Path) -> None:
             if str(path) not in _warned:
                 _warned.add(str(path))
                 log.warning('%s: written without a whole-file checksum: a damaged file may hang or crash the HDF5 '
-                            'library instead of being refused (lander_guidance.data.store.protect_dataset adds '
+                            'library instead of being refused (`lander protect FILE` adds '
                             'the checksum)', path)
             return
         if not head.startswith(HEADER_TAG):
