@@ -7,10 +7,11 @@ for the set (×1). No optimal solve (TVR-MOC's are slow): the cost excess is aga
 undispersed by the bare network, over the landings that land both ways.
 
     .venv/bin/python bench/walk_start_dispersed.py [--problem tvr-moc] [--n 5] [--seed 0] [--levels 1]
-        [--terminal-radius TU]
+        [--terminal-radius TU] [--thrust-margin F [--margin-rule final-burn]]
 
 ``--terminal-radius``: every flight (the undispersed reference too) with the DNN law's terminal regulator
-(``lander_guidance.learning.terminal``).
+(``lander_guidance.learning.terminal``). ``--thrust-margin`` and ``--margin-rule``: every flight with the DNN law's
+thrust margin (a fraction of the thrust) by that rule (``make_policy``'s ``thrust_margin``, ``thrust_margin_rule``).
 """
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ def main() -> None:
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--levels', default='1')
     parser.add_argument('--terminal-radius', type=float, default=0.0)
+    parser.add_argument('--thrust-margin', type=float, default=0.0)
+    parser.add_argument('--margin-rule', default='stateless')
     args = parser.parse_args()
 
     from lander_guidance.baselines.laws import make_policy
@@ -43,7 +46,8 @@ def main() -> None:
 
     def flown(x0, index, dispersions, filtered):
         policy = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=100.0,
-                             navigation_filter=design if filtered else None, terminal_radius_tu=args.terminal_radius)
+                             navigation_filter=design if filtered else None, terminal_radius_tu=args.terminal_radius,
+                             thrust_margin=args.thrust_margin, thrust_margin_rule=args.margin_rule)
         run = fly(problem=problem, policy=policy, initial_state=x0, dispersions=dispersions,
                   dispersion_seed=None if dispersions is None else landing_seed(args.seed, index))
         controls = run.controls if run.applied_controls is None else run.applied_controls
