@@ -172,3 +172,52 @@ def test_an_unknown_rule_and_a_batch_of_states_are_clear_errors():
                                    stop_band_m=BAND_M)
     with pytest.raises(ValueError, match='one state'):
         policy(np.zeros((2, 5)))
+
+
+TVR_MOC = get_problem('tvr-moc')
+
+
+def _tvr_descend(policy, x0, ratio):
+    """``_descend`` for TVR-MOC from ``x0``, the guidance shown the mass times ``ratio`` (the true thrust acceleration
+    ``ratio`` times the one it believes): (height [m] where the descent first stops, whether the true state entered
+    the success region, the propellant used up to the entry or the end [kg])."""
+    step = Propagator(model=TVR_MOC.model, duration=0.01, physics_dt=0.001)
+    x, stop, landed = np.array(x0, dtype=float), None, False
+    for _ in range(12000):
+        shown = x.copy()
+        shown[6] *= ratio
+        after = step(x, TVR_MOC.model.clip_control(np.asarray(policy(shown), dtype=float)))
+        if stop is None and x[3] < 0.0 <= after[3]:
+            stop = float(after[1])
+        landed = TVR_MOC.in_success_region(after)
+        x = after
+        if landed or (stop is not None and x[1] > stop + 40.0) or x[1] < -200.0:
+            break
+    return stop, landed, float(x0[6] - x[6])
+
+
+def test_tvr_moc_a_weak_engine_stops_below_the_target_where_the_final_burn_margin_lands_it():
+    """TVR-MOC's dispersed misses from its walks' start states (docs/robustness.md): the network's full-thrust final
+    burn on an engine weaker than believed stops below the target, outside the 10 m position tolerance, and the
+    network then climbs away at full thrust, the terminal regulator's share handed back as the climb takes the
+    vehicle out of its radius. The final-burn margin flies the burn on the curve of an engine 3 % weak, and the same
+    landing enters the success region; the nominal engine lands either way, for about the same propellant.
+    The state: landing 12 of ``bench/walk_start_dispersed.py --problem tvr-moc --seed 0`` (a vertical descent), which
+    the default set's thrust error alone (−1.65 %) makes miss; here the engine is 1.5 % weak."""
+    lower, upper = TVR_MOC.walk_start_area
+    x0 = np.random.default_rng(0).uniform(lower, upper, size=(20, TVR_MOC.model.n_state))[12]
+    dnn = load_policy(default_model_dir('tvr-moc'))
+
+    def law(**margin):
+        return make_policy(law='dnn', problem=TVR_MOC, dnn=dnn, optimal=None, control_rate_hz=100.0,
+                           terminal_radius_tu=3.0, **margin)
+
+    final_burn = {'thrust_margin': MARGIN, 'thrust_margin_rule': 'final-burn'}
+    stop, landed, _ = _tvr_descend(law(), x0, 0.985)
+    assert stop < -TVR_MOC.tolerances.position_m and not landed
+    stop, landed, _ = _tvr_descend(law(**final_burn), x0, 0.985)
+    assert landed
+    _, plain_landed, plain_propellant = _tvr_descend(law(), x0, 1.0)
+    _, margin_landed, margin_propellant = _tvr_descend(law(**final_burn), x0, 1.0)
+    assert plain_landed and margin_landed
+    assert margin_propellant == pytest.approx(plain_propellant, rel=0.01)
