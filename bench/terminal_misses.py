@@ -9,7 +9,7 @@ filtered law (the bare network lands none of TVR-MOC's), one process.
 
     .venv/bin/python bench/terminal_misses.py [--problem tvr-moc] [--n 20] [--seed 0] [--levels 1]
         [--indices 0,3,...] [--parts all,noise,...] [--terminal-radius TU] [--terminal-bias-time S]
-        [--no-filter] [--thrust-margin F --margin-rule final-burn] [--time-limit S] [--reference] [--json FILE]
+        [--no-filter] [--thrust-margin F --margin-rule final-burn] [--time-limit S] [--reference] [--trace] [--json FILE]
 
 Per landing: success, end reason, closest approach (tu) and its groups, the time spent inside the regulator's
 radius, the drawn steering bias [rad] and thrust scale; per part a summary line (success, the mean cost against
@@ -38,6 +38,7 @@ def main() -> None:
     parser.add_argument('--margin-rule', default='stateless')
     parser.add_argument('--time-limit', type=float, default=0.0, help='[s] 0: the problem\'s own')
     parser.add_argument('--reference', action='store_true', help='also fly each landing undispersed')
+    parser.add_argument('--trace', action='store_true', help='print each landing\'s true state every 0.5 s')
     parser.add_argument('--json', default='')
     args = parser.parse_args()
 
@@ -78,6 +79,12 @@ def main() -> None:
         scaled = problem.target_distances(run.states) / problem.tolerance_vector
         distance = np.linalg.norm(scaled, axis=-1)
         closest = int(np.argmin(distance))
+        if args.trace:
+            for k in range(0, len(run.times) - 1, 50):
+                x = run.states[k]
+                print(f'  t {run.times[k]:6.1f} s  d {distance[k]:7.2f} tu  x {x[0]:+.2f} z {x[1]:+8.2f} m  vx {x[2]:+.3f} '
+                      f'vz {x[3]:+7.3f} m/s  θ {x[4]:+.1e} rad  ω {x[5]:+.1e} rad/s  u {run.controls[k][0]:.3f} '
+                      f'{run.controls[k][1]:+.1e}', flush=True)
         inside = distance < args.terminal_radius if args.terminal_radius else np.zeros_like(distance, bool)
         return run, e, {'closest_tu': float(distance[closest]), 'closest_t_s': float(run.times[closest]),
                         'closest_groups_tu': dict(zip(groups, (float(v) for v in scaled[closest]))),
