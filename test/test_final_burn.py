@@ -1,6 +1,6 @@
 """The thrust margin latched on the final burn (lander_guidance.learning.final_burn): its phases by hand, a strong
 engine that the stateless margin stops outside the success region and this one inside it, a fresh landing after
-``reset``, and its settings through ``make_policy``."""
+``reset``, its settings through ``make_policy``, and TVR-MOC's weak engine that stops below the target without it."""
 import math
 
 import numpy as np
