@@ -8,7 +8,7 @@ filter designed for the default set (×1) under the default set × each of ``--l
 filtered law (the bare network lands none of TVR-MOC's), one process.
 
     .venv/bin/python bench/terminal_misses.py [--problem tvr-moc] [--n 20] [--seed 0] [--levels 1]
-        [--indices 0,3,...] [--parts all,noise,...] [--terminal-radius TU] [--terminal-bias-time S]
+        [--indices 0,3,...] [--parts all,noise,...] [--terminal-radius TU] [--terminal-hold]
         [--no-filter] [--thrust-margin F --margin-rule final-burn] [--time-limit S] [--reference] [--trace] [--json FILE]
 
 Per landing: success, end reason, closest approach (tu) and its groups, the time spent inside the regulator's
@@ -32,7 +32,7 @@ def main() -> None:
     parser.add_argument('--indices', default='')
     parser.add_argument('--parts', default='all')
     parser.add_argument('--terminal-radius', type=float, default=0.0)
-    parser.add_argument('--terminal-bias-time', type=float, default=0.0)
+    parser.add_argument('--terminal-hold', action='store_true', help='the regulator\'s share never decreases')
     parser.add_argument('--no-filter', action='store_true')
     parser.add_argument('--thrust-margin', type=float, default=0.0)
     parser.add_argument('--margin-rule', default='stateless')
@@ -42,7 +42,6 @@ def main() -> None:
     parser.add_argument('--json', default='')
     args = parser.parse_args()
 
-    import inspect
     from dataclasses import replace
 
     from dispersion_parts import part_of
@@ -63,10 +62,8 @@ def main() -> None:
                'thrust_margin_rule': args.margin_rule}
     settings = LoopSettings(limits=replace(problem.episode_limits, time_limit_s=args.time_limit)) \
         if args.time_limit else None
-    if args.terminal_bias_time:
-        options['terminal_bias_time_s'] = args.terminal_bias_time
-    if 'terminal_bias_time_s' in options and 'terminal_bias_time_s' not in inspect.signature(make_policy).parameters:
-        raise SystemExit('this commit has no terminal_bias_time_s')
+    if args.terminal_hold:
+        options['terminal_hold'] = True
     groups = ('r', 'v', 'theta', 'omega')[:len(problem.tolerance_vector)]
 
     def flown(x0, index, dispersions):

@@ -28,6 +28,14 @@ The handover, state by state (no memory: a guidance node needs no reset between 
 the target in tolerance units (``Problem.tolerance_units_distance``) and the outer radius d_o (``radius_tu``),
 u = w u_LQR + (1 − w) u_network, w = clip(2 (d_o − d) / d_o, 0, 1): the network alone outside d_o, the regulator
 alone inside d_o / 2, a linear blend between, so the command is continuous in the state.
+
+The hold (``hold``, off by default). The stateless handover lets go of a state that leaves its radius, and on a
+mass-optimal lander the regulator's own climb can take it there: TVR-MOC's final burn on an engine 1.5 % weaker than
+believed stops 13-33 m below the target, the regulator climbs back faster than the 0.7 m/s tolerance, the blend hands
+the network its share back and the network, below the target and climbing (nothing like its training), climbs away
+at full thrust (docs/robustness.md). With the hold, the regulator's share never decreases over a landing,
+w_k = max(w_{k-1}, w(x_k)): the share reached is kept. It keeps state, so it is one instance per landing
+(``make_policy`` builds a fresh one; ``reset``); with the hold off the handover is the stateless one, bit for bit.
 """
 from __future__ import annotations
 
@@ -207,26 +215,34 @@ def shared_regulator(*, problem: Problem, control_rate_hz: float) -> TerminalReg
 
 class TerminalHandoverPolicy:
     """``policy`` outside the radius ``radius_tu`` around the target, the ``TerminalRegulator`` inside half of it,
-    blended between (module docstring): SI state (n,) -> control (m,). Stateless.
+    blended between (module docstring): SI state (n,) -> control (m,). Stateless unless ``hold``.
 
     :param policy: the network (or any policy), SI state -> control.
     :param problem: the landing problem.
     :param control_rate_hz: [Hz] the control rate (the regulator's hold period).
     :param radius_tu: d_o > 0, the distance to the target [tolerance units] where the handover begins.
+    :param hold: the regulator's share never decreases over the landing (module docstring; the policy then keeps
+        state: one per landing, or ``reset``); False: stateless.
     :raises ValueError: a radius that is not positive and finite; the regulator's errors.
     """
 
     def __init__(self, *, policy: Callable[[np.ndarray], np.ndarray], problem: Problem, control_rate_hz: float,
-                 radius_tu: float) -> None:
+                 radius_tu: float, hold: bool = False) -> None:
         if not (math.isfinite(radius_tu) and radius_tu > 0.0):
             raise ValueError(f'the terminal radius must be a positive number of tolerance units, not {radius_tu!r}')
         self.policy = policy
         self.problem = problem
         self.radius_tu = float(radius_tu)
+        self.hold = bool(hold)
+        self.held_weight = 0.0  # with the hold: the largest share reached over the landing
         self.regulator = shared_regulator(problem=problem, control_rate_hz=control_rate_hz)
 
+    def reset(self) -> None:
+        """Forget the share held (a new landing)."""
+        self.held_weight = 0.0
+
     def weight(self, state: np.ndarray) -> float:
-        """w ∈ [0, 1]: the regulator's share of the command at ``state`` (SI)."""
+        """w ∈ [0, 1]: the regulator's share of the command at ``state`` (SI), without the hold."""
         distance = float(self.problem.tolerance_units_distance(np.asarray(state, dtype=float))) / self.radius_tu
         return min(max(2.0 * (1.0 - distance), 0.0), 1.0)
 
@@ -234,6 +250,8 @@ class TerminalHandoverPolicy:
         x = np.asarray(state, dtype=float)
         check_one_state(x, what='the terminal handover')
         w = self.weight(x)
+        if self.hold:
+            w = self.held_weight = max(self.held_weight, w)
         if w == 0.0:
             return self.policy(x)
         regulated = self.regulator(x)
