@@ -132,3 +132,82 @@ def test_a_tvr_qc_landing_that_lingers_by_the_target_enters_it_with_the_handover
     _, handed_t, handed_cost = entry(policy, x0)
     assert handed_t < 60.0
     assert handed_cost < 0.75 * bare_cost
+
+
+def test_the_hold_keeps_the_largest_share_reached_and_is_the_stateless_handover_until_then():
+    """With ``hold`` the regulator's share never decreases over a landing (w_k = max(w_{k-1}, w(x_k))); before a
+    share is reached, and with the hold off, the command is the stateless handover's, exactly; ``reset`` forgets."""
+    problem = get_problem('tvr-qc')
+
+    def network(x):
+        return np.array([0.9, 0.1])
+
+    states = [np.array([0.0, z, 0.0, 0.0, 0.0, 0.0, 10000.0]) for z in (40.0, 22.5, 10.0, 22.5, 40.0)]
+    stateless = TerminalHandoverPolicy(policy=network, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0)
+    held = TerminalHandoverPolicy(policy=network, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0,
+                                  hold=True)
+    off = TerminalHandoverPolicy(policy=network, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0,
+                                 hold=False)
+    commands = [held(x) for x in states]
+    for x, u in zip(states, [off(x) for x in states]):
+        assert np.array_equal(u, stateless(x))  # the hold off: bit for bit the stateless handover
+    assert np.array_equal(commands[0], stateless(states[0]))  # 4 units: nothing reached yet, the network
+    assert np.array_equal(commands[1], stateless(states[1]))  # 2.25 units: half, as the stateless blend
+    assert np.array_equal(commands[2], stateless.regulator(states[2]))  # 1 unit: the regulator alone
+    for x, u in zip(states[3:], commands[3:]):  # back out at 2.25 and 4 units: still the regulator alone
+        assert np.array_equal(u, stateless.regulator(x)) and held.held_weight == 1.0
+    held.reset()
+    assert held.held_weight == 0.0 and np.array_equal(held(states[0]), stateless(states[0]))
+
+
+def test_make_policy_flies_the_hold_as_a_fresh_stateful_policy_and_refuses_it_without_a_radius():
+    problem = get_problem('tvr-moc')
+    dnn = load_policy(default_model_dir('tvr-moc'))
+    policy = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                         terminal_radius_tu=3.0, terminal_hold=True)
+    assert isinstance(policy, TerminalHandoverPolicy) and policy.hold
+    assert not make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                           terminal_radius_tu=3.0).hold  # off by default
+    assert keeps_landing_state(law='dnn', terminal_radius_tu=3.0, terminal_hold=True)
+    assert not keeps_landing_state(law='dnn', terminal_radius_tu=3.0)
+    with pytest.raises(ValueError, match='terminal hold needs a terminal radius'):
+        make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ, terminal_hold=True)
+
+
+def test_a_tvr_moc_weak_engine_that_stops_below_the_target_climbs_back_in_with_the_hold():
+    """TVR-MOC's dispersed misses (docs/robustness.md): landing 12 of ``bench/walk_start_dispersed.py --seed 0`` on an
+    engine 1.5 % weaker than believed (the guidance shown the mass times 0.985) stops 17.7 m below the target; the
+    regulator's climb back takes the state out of its radius and the network climbs away
+    (``test_final_burn.py``). With the hold the regulator keeps its share and brings the vehicle into the success
+    region; without the weak engine the hold's landing is the stateless one's (it never leaves the radius there)."""
+    from lander_sim.integrator import Propagator
+
+    problem = get_problem('tvr-moc')
+    lower, upper = problem.walk_start_area
+    x0 = np.random.default_rng(0).uniform(lower, upper, size=(20, problem.model.n_state))[12]
+    dnn = load_policy(default_model_dir('tvr-moc'))
+    step = Propagator(model=problem.model, duration=1.0 / RATE_HZ, physics_dt=0.001)
+
+    def descend(policy, ratio):
+        x, lowest, states = np.array(x0, dtype=float), math.inf, []
+        for _ in range(30000):  # 300 s, the episode's limit
+            shown = x.copy()
+            shown[6] *= ratio
+            x = step(x, problem.model.clip_control(np.asarray(policy(shown), dtype=float)))
+            lowest = min(lowest, float(x[1]))
+            states.append(x)
+            if problem.in_success_region(x) or (lowest < 0.0 and x[1] > 100.0):  # in, or climbing away
+                break
+        return problem.in_success_region(x), lowest, np.array(states)
+
+    def law(hold):
+        return make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                           terminal_radius_tu=3.0, terminal_hold=hold)
+
+    landed, lowest, _ = descend(law(False), 0.985)
+    assert not landed and lowest < -problem.tolerances.position_m
+    landed, lowest, _ = descend(law(True), 0.985)
+    assert landed and lowest < -problem.tolerances.position_m  # it stopped as low, and came back
+    nominal, held = descend(law(False), 1.0), descend(law(True), 1.0)
+    assert nominal[0] and held[0]
+    assert np.array_equal(nominal[2], held[2])
