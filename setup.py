@@ -23,6 +23,7 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),  # parameter files of the nodes
+        (f'share/{PACKAGE}/config/flight', sorted(glob('config/flight/*.yaml'))),  # the DNN's flight options
         (f'share/{PACKAGE}/launch', sorted(glob('launch/*.launch.py'))),
         *_model_files(),
     ],

@@ -56,12 +56,52 @@ def test_shipped_model_and_index_entry_are_installed(install):
 
 def test_parameter_and_launch_files_are_installed_in_the_share_directory(install):
     share = install / 'lander_guidance' / 'share' / 'lander_guidance'
-    for folder, pattern in (('config', '*.yaml'), ('launch', '*.launch.py')):
+    for folder, pattern in (('config', '*.yaml'), ('config/flight', '*.yaml'), ('launch', '*.launch.py')):
         sources = sorted(p.name for p in (ROOT / folder).glob(pattern))
         assert sources, folder
         assert sorted(p.name for p in (share / folder).glob(pattern)) == sources
         for name in sources:
             assert (share / folder / name).read_bytes() == (ROOT / folder / name).read_bytes()
+
+
+def _start_and_stop(command: list[str], *, env: dict, cwd) -> tuple[bool, int, str]:
+    """Start a node, wait for its first log line (at most STARTUP_WAIT_S), let it spin 1 s, SIGINT it: (alive
+    until then, exit status, output)."""
+    process = subprocess.Popen(command, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(process.stdout.readline, '')), daemon=True)
+    reader.start()
+    started = time.monotonic()  # every node logs one line when it is built: wait for it, not a fixed time
+    while not lines and process.poll() is None and time.monotonic() - started < STARTUP_WAIT_S:
+        time.sleep(0.1)
+    time.sleep(1.0)  # then spin a moment
+    alive = process.poll() is None
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=15)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+    reader.join(timeout=5)
+    return alive, process.returncode, ''.join(lines)
+
+
+def test_the_guidance_node_takes_the_flight_options_file_after_the_problems_own(install, tmp_path):
+    """`ros2 run lander_guidance dnn_node --ros-args --params-file <share>/config/quad_toc.yaml --params-file
+    <share>/config/flight/quad_toc.yaml`: the installed flight file is read by rcl on top of the problem's file, and
+    the node flies every QUAD-TOC correction (its start-up line names each)."""
+    from lander_guidance.nodes.supervisor import reserve_domain_id
+
+    config = install / 'lander_guidance' / 'share' / 'lander_guidance' / 'config'
+    with reserve_domain_id(None) as domain:
+        env = _env(install, domain)
+        command = [str(_ros2_run_path(install, 'dnn_node', env)), '--ros-args', '--params-file',
+                   str(config / 'quad_toc.yaml'), '--params-file', str(config / 'flight' / 'quad_toc.yaml')]
+        alive, returncode, output = _start_and_stop(command, env=env, cwd=tmp_path)
+    assert alive and returncode in (0, -signal.SIGINT, 130), output
+    for part in ('(quad-toc)', 'state predicted 0.02 s ahead', "navigation filtered for 'quad default'",
+                 'terminal regulator within 3 tolerance units', "thrust estimated for 'quad default'"):
+        assert part in output, output
 
 
 @pytest.mark.parametrize('executable, parameters', [
@@ -84,26 +124,9 @@ def test_executables_are_found_and_start(install, tmp_path, executable, paramete
         assert path.is_file() and os.access(path, os.X_OK)
         command = [str(path), '--ros-args', '--params-file', str(parameter_file),
                    *[p.format(tmp=tmp_path) for p in parameters]]
-        process = subprocess.Popen(command, env=env, cwd=tmp_path, stdout=subprocess.PIPE,
-                                   stderr=subprocess.STDOUT, text=True)
-        lines: list[str] = []
-        reader = threading.Thread(target=lambda: lines.extend(iter(process.stdout.readline, '')), daemon=True)
-        reader.start()
-        started = time.monotonic()  # every node logs one line when it is built: wait for it, not a fixed time
-        while not lines and process.poll() is None and time.monotonic() - started < STARTUP_WAIT_S:
-            time.sleep(0.1)
-        time.sleep(1.0)  # then spin a moment
-        alive = process.poll() is None
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-        reader.join(timeout=5)
-        output = ''.join(lines)
+        alive, returncode, output = _start_and_stop(command, env=env, cwd=tmp_path)
         assert alive, f'{executable} exited early:\n{output}'
-        assert process.returncode in (0, -signal.SIGINT, 130), output
+        assert returncode in (0, -signal.SIGINT, 130), output
         if executable == 'dnn_node':  # it loaded the shipped model from the install's share directory
             assert 'Traceback' not in output
         if executable in ('zem_zev_node', 'mpc_node', 'convex_node'):

@@ -59,7 +59,10 @@ def _slug(problem: str) -> str:
 
 
 def test_every_problem_has_a_parameter_file_and_only_they():
-    assert sorted(p.name for p in (ROOT / 'config').iterdir()) == sorted(f'{_slug(p)}.yaml' for p in PROBLEMS)
+    assert sorted(p.name for p in (ROOT / 'config').iterdir() if p.is_file()) == sorted(f'{_slug(p)}.yaml'
+                                                                                      for p in PROBLEMS)
+    assert sorted(p.name for p in (ROOT / 'config' / 'flight').iterdir()) == sorted(f'{_slug(p)}.yaml'
+                                                                                 for p in PROBLEMS)
     for problem in PROBLEMS:
         assert params_file(problem) == ROOT / 'config' / f'{_slug(problem)}.yaml'
 
@@ -161,3 +164,19 @@ def test_readme_gives_each_fallback_parameter_with_its_declared_default(executab
         assert f'`{parameter}: {default}` (the default)' in section
     else:  # "`name` of wall time, default 1 s"
         assert re.search(rf'`{parameter}`[^;`]{{0,40}}, default {default:g} s', section), (parameter, default)
+
+
+@pytest.mark.parametrize('problem', list(PROBLEMS))
+def test_the_flight_options_file_is_the_problems_flight_options_as_declared_parameters(problem):
+    """config/flight/<problem>.yaml holds dnn_node's parameters exactly as ``learning.flight_options`` gives them
+    for the default set (all six, an option that is off at its off value), each declared with that type."""
+    from lander_guidance.learning.flight_options import flight_options
+    from lander_sim.problems import get_problem
+
+    content = yaml.safe_load((ROOT / 'config' / 'flight' / f'{_slug(problem)}.yaml').read_text())
+    assert list(content) == ['dnn_node'] and list(content['dnn_node']) == ['ros__parameters']
+    parameters = content['dnn_node']['ros__parameters']
+    assert parameters == flight_options(problem).node_parameters(problem=get_problem(problem))
+    _, declared = _declared('dnn_node')
+    for key, value in parameters.items():
+        assert _yaml_type(value) == declared[key], (key, value)

@@ -49,12 +49,41 @@ def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None
                              "designed for the --dispersions set as given (its navigation σ, its model errors as "
                              'process noise)' + (' at every level' if per_level else '') + ' (docs/robustness.md)')
     add_terminal_option(parser)
+    parser.add_argument('--flight-options', action='store_true',
+                        help="the DNN flown with the problem's corrections measured for its default dispersion set "
+                             '(lander_guidance.learning.flight_options: e.g. QUAD-TOC the delay compensation, the '
+                             'thrust estimate, the terminal regulator and the navigation filter); instead of the '
+                             'options one by one')
     parser.add_argument('--estimate-thrust', action='store_true',
                         help="the QUAD's thrust acceleration estimated in flight from the states shown and the "
                              'commands given (its prior and noise the --dispersions set as given'
                              + (', at every level' if per_level else '') + '), the DNN corrected for it: its thrust '
                              'divided by the estimate and, time-optimal, asked at the state whose braking matches '
                              'it (with a latency or delay: with --compensate-delay; docs/robustness.md)')
+
+
+# the DNN law's options: FlightOptions field -> (argparse destination, flag, the parser's default)
+_DNN_OPTIONS = {'compensate_delay': ('compensate_delay', '--compensate-delay', False),
+                'filter_navigation': ('filter_navigation', '--filter-navigation', False),
+                'estimate_thrust': ('estimate_thrust', '--estimate-thrust', False),
+                'terminal_radius_tu': ('terminal_radius', '--terminal-radius', 0.0),
+                'thrust_margin': ('thrust_margin', '--thrust-margin', 0.0),
+                'margin_rule': ('margin_rule', '--margin-rule', 'stateless')}
+
+
+def apply_flight_options(*, args: argparse.Namespace, problem: str) -> None:
+    """With ``--flight-options``, ``args`` gets the problem's flight options (``learning.flight_options``);
+    ValueError where one of the DNN's options is also given by hand."""
+    if not getattr(args, 'flight_options', False):
+        return
+    from lander_guidance.learning.flight_options import flight_options
+
+    by_hand = [flag for dest, flag, default in _DNN_OPTIONS.values() if getattr(args, dest) != default]
+    if by_hand:
+        raise ValueError(f'--flight-options sets the DNN\'s options itself: give it alone, or {", ".join(by_hand)} '
+                         'and the others one by one')
+    for name, value in flight_options(problem).given().items():
+        setattr(args, _DNN_OPTIONS[name][0], value)
 
 
 def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels: tuple[float, ...],
@@ -64,7 +93,8 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
     ``levels``, a set the navigation filter or the thrust estimate cannot be designed for, a thrust estimate on a
     set with a latency or delay but without its compensation; or any of them given where the DNN does not fly
     (``flown_instead``: what flies instead, e.g. 'zem-zev'; None where the DNN flies), the delay compensation
-    excepted with ``delay_for_any_law`` (a baseline is compensated as the DNN is)."""
+    excepted with ``delay_for_any_law`` (a baseline is compensated as the DNN is). ``--flight-options`` is applied
+    to ``args`` first (``apply_flight_options``)."""
     from lander_guidance.evaluation.closed_loop import LoopSettings
     from lander_guidance.learning.filtering import check_filter_set
     from lander_guidance.learning.final_burn import idle_rule_note
@@ -72,6 +102,9 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
     from lander_guidance.learning.prediction import delay_periods
     from lander_guidance.learning.thrust_estimate import check_estimator_set
 
+    if getattr(args, 'flight_options', False) and flown_instead is not None:
+        raise ValueError(f'--flight-options is a setting of the dnn law, not of {flown_instead}')
+    apply_flight_options(args=args, problem=problem.name)
     given = [name for name, on in (('--thrust-margin', args.thrust_margin),
                                    ('--margin-rule', args.margin_rule != 'stateless'),
                                    ('--compensate-delay', args.compensate_delay and not delay_for_any_law),
@@ -203,6 +236,7 @@ def run(args: argparse.Namespace) -> int:
               'thrust_margin': args.thrust_margin, 'thrust_margin_rule': args.margin_rule,
               'compensate_delay': args.compensate_delay,
               **({'compensate_baselines': True} if args.compensate_baselines else {}),
+              **({'flight_options': True} if args.flight_options else {}),
               'filter_navigation': args.filter_navigation,
               **({'terminal_radius_tu': args.terminal_radius} if args.terminal_radius else {}),
               **({'estimate_thrust': True} if args.estimate_thrust else {}),

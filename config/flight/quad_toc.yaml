@@ -1,0 +1,15 @@
+# QUAD-TOC: the DNN's corrections for flight under the problem's default dispersion set
+# (lander_guidance.learning.flight_options; RESULTS.md, "Where issue 14's targets stand"), given after the
+# problem's own file:
+#   ros2 run lander_guidance dnn_node --ros-args --params-file config/quad_toc.yaml \
+#       --params-file config/flight/quad_toc.yaml
+# The filter and the thrust estimate are designed for the default set, the compensated delay is its latency
+# plus delay: a vehicle with other errors needs its own set (a YAML file, docs/robustness.md).
+dnn_node:
+  ros__parameters:
+    compensated_delay_s: 0.02
+    navigation_filter: default
+    thrust_estimate: default
+    terminal_radius_tu: 3.0
+    thrust_margin: 0.0
+    thrust_margin_rule: stateless

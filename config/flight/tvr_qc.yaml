@@ -1,0 +1,15 @@
+# TVR-QC: the DNN's corrections for flight under the problem's default dispersion set
+# (lander_guidance.learning.flight_options; RESULTS.md, "Where issue 14's targets stand"), given after the
+# problem's own file:
+#   ros2 run lander_guidance dnn_node --ros-args --params-file config/tvr_qc.yaml \
+#       --params-file config/flight/tvr_qc.yaml
+# The filter and the thrust estimate are designed for the default set, the compensated delay is its latency
+# plus delay: a vehicle with other errors needs its own set (a YAML file, docs/robustness.md).
+dnn_node:
+  ros__parameters:
+    compensated_delay_s: 0.04
+    navigation_filter: default
+    thrust_estimate: ''
+    terminal_radius_tu: 3.0
+    thrust_margin: 0.0
+    thrust_margin_rule: stateless

@@ -1,0 +1,67 @@
+"""The DNN's corrections to fly under the documented default dispersion set, per problem: the options measured to
+hold issue 14's targets at ×1 (RESULTS.md, "Where issue 14's targets stand"; ``lander_sim.dispersions.DEFAULT_SETS``).
+
+Each problem's entry names the DNN law's options as ``lander robustness`` and ``lander campaign`` take them
+(``--flight-options`` sets them all) and, for the default set, as ``dnn_node`` parameters
+(``config/flight/<problem>.yaml``, a parameter file given after the problem's own). Where none is named the bare
+network holds (SSC-QC, RWSC-QC). The filter and the thrust estimate are designed for the default set itself, the
+delay compensation is its latency plus delay: a vehicle whose errors are not the default set's needs its own set,
+given as a YAML file (``docs/robustness.md``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from lander_sim.problems import Problem
+
+
+@dataclass(frozen=True, kw_only=True)
+class FlightOptions:
+    """The DNN law's options of one problem (``baselines.laws.make_policy``'s, as the command line names them)."""
+
+    compensate_delay: bool = False  # the state predicted over the set's latency plus delay
+    filter_navigation: bool = False  # the navigation filter designed for the set
+    estimate_thrust: bool = False  # the QUAD's thrust acceleration estimated in flight
+    terminal_radius_tu: float = 0.0  # [tolerance units] the terminal regulator's radius (0: off)
+    thrust_margin: float = 0.0  # [fraction of the maximum thrust] the landers' final-burn reserve (0: off)
+    margin_rule: str = 'stateless'  # how the margin is flown ('final-burn': latched over the final burn)
+
+    def node_parameters(self, *, problem: Problem) -> dict:
+        """These options as ``dnn_node`` parameters for the problem's default set, every one of them (an option that
+        is off at its off value), so that the file given last sets them all."""
+        from lander_sim.dispersions import default_dispersions
+
+        dispersions = default_dispersions(problem)
+        delay_s = dispersions.state_latency_s + dispersions.control_delay_s
+        return {'compensated_delay_s': float(delay_s) if self.compensate_delay else 0.0,
+                'navigation_filter': 'default' if self.filter_navigation else '',
+                'thrust_estimate': 'default' if self.estimate_thrust else '',
+                'terminal_radius_tu': float(self.terminal_radius_tu),
+                'thrust_margin': float(self.thrust_margin),
+                'thrust_margin_rule': self.margin_rule}
+
+    def given(self) -> dict:
+        """The options that are on, by field name."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) != f.default}
+
+
+_FINAL_BURN = dict(thrust_margin=0.03, margin_rule='final-burn')  # 3 % held for a weak engine (the MOC landers)
+FLIGHT_OPTIONS: dict[str, FlightOptions] = {
+    'quad-qc': FlightOptions(compensate_delay=True),
+    'quad-toc': FlightOptions(compensate_delay=True, estimate_thrust=True, terminal_radius_tu=3.0,
+                              filter_navigation=True),
+    'ssc-qc': FlightOptions(),
+    'ssc-moc': FlightOptions(**_FINAL_BURN),
+    'rwsc-qc': FlightOptions(),
+    'rwsc-moc': FlightOptions(**_FINAL_BURN),
+    'tvr-qc': FlightOptions(filter_navigation=True, compensate_delay=True, terminal_radius_tu=3.0),
+    'tvr-moc': FlightOptions(filter_navigation=True, terminal_radius_tu=3.0, **_FINAL_BURN),
+}
+
+
+def flight_options(problem: str) -> FlightOptions:
+    """The flight options of ``problem``; ValueError for an unknown one."""
+    try:
+        return FLIGHT_OPTIONS[problem]
+    except KeyError:
+        raise ValueError(f'unknown problem {problem!r}; known: {", ".join(sorted(FLIGHT_OPTIONS))}') from None

@@ -1,0 +1,67 @@
+"""The DNN's flight options (lander_guidance.learning.flight_options): one entry per problem, each a valid set of
+the DNN law's options for the problem's default dispersion set; ``--flight-options`` on the command line gives exactly
+those options, the campaign's node parameters are the flight file's (config/flight, test_ros_files), and giving an
+option by hand beside it, or it with a baseline, is a clear error."""
+import argparse
+
+import pytest
+
+from lander_guidance.commands import campaign, robustness
+from lander_guidance.learning.flight_options import FLIGHT_OPTIONS, FlightOptions, flight_options
+from lander_sim.dispersions import default_dispersions
+from lander_sim.problems import PROBLEMS, get_problem
+
+
+def _parse(module, *arguments: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    module.register(parser.add_subparsers())
+    return parser.parse_args([module.__name__.rsplit('.', 1)[1], *arguments])
+
+
+def test_every_problem_has_flight_options_and_an_unknown_one_is_a_clear_error():
+    assert set(FLIGHT_OPTIONS) == set(PROBLEMS)
+    assert flight_options('ssc-qc') == FlightOptions()  # the bare network holds there
+    with pytest.raises(ValueError, match='unknown problem'):
+        flight_options('lunar-hopper')
+
+
+@pytest.mark.parametrize('problem', list(PROBLEMS))
+def test_flight_options_are_exactly_the_options_given_and_valid_for_the_default_set(problem):
+    """`lander robustness --flight-options` sets the problem's options and no other; they pass the DNN law's checks
+    for the default set at every level (whole delay periods, a set the filter and the estimate can be designed for,
+    a margin the model can fly)."""
+    args = _parse(robustness, '--problem', problem, '--flight-options')
+    model = get_problem(problem)
+    robustness.check_dnn_options(args=args, problem=model, dispersions=default_dispersions(model),
+                                 levels=(0.0, 0.5, 1.0, 2.0), flown_instead=None)
+    options = flight_options(problem)
+    assert args.compensate_delay == options.compensate_delay
+    assert args.filter_navigation == options.filter_navigation
+    assert args.estimate_thrust == options.estimate_thrust
+    assert args.terminal_radius == options.terminal_radius_tu
+    assert args.thrust_margin == options.thrust_margin and args.margin_rule == options.margin_rule
+
+
+@pytest.mark.parametrize('problem', ['quad-toc', 'tvr-qc', 'tvr-moc', 'ssc-moc', 'rwsc-qc'])
+def test_a_campaign_with_flight_options_gives_the_guidance_node_the_flight_files_parameters(problem):
+    """``lander campaign --dispersions default --flight-options``: the parameters the guidance node is started with
+    are the options that are on in config/flight/<problem>.yaml (``FlightOptions.node_parameters``)."""
+    args = _parse(campaign, '--problem', problem, '--dispersions', 'default', '--flight-options')
+    model = get_problem(problem)
+    _, parameters = campaign.dnn_law_settings(args=args, problem=model, dispersions=default_dispersions(model),
+                                              spec='default')
+    off = FlightOptions().node_parameters(problem=model)
+    on = {key: value for key, value in flight_options(problem).node_parameters(problem=model).items()
+          if value != off[key]}
+    assert parameters == pytest.approx(on) if on else parameters == {}
+
+
+def test_an_option_by_hand_beside_flight_options_or_flight_options_on_a_baseline_is_refused():
+    model = get_problem('quad-toc')
+    args = _parse(robustness, '--problem', 'quad-toc', '--flight-options', '--terminal-radius', '2')
+    with pytest.raises(ValueError, match='--flight-options sets the DNN.s options itself.*--terminal-radius'):
+        robustness.check_dnn_options(args=args, problem=model, dispersions=default_dispersions(model),
+                                     levels=(1.0,), flown_instead=None)
+    args = _parse(campaign, '--problem', 'quad-toc', '--flight-options', '--law', 'zem-zev')
+    with pytest.raises(ValueError, match='--flight-options is a setting of the dnn law, not of zem-zev'):
+        campaign.dnn_law_settings(args=args, problem=model, dispersions=default_dispersions(model), spec='default')
