@@ -127,3 +127,40 @@ def test_cell_files_are_json_records(tmp_path):
                               budget=StudyBudget(train_trajectories=20, max_epochs=2))
     assert record['parameters'] == 5 * 8 + 8 + 8 + 1 and record['epochs'] == 2
     assert json.loads(json.dumps(record)) == record
+
+
+def test_fit_cell_gives_the_network_of_the_record(tmp_path):
+    """``fit_cell`` is ``train_cell`` with the network: the same record, and the network's own validation MAE is
+    the record's (the network a measurement beyond the MAE is made on is the study's cell)."""
+    from lander_guidance.data.store import read_split
+    from lander_guidance.learning.train import validation_mae
+
+    write_synthetic(tmp_path / 'data', 'quad-qc', n_trajectories=20)
+    path = dataset_path(tmp_path / 'data', 'quad-qc')
+    cell = StudyCell(problem='quad-qc', control='u2', hidden_layers=1, units=8, hidden='softplus', output='bounded')
+    budget = StudyBudget(train_trajectories=20, max_epochs=2)
+    net, record = study.fit_cell(cell=cell, data_path=path, budget=budget)
+    again = study.train_cell(cell=cell, data_path=path, budget=budget)
+    assert {k: v for k, v in record.items() if k != 'train_time_s'} == {
+        k: v for k, v in again.items() if k != 'train_time_s'}
+    validation = read_split(path, 'validation')
+    assert validation_mae(net, validation.state, validation.control[:, 1], net.bounds) == record['validation_mae']
+
+
+def test_smoothness_of_a_profile_along_its_trajectories():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location('control_smoothness',
+                                                  Path(__file__).parents[1] / 'bench' / 'control_smoothness.py')
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    # two trajectories, stored out of time order: a ramp 0 -> 1 (variation 1, no curvature) and 0, 1, 0, 1
+    # (variation 3, second differences of 2)
+    u = np.array([1.0, 0.0, 0.5, 1.0, 0.0, 1.0, 0.0])
+    trajectory = np.array([0, 0, 0, 1, 1, 1, 1])
+    time = np.array([2.0, 0.0, 1.0, 3.0, 0.0, 1.0, 2.0])
+    result = bench.smoothness(u, trajectory, time)
+    assert result['trajectories'] == 2
+    assert result['total_variation'] == pytest.approx((1.0 + 3.0) / 2)
+    assert result['mean_abs_second_difference'] == pytest.approx((0.0 + 2.0) / 2)

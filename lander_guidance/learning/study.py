@@ -156,6 +156,14 @@ def train_cell(*, cell: StudyCell, data_path: str | Path, budget: StudyBudget, t
     """Train the network of ``cell`` under ``budget``; its record (MAE, epochs, time, parameter count, the epoch it
     resumed from). ``checkpoint_beside``: checkpoint every epoch in ``<checkpoint_beside>.checkpoint`` and resume
     from there (a checkpoint of another budget or dataset is removed and the cell trained afresh)."""
+    return fit_cell(cell=cell, data_path=data_path, budget=budget, threads=threads,
+                    checkpoint_beside=checkpoint_beside)[1]
+
+
+def fit_cell(*, cell: StudyCell, data_path: str | Path, budget: StudyBudget, threads: int = 1,
+             checkpoint_beside: str | Path | None = None):
+    """:func:`train_cell`, and the trained network with its record: ``(ControlNetwork, record)``, for measurements
+    of a cell beyond its MAE (e.g. ``bench/control_smoothness.py``)."""
     import torch
 
     from lander_guidance.learning.checkpoint import CheckpointError, TrainingCheckpoint, remove_checkpoint
@@ -185,7 +193,7 @@ def train_cell(*, cell: StudyCell, data_path: str | Path, budget: StudyBudget, t
     if record['interrupted']:
         raise KeyboardInterrupt
     mae = validation_mae(net, data['val_x'], data['val_u'][:, index], net.bounds)
-    return {
+    return net, {
         'cell': asdict(cell), 'budget': asdict(budget),
         'validation_mae': float(mae) if math.isfinite(mae) else None,
         'epochs': record['epochs'], 'best_epoch': record['best_epoch'], 'train_time_s': record['time_s'],
