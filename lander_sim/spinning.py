@@ -52,15 +52,32 @@ def make_executor(kind: str | None = None) -> Executor:
     return SingleThreadedExecutor()
 
 
-def spin_until(node: Node, done: Callable[[], bool] = lambda: False, *, timeout_sec: float = 0.1) -> None:
-    """Run ``node``'s callbacks until ``done()`` or the context's shutdown (e.g. SIGINT)."""
+@contextmanager
+def attached(node: Node) -> Iterator[Executor]:
+    """A fresh executor (``make_executor``) with ``node`` added, removed again at the end of the block.
+
+    Spin a node that must go on after a first spin ends (the recorder's drain after a stop) on one executor
+    throughout: the events executor queues each message's event as it arrives, and an executor dropped with events
+    in its queue drops them; a new one is told only of the messages that arrive after it, so the ones already
+    delivered would never be taken."""
     executor = make_executor()
     executor.add_node(node)
     try:
-        while rclpy.ok() and not done():
-            executor.spin_once(timeout_sec=timeout_sec)
+        yield executor
     finally:
         executor.remove_node(node)
+
+
+def spin_until(node: Node, done: Callable[[], bool] = lambda: False, *, timeout_sec: float = 0.1,
+               executor: Executor | None = None) -> None:
+    """Run ``node``'s callbacks until ``done()`` or the context's shutdown (e.g. SIGINT), on ``executor`` (one that
+    has ``node``, see ``attached``) or on a fresh one for this spin."""
+    if executor is None:
+        with attached(node) as executor:
+            spin_until(node, done, timeout_sec=timeout_sec, executor=executor)
+        return
+    while rclpy.ok() and not done():
+        executor.spin_once(timeout_sec=timeout_sec)
 
 
 def run_node(*, name: str, make_node: Callable[[], Node], args: list[str] | None = None,
@@ -132,13 +149,16 @@ class StopRequest:
                 signal.signal(signum, handler)
 
 
-def drain(node: Node, progress: Callable[[], int], *, idle_s: float, limit_s: float) -> None:
+def drain(node: Node, progress: Callable[[], int], *, idle_s: float, limit_s: float,
+          executor: Executor | None = None) -> tuple[str, float]:
     """Run ``node``'s callbacks until ``progress()`` (a count of work done, e.g. messages written) has not changed for
     ``idle_s`` [s] of wall time, or for at most ``limit_s`` [s]: what was delivered before a stop is handled.
 
     Idle also needs the executor to have come back empty-handed ``DRAIN_EMPTY_SPINS`` times in a row: on a loaded
     machine the process can be descheduled for longer than ``idle_s`` between two ready messages, and wall time alone
-    would then close the file with messages still waiting to be taken."""
+    would then close the file with messages still waiting to be taken. ``executor``: the one the node was spun on
+    before (``attached``), so that the events it has queued are run. Returns how it ended, 'idle' or 'limit', and
+    the wall time [s] it took."""
     start = last_change = time.monotonic()
     last = progress()
     empty_spins = 0
@@ -153,4 +173,6 @@ def drain(node: Node, progress: Callable[[], int], *, idle_s: float, limit_s: fl
         idle = now - last_change >= idle_s and empty_spins > DRAIN_EMPTY_SPINS
         return idle or now - start >= limit_s
 
-    spin_until(node, settled, timeout_sec=min(0.02, idle_s / 4))
+    spin_until(node, settled, timeout_sec=min(0.02, idle_s / 4), executor=executor)
+    elapsed = time.monotonic() - start
+    return ('limit' if elapsed >= limit_s else 'idle'), elapsed

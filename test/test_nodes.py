@@ -296,8 +296,10 @@ def test_a_sigint_right_after_delivery_loses_no_message(tmp_path, domain_id):
 
     burst = 800
     output = tmp_path / 'burst.mcap'
-    recorder = start_module('lander_guidance.nodes.recorder_node', {'output': str(output)}, domain_id=domain_id,
-                            log=tmp_path / 'recorder.log')
+    # a drain limit of 20 s (default 5 s): on a loaded machine the writing itself may take seconds, and the test is
+    # of what is written, not of how fast
+    recorder = start_module('lander_guidance.nodes.recorder_node', {'output': str(output), 'drain_limit_s': 20.0},
+                            domain_id=domain_id, log=tmp_path / 'recorder.log')
     try:
         with probe_node(domain_id=domain_id, name='burst_publisher') as (node, executor):
             publisher = node.create_publisher(JointState, '/lander/state',

@@ -14,8 +14,9 @@ leading stamp (``header.stamp``, or the time of a rosgraph_msgs/Clock: simulated
 the reception time otherwise. Subscriptions are reliable, volatile, depth 1000.
 
 SIGINT / SIGTERM end the recording: the messages already delivered to the node are written first (until none has
-come for 0.2 s and the executor finds none waiting, at most 5 s; a second signal cuts that short), then the file is
-closed cleanly (summary and footer written). A recorder that lags behind a loaded machine holds the end of a run (the
+come for 0.2 s and the executor finds none waiting, at most ``drain_limit_s``, default 5 s; a second signal cuts that
+short), then the file is closed cleanly (summary and footer written), and stderr says how many were written after the
+stop, in what time and why the drain ended. A recorder that lags behind a loaded machine holds the end of a run (the
 episode message) that way.
 """
 from __future__ import annotations
@@ -34,7 +35,7 @@ from rclpy.signals import SignalHandlerOptions
 from lander_guidance.nodes.recorder import (CLOCK_TOPIC, CONTROL_TOPIC, EPISODE_TOPIC, STATE_TOPIC, ros2msg_schema,
                                             schema_starts_with_stamp, stamp_ns_from_cdr)
 from lander_guidance.nodes.recording_parts import SplitRecorder
-from lander_sim.spinning import StopRequest, drain, spin_until
+from lander_sim.spinning import StopRequest, attached, drain, spin_until
 
 KNOWN_TYPES = {
     STATE_TOPIC: 'sensor_msgs/msg/JointState',
@@ -48,7 +49,7 @@ FLUSH_PERIOD_S = 0.25  # default: a kill loses at most about 0.31 s of messages 
 CHUNK_BYTES = 32 * 1024  # chunks cut by size alone (flush_period_s 0)
 CHUNK_CAP_BYTES = 1024 * 1024  # chunks cut by age: the size only a cap
 DRAIN_IDLE_S = 0.2  # wall time [s] without a new message after which a stopped recorder closes its file
-DRAIN_LIMIT_S = 5.0  # wall time [s] a stopped recorder spends at most on the messages delivered before the stop
+DRAIN_LIMIT_S = 5.0  # default wall time [s] a stopped recorder spends at most on the messages delivered before the stop
 
 
 def message_class(type_name: str):
@@ -74,7 +75,14 @@ class RecorderNode(Node):
             description='wall time [s] of recording after which the file is closed and the next part started '
                         '(<stem>.part001.mcap, ...; 0: one file)', type=ParameterType.PARAMETER_DOUBLE,
             read_only=True))
+        self.declare_parameter('drain_limit_s', DRAIN_LIMIT_S, ParameterDescriptor(
+            description='wall time [s] a stopped recorder spends at most writing the messages delivered before the '
+                        'stop (it closes sooner once none has come for 0.2 s)', type=ParameterType.PARAMETER_DOUBLE,
+            read_only=True))
         self.output = self.get_parameter('output').value
+        self.drain_limit_s = float(self.get_parameter('drain_limit_s').value)
+        if not (self.drain_limit_s > 0.0 and self.drain_limit_s < float('inf')):
+            raise ValueError(f'drain_limit_s must be a finite number of seconds > 0, got {self.drain_limit_s}')
         flush_period_s = float(self.get_parameter('flush_period_s').value)
         if not flush_period_s >= 0.0:
             raise ValueError(f'flush_period_s must be >= 0 s, got {flush_period_s}')
@@ -149,9 +157,15 @@ def main(args: list[str] | None = None) -> int:
     try:
         with stop.installed():
             node = RecorderNode()
-            spin_until(node, stop.is_set)
-            if stop.is_set():
-                drain(node, lambda: node.recorder.message_count, idle_s=DRAIN_IDLE_S, limit_s=DRAIN_LIMIT_S)
+            with attached(node) as executor:  # one executor throughout: the drain runs the events it has queued
+                spin_until(node, stop.is_set, executor=executor)
+                if stop.is_set():
+                    before = node.recorder.message_count
+                    ending, took_s = drain(node, lambda: node.recorder.message_count, idle_s=DRAIN_IDLE_S,
+                                           limit_s=node.drain_limit_s, executor=executor)
+                    print(f'recorder_node: stopped; {node.recorder.message_count - before} messages written after '
+                          f'the stop in {took_s:.2f} s ({"the drain limit" if ending == "limit" else "idle"})',
+                          file=sys.stderr)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (OSError, ValueError) as error:
