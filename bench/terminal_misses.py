@@ -45,6 +45,7 @@ def main() -> None:
     from dataclasses import replace
 
     from dispersion_parts import part_of
+    from walk_start_dispersed import walk_start_states
     from lander_guidance.baselines.laws import make_policy
     from lander_guidance.evaluation.closed_loop import LoopSettings, fly
     from lander_guidance.evaluation.metrics import evaluate_landing
@@ -55,8 +56,7 @@ def main() -> None:
     problem = get_problem(args.problem)
     dnn = load_policy(default_model_dir(args.problem))
     design = default_dispersions(problem)
-    lower, upper = problem.walk_start_area
-    states = np.random.default_rng(args.seed).uniform(lower, upper, size=(args.n, problem.model.n_state))
+    states = walk_start_states(problem=problem, n=args.n, seed=args.seed)
     indices = [int(v) for v in args.indices.split(',')] if args.indices else list(range(args.n))
     options = {'terminal_radius_tu': args.terminal_radius, 'thrust_margin': args.thrust_margin,
                'thrust_margin_rule': args.margin_rule}

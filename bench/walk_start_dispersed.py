@@ -20,6 +20,13 @@ import argparse
 import numpy as np
 
 
+def walk_start_states(*, problem, n: int, seed: int) -> np.ndarray:
+    """N initial states uniform in ``problem.walk_start_area`` (SI), by ``seed``: this bench's and
+    ``bench/terminal_misses.py``'s."""
+    lower, upper = problem.walk_start_area
+    return np.random.default_rng(seed).uniform(lower, upper, size=(n, problem.model.n_state))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--problem', default='tvr-moc')
@@ -41,8 +48,7 @@ def main() -> None:
     problem = get_problem(args.problem)
     dnn = load_policy(default_model_dir(args.problem))
     design = default_dispersions(problem)
-    lower, upper = problem.walk_start_area
-    states = np.random.default_rng(args.seed).uniform(lower, upper, size=(args.n, problem.model.n_state))
+    states = walk_start_states(problem=problem, n=args.n, seed=args.seed)
 
     def flown(x0, index, dispersions, filtered):
         policy = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=100.0,
