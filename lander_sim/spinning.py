@@ -57,9 +57,8 @@ def attached(node: Node) -> Iterator[Executor]:
     """A fresh executor (``make_executor``) with ``node`` added, removed again at the end of the block.
 
     Spin a node that must go on after a first spin ends (the recorder's drain after a stop) on one executor
-    throughout: the events executor queues each message's event as it arrives, and an executor dropped with events
-    in its queue drops them; a new one is told only of the messages that arrive after it, so the ones already
-    delivered would never be taken."""
+    throughout, so that the events the events executor has queued as messages arrived are run by the same executor
+    (a precaution: in one experiment, a fresh executor after a burst of 800 took every message too)."""
     executor = make_executor()
     executor.add_node(node)
     try:

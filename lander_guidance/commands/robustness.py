@@ -105,12 +105,8 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
     if getattr(args, 'flight_options', False) and flown_instead is not None:
         raise ValueError(f'--flight-options is a setting of the dnn law, not of {flown_instead}')
     apply_flight_options(args=args, problem=problem.name)
-    given = [name for name, on in (('--thrust-margin', args.thrust_margin),
-                                   ('--margin-rule', args.margin_rule != 'stateless'),
-                                   ('--compensate-delay', args.compensate_delay and not delay_for_any_law),
-                                   ('--filter-navigation', args.filter_navigation),
-                                   ('--terminal-radius', args.terminal_radius),
-                                   ('--estimate-thrust', args.estimate_thrust)) if on]
+    given = [flag for dest, flag, default in _DNN_OPTIONS.values()
+             if getattr(args, dest) != default and not (dest == 'compensate_delay' and delay_for_any_law)]
     if given and flown_instead is not None:
         setting = 'is a setting' if len(given) == 1 else 'are settings'
         raise ValueError(f'{", ".join(given)} {setting} of the dnn law, not of {flown_instead}')

@@ -157,7 +157,7 @@ def main(args: list[str] | None = None) -> int:
     try:
         with stop.installed():
             node = RecorderNode()
-            with attached(node) as executor:  # one executor throughout: the drain runs the events it has queued
+            with attached(node) as executor:  # one executor throughout, the drain after a stop included
                 spin_until(node, stop.is_set, executor=executor)
                 if stop.is_set():
                     before = node.recorder.message_count
