@@ -9,7 +9,8 @@ filtered law (the bare network lands none of TVR-MOC's), one process.
 
     .venv/bin/python bench/terminal_misses.py [--problem tvr-moc] [--n 20] [--seed 0] [--levels 1]
         [--indices 0,3,...] [--parts all,noise,...] [--terminal-radius TU] [--terminal-hold]
-        [--no-filter] [--thrust-margin F --margin-rule final-burn] [--time-limit S] [--reference] [--trace] [--json FILE]
+        [--no-filter] [--thrust-margin F --margin-rule final-burn] [--estimate-thrust] [--time-limit S] [--reference]
+        [--trace] [--json FILE]
 
 Per landing: success, end reason, closest approach (tu) and its groups, the time spent inside the regulator's
 radius, the drawn steering bias [rad] and thrust scale; per part a summary line (success, the mean cost against
@@ -36,6 +37,9 @@ def main() -> None:
     parser.add_argument('--no-filter', action='store_true')
     parser.add_argument('--thrust-margin', type=float, default=0.0)
     parser.add_argument('--margin-rule', default='stateless')
+    parser.add_argument('--estimate-thrust', action='store_true',
+                        help='the thrust estimate designed for the default set (x1), paired over the flight\'s own '
+                             'latency plus delay')
     parser.add_argument('--time-limit', type=float, default=0.0, help='[s] 0: the problem\'s own')
     parser.add_argument('--reference', action='store_true', help='also fly each landing undispersed')
     parser.add_argument('--trace', action='store_true', help='print each landing\'s true state every 0.5 s')
@@ -67,8 +71,12 @@ def main() -> None:
     groups = ('r', 'v', 'theta', 'omega')[:len(problem.tolerance_vector)]
 
     def flown(x0, index, dispersions):
+        estimate = {}
+        if args.estimate_thrust:
+            delay = 0.0 if dispersions is None else dispersions.state_latency_s + dispersions.control_delay_s
+            estimate = {'thrust_estimate': design, 'thrust_estimate_delay_s': delay}
         policy = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=100.0,
-                             navigation_filter=None if args.no_filter else design, **options)
+                             navigation_filter=None if args.no_filter else design, **options, **estimate)
         run = fly(problem=problem, policy=policy, initial_state=x0, dispersions=dispersions, settings=settings,
                   dispersion_seed=None if dispersions is None else landing_seed(args.seed, index))
         controls = run.controls if run.applied_controls is None else run.applied_controls

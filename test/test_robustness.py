@@ -67,14 +67,17 @@ def test_robustness_writes_every_law_at_every_level_and_its_nominal_row_is_the_p
     (('--laws', 'zem-zev', '--dispersions', 'default', '--filter-navigation'),
      '--filter-navigation is a setting of the dnn law'),
     (('--estimate-thrust',), 'needs a thrust_scale_sigma or mass_sigma > 0'),  # --dispersions none
-    (('--dispersions', 'default', '--estimate-thrust'), 'it needs --compensate-delay'),
+    (('--dispersions', 'HALF_PERIOD_THRUST_FILE', '--estimate-thrust'), 'only whole periods are compensated'),
 ])
 def test_robustness_refuses_bad_input_clearly(tmp_path, arguments, message):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('thrust_sigma: 0.03\n')
     half = tmp_path / 'half.yaml'
     half.write_text('state_latency_s: 0.015\n')  # 1.5 control periods at 100 Hz
-    arguments = tuple({'DISPERSION_FILE': str(bad), 'HALF_PERIOD_FILE': str(half)}.get(a, a) for a in arguments)
+    half_thrust = tmp_path / 'half_thrust.yaml'
+    half_thrust.write_text('state_latency_s: 0.015\nthrust_scale_sigma: 0.02\n')  # the estimate cannot pair it
+    files = {'DISPERSION_FILE': str(bad), 'HALF_PERIOD_FILE': str(half), 'HALF_PERIOD_THRUST_FILE': str(half_thrust)}
+    arguments = tuple(files.get(a, a) for a in arguments)
     result = _lander('robustness', '--problem', 'quad-qc', '--n', '1', '--out', str(tmp_path), *arguments)
     assert result.returncode == 2
     assert message in result.stderr and 'Traceback' not in result.stderr

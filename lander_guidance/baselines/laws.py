@@ -50,7 +50,7 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
                 thrust_margin: float = 0.0, compensated_delay_s: float = 0.0,
                 navigation_filter: DispersionSet | None = None, thrust_margin_rule: str = 'stateless',
                 terminal_radius_tu: float = 0.0, thrust_estimate: DispersionSet | None = None,
-                terminal_hold: bool = False) -> Callable:
+                terminal_hold: bool = False, thrust_estimate_delay_s: float | None = None) -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
     there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
@@ -67,12 +67,14 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     about hover at the target within that distance of it (``learning.terminal.TerminalHandoverPolicy``, stateless,
     asked at the state the filter and the compensation give; 0: off), with ``terminal_hold`` its share of the command
     never decreasing over the landing (stateful: a fresh one per landing; False: stateless); ``thrust_estimate``, the
-    dispersion set the
-    QUAD's thrust estimate is designed for (its thrust and mass σ the prior, its navigation σ of the velocities the
-    noise): the thrust acceleration estimated from the states shown and the commands given, the network's thrust
-    divided by it and, on the time-optimal problem, the network asked at the state whose braking matches it
-    (``learning.thrust_estimate``, a fresh one per landing; None: off). ValueError for any of them but the compensated
-    delay on another law, or for a bad setting."""
+    dispersion set the thrust estimate is designed for (its thrust, mass, Isp and gravity σ the prior, its navigation
+    σ of the velocities and the mass the noise), paired over ``thrust_estimate_delay_s`` [s] of known latency plus
+    delay (None: ``compensated_delay_s``): the thrust acceleration estimated from the states shown and the commands
+    given (``learning.thrust_estimate``, a fresh one per landing; None: off). On the QUAD the network's thrust is
+    divided by it and, on the time-optimal problem, the network asked at the state whose braking matches it; on a
+    lander (``learning.lander_thrust_estimate``) the whole chain above (filter, compensation, margin, regulator,
+    network) is shown the mass whose nominal engine is the estimated one. ValueError for any of them but the
+    compensated delay on another law, or for a bad setting."""
     check_law(law, problem=problem.name)
     from lander_guidance.learning.final_burn import check_margin_rule
 
@@ -101,12 +103,14 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
                                         radius_tu=terminal_radius_tu, hold=terminal_hold)
     estimator = None
     if thrust_estimate is not None:
-        from lander_guidance.learning.thrust_estimate import ThrustAdaptedPolicy, ThrustEstimator
+        from lander_guidance.learning.lander_thrust_estimate import is_lander
+        from lander_guidance.learning.thrust_estimate import make_thrust_estimate
 
-        estimator = ThrustEstimator(model=problem.model, dispersions=thrust_estimate,
-                                    control_rate_hz=control_rate_hz, delay_s=compensated_delay_s)
-        policy = ThrustAdaptedPolicy(policy=policy, model=problem.model, estimator=estimator,
-                                     bang_bang=problem.alpha >= 1.0)
+        estimate = dict(problem=problem, dispersions=thrust_estimate, control_rate_hz=control_rate_hz,
+                        delay_s=compensated_delay_s if thrust_estimate_delay_s is None else thrust_estimate_delay_s)
+        lander_estimate = is_lander(problem.model)  # the lander's correction wraps the whole chain, below
+        if not lander_estimate:
+            estimator, policy = make_thrust_estimate(policy=policy, **estimate)
     if thrust_margin and thrust_margin_rule == 'final-burn':
         from lander_guidance.learning.final_burn import FinalBurnMarginPolicy
 
@@ -126,6 +130,8 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
 
         policy = NavigationFilterPolicy(policy=policy, model=problem.model, dispersions=navigation_filter,
                                         control_rate_hz=control_rate_hz, delay_s=compensated_delay_s)
+    if thrust_estimate is not None and lander_estimate:
+        estimator, policy = make_thrust_estimate(policy=policy, **estimate)
     if estimator is not None:
         from lander_guidance.learning.thrust_estimate import ThrustEstimatingPolicy
 

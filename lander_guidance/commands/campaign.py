@@ -101,8 +101,9 @@ def dnn_law_settings(*, args: argparse.Namespace, problem, dispersions, spec: st
         settings['navigation_filter'], parameters['navigation_filter'] = dispersions, spec
     if args.terminal_radius:
         settings['terminal_radius_tu'] = parameters['terminal_radius_tu'] = float(args.terminal_radius)
-    if args.estimate_thrust:
+    if args.estimate_thrust:  # paired over the set's latency plus delay, as dnn_node pairs it
         settings['thrust_estimate'], parameters['thrust_estimate'] = dispersions, spec
+        settings['thrust_estimate_delay_s'] = float(dispersions.state_latency_s + dispersions.control_delay_s)
     return settings, parameters
 
 

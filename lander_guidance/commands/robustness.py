@@ -55,11 +55,13 @@ def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None
                              'thrust estimate, the terminal regulator and the navigation filter); instead of the '
                              'options one by one')
     parser.add_argument('--estimate-thrust', action='store_true',
-                        help="the QUAD's thrust acceleration estimated in flight from the states shown and the "
-                             'commands given (its prior and noise the --dispersions set as given'
-                             + (', at every level' if per_level else '') + '), the DNN corrected for it: its thrust '
-                             'divided by the estimate and, time-optimal, asked at the state whose braking matches '
-                             'it (with a latency or delay: with --compensate-delay; docs/robustness.md)')
+                        help='the thrust acceleration estimated in flight from the states shown and the commands '
+                             'given (its prior and noise the --dispersions set as given'
+                             + (', at every level' if per_level else '') + ', paired over '
+                             + ("each level's" if per_level else "the set's") + ' latency plus delay), the DNN '
+                             "corrected for it: the QUAD's thrust divided by the estimate and, time-optimal, asked "
+                             "at the state whose braking matches it; a lander's chain shown the mass whose nominal "
+                             'engine is the estimated one (docs/robustness.md)')
 
 
 # the DNN law's options: FlightOptions field -> (argparse destination, flag, the parser's default)
@@ -90,10 +92,9 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
                       flown_instead: str | None, delay_for_any_law: bool = False) -> None:
     """ValueError for a bad DNN law option of ``args`` (``add_dnn_options``): a margin the model cannot fly, a margin
     rule without a margin, a latency plus delay that is not whole control periods at one of the dispersion
-    ``levels``, a set the navigation filter or the thrust estimate cannot be designed for, a thrust estimate on a
-    set with a latency or delay but without its compensation; or any of them given where the DNN does not fly
-    (``flown_instead``: what flies instead, e.g. 'zem-zev'; None where the DNN flies), the delay compensation
-    excepted with ``delay_for_any_law`` (a baseline is compensated as the DNN is). ``--flight-options`` is applied
+    ``levels`` (compensated or paired by the thrust estimate), a set the navigation filter or the thrust estimate
+    cannot be designed for; or any of them given where the DNN does not fly (``flown_instead``: what flies instead,
+    e.g. 'zem-zev'; None where the DNN flies), the delay compensation excepted with ``delay_for_any_law`` (a baseline is compensated as the DNN is). ``--flight-options`` is applied
     to ``args`` first (``apply_flight_options``)."""
     from lander_guidance.evaluation.closed_loop import LoopSettings
     from lander_guidance.learning.filtering import check_filter_set
@@ -122,9 +123,10 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
         check_filter_set(model=problem.model, dispersions=dispersions)
     if args.estimate_thrust:
         check_estimator_set(model=problem.model, dispersions=dispersions)
-        if (dispersions.state_latency_s or dispersions.control_delay_s) and not args.compensate_delay:
-            raise ValueError('--estimate-thrust pairs each state shown with the command that moved it: with a state '
-                             'latency or control delay it needs --compensate-delay (the delay known)')
+        for level in levels:
+            scaled = dispersions.scaled(level)
+            delay_periods(delay_s=scaled.state_latency_s + scaled.control_delay_s,
+                          control_rate_hz=LoopSettings().control_rate_hz)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -55,7 +55,8 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
     ``filter_navigation`` through the navigation filter designed for ``dispersions`` as given (×1) at every level
     (``learning.filtering``), within ``terminal_radius_tu`` of the target handing over to the terminal regulator
     (``learning.terminal``; 0: off), and with ``estimate_thrust`` corrected for its thrust acceleration estimated
-    in flight, the estimate designed for ``dispersions`` as given at every level (``learning.thrust_estimate``).
+    in flight, the estimate designed for ``dispersions`` as given at every level and told the level's latency plus
+    delay (``learning.thrust_estimate``).
     With ``compensate_baselines`` the other laws are asked at their state predicted over the level's latency plus
     delay as well (the same prediction). With ``dispersed_reference`` each record also has ``optimality_error_dispersed``,
     the cost excess over the optimum of the level's dispersed vehicle itself (``optimal.dispersed``; at ×0 the
@@ -79,7 +80,8 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
                        'compensated_delay_s': known_delay if compensate_delay else 0.0,
                        'navigation_filter': dispersions if filter_navigation else None,
                        'terminal_radius_tu': terminal_radius_tu,
-                       'thrust_estimate': dispersions if estimate_thrust else None}
+                       'thrust_estimate': dispersions if estimate_thrust else None,
+                       'thrust_estimate_delay_s': known_delay}
         reference = (dispersed_reference_of(problem=problem, dispersions=scaled, seed=seed, index=index,
                                             initial_state=initial_state, nominal=optimal if accepted else None,
                                             nominal_dense=dense) if dispersed_reference else None)

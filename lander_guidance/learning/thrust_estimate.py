@@ -1,4 +1,5 @@
-"""The thrust acceleration estimated in flight, and the policy corrected for it (the QUAD).
+"""The thrust acceleration estimated in flight, and the policy corrected for it (the QUAD; the landers, with a mass
+state: ``lander_thrust_estimate``, chosen by ``make_thrust_estimate``).
 
 A dispersed QUAD flies v̇ = k C1 u1 i_θ / m + g, k = (1 + ε_T)/(1 + ε_m) the factor of its thrust acceleration
 (thrust scale over true mass, ``lander_sim.dispersions``), unknown to the guidance. A time-optimal landing's final burn
@@ -67,16 +68,42 @@ THRUST_STATE = 'theta'
 
 
 def check_estimator_set(*, model: LandingModel, dispersions: DispersionSet) -> DispersionSet:
-    """``dispersions`` itself; ValueError for a model other than the QUAD's (a thrust u1 along θ, no mass state) or
-    a set without a thrust or mass σ (no thrust acceleration error to estimate)."""
+    """``dispersions`` itself; ValueError for a model that is neither the QUAD (a thrust u1 along θ, no mass state;
+    this module) nor a lander (a mass state; ``lander_thrust_estimate``), or a set without a thrust or mass σ (no
+    thrust acceleration error to estimate)."""
+    from lander_guidance.learning.lander_thrust_estimate import is_lander
+
     dispersions.checked_for(model)
     names = model.state_names
-    if MASS_STATE in names or not all(name in names for name in (*VELOCITY_STATES, THRUST_STATE)):
-        raise ValueError(f'the thrust estimate is for the QUAD (a thrust along θ, no mass state), not {model.name}')
+    quad_like = MASS_STATE not in names and all(name in names for name in (*VELOCITY_STATES, THRUST_STATE))
+    if not (quad_like or is_lander(model)):
+        raise ValueError(f'the thrust estimate is for the QUAD (a thrust along θ) and the landers (a mass state), '
+                         f'not {model.name}')
     if not (dispersions.thrust_scale_sigma > 0.0 or dispersions.mass_sigma > 0.0):
         raise ValueError(f'a thrust estimate needs a thrust_scale_sigma or mass_sigma > 0 in its design set; '
                          f'the set {dispersions.name!r} has neither')
     return dispersions
+
+
+def make_thrust_estimate(*, policy: Callable[[np.ndarray], np.ndarray], problem, dispersions: DispersionSet,
+                         control_rate_hz: float, delay_s: float):
+    """(the estimator, ``policy`` corrected for it) for one landing of ``problem``: the QUAD's ``ThrustEstimator``
+    and ``ThrustAdaptedPolicy`` (bang-bang on the time-optimal problem), a lander's
+    ``lander_thrust_estimate.LanderThrustEstimator`` and ``VirtualMassPolicy``; ``delay_s`` [s] the known state
+    latency plus control delay (whole periods). The estimator is fed by ``ThrustEstimatingPolicy``, outermost.
+    ValueError: see ``check_estimator_set``."""
+    from lander_guidance.learning import lander_thrust_estimate as lander
+
+    model = problem.model
+    check_estimator_set(model=model, dispersions=dispersions)
+    if lander.is_lander(model):
+        estimator = lander.LanderThrustEstimator(model=model, dispersions=dispersions,
+                                                 control_rate_hz=control_rate_hz, delay_s=delay_s)
+        return estimator, lander.VirtualMassPolicy(policy=policy, model=model, estimator=estimator)
+    estimator = ThrustEstimator(model=model, dispersions=dispersions, control_rate_hz=control_rate_hz,
+                                delay_s=delay_s)
+    return estimator, ThrustAdaptedPolicy(policy=policy, model=model, estimator=estimator,
+                                          bang_bang=problem.alpha >= 1.0)
 
 
 class ThrustEstimator:
@@ -96,6 +123,9 @@ class ThrustEstimator:
     def __init__(self, *, model: LandingModel, dispersions: DispersionSet, control_rate_hz: float,
                  delay_s: float = 0.0, physics_dt_s: float = 0.001) -> None:
         check_estimator_set(model=model, dispersions=dispersions)
+        if MASS_STATE in model.state_names:
+            raise ValueError(f'this estimator is the QUAD\'s; {model.name} has a mass state '
+                             '(lander_thrust_estimate.LanderThrustEstimator)')
         self.model = model
         self.periods = delay_periods(delay_s=delay_s, control_rate_hz=control_rate_hz)
         self._vx, self._vz = (model.state_names.index(name) for name in VELOCITY_STATES)

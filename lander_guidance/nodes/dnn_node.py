@@ -16,9 +16,9 @@ with the commands in flight (``lander_guidance.learning.prediction``; it keeps t
 that set (``lander_guidance.learning.filtering``; one per landing, afresh at each /lander/episode).
 ``terminal_radius_tu`` (tolerance units, 0 = off; the 'dnn' law only) hands the network over to a linear-quadratic
 regulator about hover at the target within that distance of it (``lander_guidance.learning.terminal``; stateless).
-``thrust_estimate`` ('' = off; 'default' or a dispersion YAML file; the 'dnn' law on the QUAD only) corrects the
-network for the thrust acceleration estimated in flight, its prior and noise that set's
-(``lander_guidance.learning.thrust_estimate``; one per landing, afresh at each /lander/episode). The laws that keep a plan ('mpc',
+``thrust_estimate`` ('' = off; 'default' or a dispersion YAML file; the 'dnn' law on the QUAD and the landers)
+corrects the network for the thrust acceleration estimated in flight, its prior, noise and latency plus delay that
+set's (``lander_guidance.learning.thrust_estimate``, ``lander_thrust_estimate``; one per landing, afresh at each /lander/episode). The laws that keep a plan ('mpc',
 'convex') count calls in control periods of ``rate_hz`` [Hz] (the simulator's control rate in lockstep) and start
 a fresh plan at each /lander/episode message (the next landing of a campaign). A state sent again with the stamp
 just answered (a lockstep simulator re-sending it) is answered with the same control, without a new guidance step.
@@ -132,7 +132,7 @@ class DnnNode(Node):
         self.declare_parameter('compensated_delay_s', 0.0, _descriptor('any law: the known state latency plus control delay [s], whole periods of rate_hz; the law is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
         self.declare_parameter('navigation_filter', '', _descriptor("dnn law: the dispersion set the navigation filter is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its navigation_sigma [SI unit of each state: m, m/s, rad, rad/s] is the measurement noise, its thrust, mass, Isp, gravity [fractions] and steering [fraction; rad/s or rad] sigmas the process noise; the network is asked at the filtered state ('' = off) (lander_guidance.learning.filtering)", p.PARAMETER_STRING))
 
-        self.declare_parameter('thrust_estimate', '', _descriptor("dnn law, QUAD: the dispersion set the thrust estimate is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its thrust_scale_sigma and mass_sigma [fractions] the prior of the thrust acceleration factor, its navigation_sigma of vx, vz [m/s] the noise; the network's thrust is divided by the estimate and, time-optimal, the network is asked at the state whose braking matches it ('' = off) (lander_guidance.learning.thrust_estimate)", p.PARAMETER_STRING))
+        self.declare_parameter('thrust_estimate', '', _descriptor("dnn law, QUAD and landers: the dispersion set the thrust estimate is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its thrust_scale_sigma and mass_sigma [fractions] the prior of the thrust acceleration factor (a lander's isp_sigma and gravity_sigma too), its navigation_sigma of vx, vz [m/s] (and m [kg]) the noise, its state_latency_s plus control_delay_s [s] the delay it pairs states and commands over; the QUAD: the network's thrust is divided by the estimate and, time-optimal, the network is asked at the state whose braking matches it; a lander: the chain is shown the mass whose nominal engine is the estimated one ('' = off) (lander_guidance.learning.thrust_estimate, lander_thrust_estimate)", p.PARAMETER_STRING))
 
         gp = self.get_parameter
         problem_name = gp('problem').value
@@ -169,13 +169,16 @@ class DnnNode(Node):
         self.navigation_filter = (resolve_dispersions(filter_spec, problem=self.problem) if filter_spec else None)
         estimate_spec = gp('thrust_estimate').value
         self.thrust_estimate = (resolve_dispersions(estimate_spec, problem=self.problem) if estimate_spec else None)
+        estimate = self.thrust_estimate  # paired over its own latency plus delay
+        estimate_delay_s = None if estimate is None else estimate.state_latency_s + estimate.control_delay_s
         self._new_policy = lambda: make_policy(law=self.law, problem=self.problem, dnn=network, optimal=None,
                                                control_rate_hz=self.rate_hz, thrust_margin=self.thrust_margin,
                                                thrust_margin_rule=self.thrust_margin_rule,
                                                compensated_delay_s=self.compensated_delay_s,
                                                navigation_filter=self.navigation_filter,
                                                terminal_radius_tu=self.terminal_radius_tu,
-                                               thrust_estimate=self.thrust_estimate)
+                                               thrust_estimate=self.thrust_estimate,
+                                               thrust_estimate_delay_s=estimate_delay_s)
         self.policy = self._new_policy()
         self.envelope = state_envelope(self.problem, network, scale=float(gp('envelope_scale').value),
                                        sigmas=float(gp('envelope_sigmas').value))
