@@ -154,8 +154,9 @@ def test_a_weak_engine_no_longer_stops_far_below_the_landing_point():
 
 
 def test_bad_settings_are_clear_errors():
-    with pytest.raises(ValueError, match='for the QUAD'):
-        check_estimator_set(model=get_problem('ssc-moc').model, dispersions=default_dispersions(get_problem('ssc-moc')))
+    with pytest.raises(ValueError, match="the QUAD's; ssc has a mass state"):  # a lander's is its own
+        ThrustEstimator(model=get_problem('ssc-moc').model, dispersions=default_dispersions(get_problem('ssc-moc')),
+                        control_rate_hz=RATE_HZ)
     with pytest.raises(ValueError, match='thrust_scale_sigma or mass_sigma > 0'):
         check_estimator_set(model=QUAD_TOC.model, dispersions=DispersionSet(navigation_sigma={'vz': 0.02}))
     with pytest.raises(ValueError, match='only whole periods'):

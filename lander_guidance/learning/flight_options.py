@@ -21,7 +21,7 @@ class FlightOptions:
 
     compensate_delay: bool = False  # the state predicted over the set's latency plus delay
     filter_navigation: bool = False  # the navigation filter designed for the set
-    estimate_thrust: bool = False  # the QUAD's thrust acceleration estimated in flight
+    estimate_thrust: bool = False  # the thrust acceleration estimated in flight (the QUAD; the landers' own estimate)
     terminal_radius_tu: float = 0.0  # [tolerance units] the terminal regulator's radius (0: off)
     thrust_margin: float = 0.0  # [fraction of the maximum thrust] the landers' final-burn reserve (0: off)
     margin_rule: str = 'stateless'  # how the margin is flown ('final-burn': latched over the final burn)
@@ -46,14 +46,16 @@ class FlightOptions:
 
 
 _FINAL_BURN = dict(thrust_margin=0.03, margin_rule='final-burn')  # 3 % held for a weak engine (the MOC landers)
+# SSC-MOC and RWSC-MOC also estimate their engine in flight, the margin then held against the estimate's error
+# (docs/robustness.md, "The landers' thrust estimate")
 FLIGHT_OPTIONS: dict[str, FlightOptions] = {
     'quad-qc': FlightOptions(compensate_delay=True),
     'quad-toc': FlightOptions(compensate_delay=True, estimate_thrust=True, terminal_radius_tu=3.0,
                               filter_navigation=True),
     'ssc-qc': FlightOptions(),
-    'ssc-moc': FlightOptions(**_FINAL_BURN),
+    'ssc-moc': FlightOptions(estimate_thrust=True, **_FINAL_BURN),
     'rwsc-qc': FlightOptions(),
-    'rwsc-moc': FlightOptions(**_FINAL_BURN),
+    'rwsc-moc': FlightOptions(estimate_thrust=True, **_FINAL_BURN),
     'tvr-qc': FlightOptions(filter_navigation=True, compensate_delay=True, terminal_radius_tu=3.0),
     'tvr-moc': FlightOptions(filter_navigation=True, terminal_radius_tu=3.0, **_FINAL_BURN),
 }
