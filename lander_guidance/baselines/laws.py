@@ -72,8 +72,8 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     delay (None: ``compensated_delay_s``): the thrust acceleration estimated from the states shown and the commands
     given (``learning.thrust_estimate``, a fresh one per landing; None: off). On the QUAD the network's thrust is
     divided by it and, on the time-optimal problem, the network asked at the state whose braking matches it; on a
-    lander (``learning.lander_thrust_estimate``) the whole chain above (filter, compensation, margin, regulator,
-    network) is shown the mass whose nominal engine is the estimated one. ValueError for any of them but the
+    lander (``learning.lander_thrust_estimate``) the chain inside the filter (compensation, margin, regulator,
+    network) is shown the mass whose nominal engine is the estimated one, the filter the mass as shown. ValueError for any of them but the
     compensated delay on another law, or for a bad setting."""
     check_law(law, problem=problem.name)
     from lander_guidance.learning.final_burn import check_margin_rule
@@ -108,7 +108,7 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
 
         estimate = dict(problem=problem, dispersions=thrust_estimate, control_rate_hz=control_rate_hz,
                         delay_s=compensated_delay_s if thrust_estimate_delay_s is None else thrust_estimate_delay_s)
-        lander_estimate = is_lander(problem.model)  # the lander's correction wraps the whole chain, below
+        lander_estimate = is_lander(problem.model)  # the lander's correction wraps the compensation, below
         if not lander_estimate:
             estimator, policy = make_thrust_estimate(policy=policy, **estimate)
     if thrust_margin and thrust_margin_rule == 'final-burn':
@@ -125,13 +125,13 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
 
         policy = DelayCompensatedPolicy(policy=policy, model=problem.model, delay_s=compensated_delay_s,
                                         control_rate_hz=control_rate_hz)
+    if thrust_estimate is not None and lander_estimate:  # inside the filter, which sees the mass as shown
+        estimator, policy = make_thrust_estimate(policy=policy, **estimate)
     if navigation_filter is not None:
         from lander_guidance.learning.filtering import NavigationFilterPolicy
 
         policy = NavigationFilterPolicy(policy=policy, model=problem.model, dispersions=navigation_filter,
                                         control_rate_hz=control_rate_hz, delay_s=compensated_delay_s)
-    if thrust_estimate is not None and lander_estimate:
-        estimator, policy = make_thrust_estimate(policy=policy, **estimate)
     if estimator is not None:
         from lander_guidance.learning.thrust_estimate import ThrustEstimatingPolicy
 

@@ -45,9 +45,9 @@ navigation noise it is part of the residual. No constant is fitted to a flight: 
 At the landers' full thrust (about 4 m/s² per s) and 5 cm/s noise, σ(k̂) is a few 1e-4 after a few seconds of
 burn; before the first burn the prior and (with a gauge) the mass channel hold it.
 
-**The correction** (``VirtualMassPolicy``): the policy (the network, and the margin, the regulator, the filter and
-the delay compensation inside it) is shown the mass m̂ / k_b, so that the nominal model of the state it sees has the
-vehicle's own thrust acceleration k̂ c1 u1 / m̂, and its own deceleration at full thrust straight up:
+**The correction** (``VirtualMassPolicy``): the policy (the network, and the delay compensation, the margin and the
+regulator around it) is shown the mass m̂ / k_b, so that the nominal model of the state it sees has the vehicle's
+own thrust acceleration k̂ c1 u1 / m̂, and its own deceleration at full thrust straight up:
 
     k_b c1 / m̂ − g = k̂ c1 / m̂ − (1 + ê_g) g,   k_b = k̂ − ê_g g m̂ / c1.
 
@@ -55,7 +55,10 @@ The network then starts its final burn where the estimated engine, not the nomin
 mass-optimal burn at full thrust), and a thrust margin inside it holds its reserve against the estimate's error
 instead of the engine's. The mass flow of the virtual vehicle is the nominal one (its error, ~1 % of a ~1 % mass
 change over a landing, is left). A quadratic-cost lander's thrust is matched the same way (u1 unchanged: the
-network's thrust for the lighter, or heavier, vehicle).
+network's thrust for the lighter, or heavier, vehicle). The navigation filter stays outside the correction
+(``make_policy``): it is shown the mass as the gauge reports it, which its model explains, not the virtual mass,
+which steps as k̂ moves (on TVR-MOC a filter shown the virtual mass took the step at the first firing as an
+innovation and the vehicle stopped 31 m above the target; docs/robustness.md).
 
 With no dispersions the shown states move exactly as the nominal model predicts: every residual is zero or
 rounding, |â| and |ê_g| stay below ``ROUNDING_SCALE`` and are taken as 0, the mass shown is the mass, and the
