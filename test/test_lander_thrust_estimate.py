@@ -10,6 +10,7 @@ import pytest
 from lander_guidance.baselines.laws import make_policy
 from lander_guidance.evaluation.closed_loop import fly
 from lander_guidance.evaluation.offline import draw_initial_states
+from lander_guidance.learning.flight_options import flight_options
 from lander_guidance.learning.lander_thrust_estimate import LanderThrustEstimator, VirtualMassPolicy
 from lander_guidance.learning.policy import default_model_dir, load_policy
 from lander_guidance.learning.thrust_estimate import ThrustEstimator, check_estimator_set
@@ -129,17 +130,25 @@ def test_with_nothing_estimated_the_state_is_passed_on_as_given():
     assert inner.seen is x
 
 
-@pytest.mark.parametrize('name', ('ssc-moc', 'rwsc-moc', 'ssc-qc'))
+def _flight_options(problem) -> dict:
+    """``make_policy``'s settings of the problem's flight options, less the thrust estimate."""
+    options = flight_options(problem.name)
+    return {'thrust_margin': options.thrust_margin, 'thrust_margin_rule': options.margin_rule,
+            'terminal_radius_tu': options.terminal_radius_tu,
+            'navigation_filter': default_dispersions(problem) if options.filter_navigation else None}
+
+
+@pytest.mark.parametrize('name', ('ssc-moc', 'rwsc-moc', 'tvr-moc', 'ssc-qc'))
 @pytest.mark.parametrize('through_plant', [False, True])
 def test_with_no_dispersions_the_flight_is_the_policys_bit_for_bit(name, through_plant):
     """Two states of ``lander robustness --seed 0``: with the estimate on (designed for the default set) and no
     dispersions — the undispersed loop, or the plant at the set's ×0 as ``lander robustness`` flies it — every
-    residual is zero or rounding, k̂ stays 1, ê_g 0, and the flight is that of the same options without the estimate
-    (the final-burn margin on the MOC landers), bit for bit."""
+    residual is zero or rounding, k̂ stays 1, ê_g 0, and the flight is that of the problem's other flight options
+    without the estimate (the final-burn margin; TVR-MOC's filter and regulator too), bit for bit."""
     problem = get_problem(name)
     dnn = load_policy(default_model_dir(name))
     zero = default_dispersions(problem).scaled(0.0) if through_plant else None
-    options = FINAL_BURN if name.endswith('moc') else {}
+    options = _flight_options(problem)
     for index, x0 in enumerate(draw_initial_states(problem_name=name, n=2, seed=0)):
         dispersed = {'dispersions': zero, 'dispersion_seed': landing_seed(0, index)} if through_plant else {}
         plain = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ, **options)
@@ -150,6 +159,21 @@ def test_with_no_dispersions_the_flight_is_the_policys_bit_for_bit(name, through
         assert policy.estimator.scale == 1.0 and policy.estimator.gravity_deviation == 0.0
         np.testing.assert_array_equal(estimated.states, bare.states)
         np.testing.assert_array_equal(estimated.controls, bare.controls)
+
+
+def test_the_filter_is_shown_the_mass_as_the_gauge_reports_it():
+    """With a navigation filter the chain is estimate → filter → correction → margin → regulator → network: the
+    filter's model explains the gauge's mass, not a virtual one that steps as k̂ moves."""
+    problem = get_problem('tvr-moc')
+    policy = make_policy(law='dnn', problem=problem, dnn=_Echo(), optimal=None, control_rate_hz=RATE_HZ,
+                         thrust_estimate=default_dispersions(problem), thrust_estimate_delay_s=0.04,
+                         **_flight_options(problem))
+    chain = []
+    while policy is not None:
+        chain.append(type(policy).__name__)
+        policy = getattr(policy, 'policy', None)
+    assert chain == ['ThrustEstimatingPolicy', 'NavigationFilterPolicy', 'VirtualMassPolicy', 'FinalBurnMarginPolicy',
+                     'TerminalHandoverPolicy', '_Echo']
 
 
 def test_a_strong_engine_traced_miss_lands_with_the_estimate():
