@@ -9,7 +9,7 @@ dnn_node:
   ros__parameters:
     compensated_delay_s: 0.0
     navigation_filter: default
-    thrust_estimate: ''
+    thrust_estimate: default
     terminal_radius_tu: 3.0
     thrust_margin: 0.03
     thrust_margin_rule: final-burn

@@ -46,7 +46,7 @@ class FlightOptions:
 
 
 _FINAL_BURN = dict(thrust_margin=0.03, margin_rule='final-burn')  # 3 % held for a weak engine (the MOC landers)
-# SSC-MOC and RWSC-MOC also estimate their engine in flight, the margin then held against the estimate's error
+# the MOC landers also estimate their engine in flight, the margin then held against the estimate's error
 # (docs/robustness.md, "The landers' thrust estimate")
 FLIGHT_OPTIONS: dict[str, FlightOptions] = {
     'quad-qc': FlightOptions(compensate_delay=True),
@@ -57,7 +57,7 @@ FLIGHT_OPTIONS: dict[str, FlightOptions] = {
     'rwsc-qc': FlightOptions(),
     'rwsc-moc': FlightOptions(estimate_thrust=True, **_FINAL_BURN),
     'tvr-qc': FlightOptions(filter_navigation=True, compensate_delay=True, terminal_radius_tu=3.0),
-    'tvr-moc': FlightOptions(filter_navigation=True, terminal_radius_tu=3.0, **_FINAL_BURN),
+    'tvr-moc': FlightOptions(filter_navigation=True, terminal_radius_tu=3.0, estimate_thrust=True, **_FINAL_BURN),
 }
 
 
