@@ -40,10 +40,12 @@ firing). With S the centred sums (co-moments) over the samples, w = 1/σ² per c
 
 (I_x has no gravity part; a σ of 0 in the set drops its parameter), (â, ê_g) = J⁻¹ b, k̂ = 1 + â, σ(k̂) =
 √(J⁻¹)_aa. The steering errors are left out: a thrust direction off by δ [rad] adds δ times the impulse across the
-thrust, so it biases â by at most |δ|/2 (≤ 1e-3 for SSC's 0.1° bias, 0.2e-4 for RWSC and TVR), and under
-navigation noise it is part of the residual. No constant is fitted to a flight: the priors and the noise are the set's.
-At the landers' full thrust (about 4 m/s² per s) and 5 cm/s noise, σ(k̂) is a few 1e-4 after a few seconds of
-burn; before the first burn the prior and (with a gauge) the mass channel hold it.
+thrust, so it biases â by at most |δ|/2 (≤ 1e-3 for SSC's 0.1° bias at 1σ, 1e-4 for TVR's 0.01° gimbal bias;
+RWSC's thrust follows its θ, shown to 1e-4 rad). No constant is fitted to a flight: the priors and the noise are
+the set's.
+At the landers' full thrust (about 4 m/s²) and 5 cm/s noise, σ(k̂) is about 0.3 % after 1 s of burn, below 0.1 %
+after 3 s and 0.05 % after 7 s (synthetic flights under the default set, ``test/test_lander_thrust_estimate.py``);
+before the first burn the prior holds it, and at the first firing the gauge gives k to σ_Isp.
 
 **The correction** (``VirtualMassPolicy``): the policy (the network, and the delay compensation, the margin and the
 regulator around it) is shown the mass m̂ / k_b, so that the nominal model of the state it sees has the vehicle's
