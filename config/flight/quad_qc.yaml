@@ -11,5 +11,6 @@ dnn_node:
     navigation_filter: ''
     thrust_estimate: ''
     terminal_radius_tu: 0.0
+    terminal_reach_s: 0.0
     thrust_margin: 0.0
     thrust_margin_rule: stateless

@@ -37,20 +37,21 @@ def parse_laws(text: str, *, problem: str) -> tuple[str, ...]:
 def keeps_landing_state(*, law: str, compensated_delay_s: float = 0.0,
                         navigation_filter: DispersionSet | None = None, thrust_margin: float = 0.0,
                         thrust_margin_rule: str = 'stateless', thrust_estimate: DispersionSet | None = None,
-                        terminal_radius_tu: float = 0.0, terminal_hold: bool = False) -> bool:
+                        terminal_radius_tu: float = 0.0, terminal_hold: bool = False,
+                        terminal_reach_s: float = 0.0) -> bool:
     """Whether ``make_policy`` with these settings gives a policy that keeps state over a landing (a plan, the
     commands in flight, a filter's estimate, a thrust estimate, the phase of the final-burn margin, the terminal
-    regulator's held share), so that a caller flying several landings needs a fresh one for each."""
+    regulator's held share or its reach), so that a caller flying several landings needs a fresh one for each."""
     return (law in STATEFUL_LAWS or bool(compensated_delay_s) or navigation_filter is not None
             or thrust_estimate is not None or (bool(thrust_margin) and thrust_margin_rule == 'final-burn')
-            or (bool(terminal_radius_tu) and bool(terminal_hold)))
+            or (bool(terminal_radius_tu) and (bool(terminal_hold) or bool(terminal_reach_s))))
 
 
 def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float,
                 thrust_margin: float = 0.0, compensated_delay_s: float = 0.0,
                 navigation_filter: DispersionSet | None = None, thrust_margin_rule: str = 'stateless',
                 terminal_radius_tu: float = 0.0, thrust_estimate: DispersionSet | None = None,
-                terminal_hold: bool = False) -> Callable:
+                terminal_hold: bool = False, terminal_reach_s: float = 0.0) -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
     there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
@@ -66,7 +67,9 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     None: off); ``terminal_radius_tu`` [tolerance units]: the network handing over to a linear-quadratic regulator
     about hover at the target within that distance of it (``learning.terminal.TerminalHandoverPolicy``, stateless,
     asked at the state the filter and the compensation give; 0: off), with ``terminal_hold`` its share of the command
-    never decreasing over the landing (stateful: a fresh one per landing; False: stateless); ``thrust_estimate``, the
+    never decreasing over the landing (stateful: a fresh one per landing; False: stateless) and with
+    ``terminal_reach_s`` [s] the regulator taking the landing over from the first state its own model lands within
+    that time (the reach, ``learning.terminal``; stateful; 0: off); ``thrust_estimate``, the
     dispersion set the
     QUAD's thrust estimate is designed for (its thrust and mass σ the prior, its navigation σ of the velocities the
     noise): the thrust acceleration estimated from the states shown and the commands given, the network's thrust
@@ -79,6 +82,8 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     check_margin_rule(thrust_margin_rule)
     if terminal_hold and not terminal_radius_tu:
         raise ValueError('the terminal hold needs a terminal radius')
+    if terminal_reach_s and not terminal_radius_tu:
+        raise ValueError('the terminal reach needs a terminal radius')
     if (thrust_margin or navigation_filter is not None or terminal_radius_tu
             or thrust_estimate is not None) and law != 'dnn':
         raise ValueError(f'a thrust margin, a navigation filter, a terminal regulator and a thrust estimate are '
@@ -98,7 +103,8 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
         from lander_guidance.learning.terminal import TerminalHandoverPolicy
 
         policy = TerminalHandoverPolicy(policy=policy, problem=problem, control_rate_hz=control_rate_hz,
-                                        radius_tu=terminal_radius_tu, hold=terminal_hold)
+                                        radius_tu=terminal_radius_tu, hold=terminal_hold,
+                                        reach_horizon_s=terminal_reach_s)
     estimator = None
     if thrust_estimate is not None:
         from lander_guidance.learning.thrust_estimate import ThrustAdaptedPolicy, ThrustEstimator

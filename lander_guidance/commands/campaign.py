@@ -101,6 +101,8 @@ def dnn_law_settings(*, args: argparse.Namespace, problem, dispersions, spec: st
         settings['navigation_filter'], parameters['navigation_filter'] = dispersions, spec
     if args.terminal_radius:
         settings['terminal_radius_tu'] = parameters['terminal_radius_tu'] = float(args.terminal_radius)
+    if args.terminal_reach:
+        settings['terminal_reach_s'] = parameters['terminal_reach_s'] = float(args.terminal_reach)
     if args.estimate_thrust:
         settings['thrust_estimate'], parameters['thrust_estimate'] = dispersions, spec
     return settings, parameters

@@ -6,7 +6,8 @@ import json
 import sys
 from pathlib import Path
 
-from lander_guidance.commands.common import add_arc_structures_option, add_terminal_option, positive_int
+from lander_guidance.commands.common import (add_arc_structures_option, add_terminal_option, positive_int,
+                                             terminal_options)
 from lander_sim.problems import AREA_LEVELS, PROBLEMS
 
 
@@ -38,12 +39,12 @@ def run(args: argparse.Namespace) -> int:
 
     model_dir = Path(args.model) if args.model else default_model_dir(args.problem)
     try:
+        options = terminal_options(args)
         summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
                                            workers=args.workers, progress=not args.json,
                                            area_level=AREA_LEVELS[args.area], states_from=args.states_from,
                                            arc_structures=args.arc_structures,
-                                           dnn_options=({'terminal_radius_tu': args.terminal_radius}
-                                                        if args.terminal_radius else None))
+                                           dnn_options=options)
     except (PolicyLoadError, DatasetError, ValueError) as error:
         print(f'lander evaluate: {error}', file=sys.stderr)
         return 2

@@ -27,7 +27,7 @@ def add_dispersions_option(parser: argparse.ArgumentParser) -> None:
 
 def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None:
     """The DNN law's options: --thrust-margin, --margin-rule, --compensate-delay, --filter-navigation,
-    --terminal-radius, --estimate-thrust (``per_level``: the known delay is each dispersion level's, else the set's
+    --terminal-radius, --terminal-reach, --estimate-thrust (``per_level``: the known delay is each dispersion level's, else the set's
     as given)."""
     from lander_guidance.commands.common import add_terminal_option
     from lander_guidance.learning.final_burn import MARGIN_RULES
@@ -67,6 +67,7 @@ _DNN_OPTIONS = {'compensate_delay': ('compensate_delay', '--compensate-delay', F
                 'filter_navigation': ('filter_navigation', '--filter-navigation', False),
                 'estimate_thrust': ('estimate_thrust', '--estimate-thrust', False),
                 'terminal_radius_tu': ('terminal_radius', '--terminal-radius', 0.0),
+                'terminal_reach_s': ('terminal_reach', '--terminal-reach', 0.0),
                 'thrust_margin': ('thrust_margin', '--thrust-margin', 0.0),
                 'margin_rule': ('margin_rule', '--margin-rule', 'stateless')}
 
@@ -111,6 +112,8 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
         setting = 'is a setting' if len(given) == 1 else 'are settings'
         raise ValueError(f'{", ".join(given)} {setting} of the dnn law, not of {flown_instead}')
     check_thrust_margin(model=problem.model, margin=args.thrust_margin)
+    if args.terminal_reach and not args.terminal_radius:
+        raise ValueError('--terminal-reach needs a --terminal-radius')
     if idle_rule_note(thrust_margin=args.thrust_margin, rule=args.margin_rule) is not None:
         raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
     if args.compensate_delay or getattr(args, 'compensate_baselines', False):
@@ -220,7 +223,7 @@ def run(args: argparse.Namespace) -> int:
                                  filter_navigation=args.filter_navigation,
                                  estimate_thrust=args.estimate_thrust,
                                  dispersed_reference=args.dispersed_reference,
-                                 terminal_radius_tu=args.terminal_radius)
+                                 terminal_radius_tu=args.terminal_radius, terminal_reach_s=args.terminal_reach)
     except ValueError as error:  # an unreachable scheduler, a worker without the package
         print(f'lander robustness: {error}', file=sys.stderr)
         return 2
@@ -235,6 +238,7 @@ def run(args: argparse.Namespace) -> int:
               **({'flight_options': True} if args.flight_options else {}),
               'filter_navigation': args.filter_navigation,
               **({'terminal_radius_tu': args.terminal_radius} if args.terminal_radius else {}),
+              **({'terminal_reach_s': args.terminal_reach} if args.terminal_reach else {}),
               **({'estimate_thrust': True} if args.estimate_thrust else {}),
               **({'dispersed_reference': True} if args.dispersed_reference else {}),
               'laws': summary}

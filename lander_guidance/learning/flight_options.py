@@ -23,6 +23,7 @@ class FlightOptions:
     filter_navigation: bool = False  # the navigation filter designed for the set
     estimate_thrust: bool = False  # the QUAD's thrust acceleration estimated in flight
     terminal_radius_tu: float = 0.0  # [tolerance units] the terminal regulator's radius (0: off)
+    terminal_reach_s: float = 0.0  # [s] the terminal regulator's reach horizon (learning.terminal; 0: off)
     thrust_margin: float = 0.0  # [fraction of the maximum thrust] the landers' final-burn reserve (0: off)
     margin_rule: str = 'stateless'  # how the margin is flown ('final-burn': latched over the final burn)
 
@@ -37,6 +38,7 @@ class FlightOptions:
                 'navigation_filter': 'default' if self.filter_navigation else '',
                 'thrust_estimate': 'default' if self.estimate_thrust else '',
                 'terminal_radius_tu': float(self.terminal_radius_tu),
+                'terminal_reach_s': float(self.terminal_reach_s),
                 'thrust_margin': float(self.thrust_margin),
                 'thrust_margin_rule': self.margin_rule}
 
@@ -54,7 +56,9 @@ FLIGHT_OPTIONS: dict[str, FlightOptions] = {
     'ssc-moc': FlightOptions(**_FINAL_BURN),
     'rwsc-qc': FlightOptions(),
     'rwsc-moc': FlightOptions(**_FINAL_BURN),
-    'tvr-qc': FlightOptions(filter_navigation=True, compensate_delay=True, terminal_radius_tu=3.0),
+    # the reach: the regulator takes a receding state it lands within 15 s (learning.terminal; docs/robustness.md)
+    'tvr-qc': FlightOptions(filter_navigation=True, compensate_delay=True, terminal_radius_tu=3.0,
+                            terminal_reach_s=15.0),
     'tvr-moc': FlightOptions(filter_navigation=True, terminal_radius_tu=3.0, **_FINAL_BURN),
 }
 

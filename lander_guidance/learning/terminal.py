@@ -36,6 +36,24 @@ the network its share back and the network, below the target and climbing (nothi
 at full thrust (docs/robustness.md). With the hold, the regulator's share never decreases over a landing,
 w_k = max(w_{k-1}, w(x_k)): the share reached is kept. It keeps state, so it is one instance per landing
 (``make_policy`` builds a fresh one; ``reset``); with the hold off the handover is the stateless one, bit for bit.
+
+The reach (``reach_horizon_s``, off by default). A fixed radius in tolerance units is a poor picture of where the
+regulator can land a state: TVR's attitude tolerances (0.02°, 0.004°/s) put a lander at the target, nearly stopped,
+with ω = 0.04°/s ten units away, and one 1 m above it rising at 2.5 m/s ten units away too, though the regulator's
+bounded control brings either in within seconds; the network, which has never seen a lander rising or spinning at
+the target (its trajectories end there), answers with 70-100 % thrust and climbs hundreds of metres before it comes
+back (docs/robustness.md). With the reach on, each state shown that is moving away from the target (its distance in
+tolerance units larger than at the state shown before: past a closest approach that did not enter) and not yet
+handed over is tested: the regulator is flown from it on the model's dynamics (its command, with its gain at the
+mass shown, held over each control period; one RK4 step per period) for at most ``reach_horizon_s``; if that
+flight enters the success region (every group within its tolerance) without going below the problem's floor, the
+state is in the regulator's reach, and the regulator takes it for the rest of the landing (its share 1 from then
+on: the policy keeps state, one per landing, or ``reset``). The terminal set so defined is the set of states from
+which the saturated regulator itself lands within the horizon, on the nominal model: where it is valid, rather than a
+ball. Only receding states are tested, so a landing that approaches normally stays the network's (which flies it
+near the optimum) until the radius; where the regulator took every state in its reach (tested at every tick), it
+took the approaches too, earlier than the radius, and the median cost rose (docs/robustness.md). With the reach off
+the handover is the one above, bit for bit.
 """
 from __future__ import annotations
 
@@ -49,9 +67,73 @@ import scipy.optimize
 from lander_guidance.learning.policy import check_one_state
 from lander_sim.problems import Problem
 
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a core dependency
+    def njit(*args, **kwargs):
+        return args[0] if args and callable(args[0]) else (lambda function: function)
+
 MASS_BUCKET = 0.01  # relative width of the mass buckets over which one gain is kept
 LINEAR_TOLERANCE = 0.1  # relative error of B Δu against the true change of f that bounds the linear room Δu
 DIFFERENCE_STEP = 1e-6  # relative step of the central differences (of the state's model unit, of a control's range)
+
+
+_ROLLOUTS: dict = {}
+
+
+def _compiled_rollout(model):
+    """numba function: the first control period at which the regulator flown on ``model``'s dynamics enters the
+    success region (``TerminalRegulator.reach_time``), −1 if it does not or goes below the floor first; one per
+    model, compiled on first use."""
+    if model.name in _ROLLOUTS:
+        return _ROLLOUTS[model.name]
+    dynamics = njit(model.dynamics)
+
+    @njit
+    def first_entry(x0, scales, dt_model, regulated, target, k, u_hover, low, high, lower, upper, group_of,
+                    tolerances, altitude, floor, steps):
+        n, m, r, g = x0.size, u_hover.size, regulated.size, tolerances.size
+        x = x0 / scales  # model units
+        u = np.empty(m)
+        squares = np.empty(g)
+        k1, k2, k3, k4, y = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        for step in range(steps + 1):
+            squares[:] = 0.0
+            for i in range(r):
+                e = x[regulated[i]] * scales[regulated[i]] - target[i]
+                squares[group_of[i]] += e * e
+            inside = True
+            for j in range(g):
+                if squares[j] > tolerances[j] * tolerances[j]:
+                    inside = False
+                    break
+            if inside:
+                return step
+            if altitude >= 0 and x[altitude] * scales[altitude] < floor:
+                return -1
+            if step == steps:
+                break
+            for j in range(m):
+                command = 0.0
+                for i in range(r):
+                    command -= k[j, i] * (x[regulated[i]] * scales[regulated[i]] - target[i])
+                u[j] = min(max(u_hover[j] + min(max(command, low[j]), high[j]), lower[j]), upper[j])
+            dynamics(x, u, k1)
+            for i in range(n):
+                y[i] = x[i] + 0.5 * dt_model * k1[i]
+            dynamics(y, u, k2)
+            for i in range(n):
+                y[i] = x[i] + 0.5 * dt_model * k2[i]
+            dynamics(y, u, k3)
+            for i in range(n):
+                y[i] = x[i] + dt_model * k3[i]
+            dynamics(y, u, k4)
+            for i in range(n):
+                x[i] += dt_model / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        return -1
+
+    _ROLLOUTS[model.name] = first_entry
+    return first_entry
 
 
 def state_tolerances(problem: Problem) -> np.ndarray:
@@ -88,6 +170,12 @@ class TerminalRegulator:
         free = [i for i in range(model.n_state) if i not in set(self.regulated.tolist())]
         self.parameter_indices = np.asarray(free, dtype=int)
         self._gains: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        group_of = np.full(model.n_state, -1, dtype=np.int64)
+        for index, group in enumerate(problem.distance_groups):
+            group_of[list(group)] = index
+        self._group_of = group_of[self.regulated]
+        self._group_tolerances = np.asarray(problem.tolerance_vector, dtype=float)
+
         self._reference_parameters = np.asarray(
             [model.initial_area_upper[i] for i in free], dtype=float)  # a scale for the mass buckets
 
@@ -164,6 +252,19 @@ class TerminalRegulator:
                              f'(closed-loop |eigenvalues| up to {closed_loop.max():.6f})')
         return u_hover, k, room
 
+    def reach_time(self, state: np.ndarray, *, horizon_s: float, floor_m: float) -> float | None:
+        """[s] When the regulator, flown from ``state`` (SI) on the model's dynamics with its gain at that mass
+        (module docstring, "The reach"), first enters the success region; None when it does not within
+        ``horizon_s`` [s] or goes below the altitude ``floor_m`` [m] first."""
+        x = np.asarray(state, dtype=float)
+        model = self.problem.model
+        u_hover, k, room = self.gain(parameters=x[self.parameter_indices])
+        step = _compiled_rollout(model)(
+            x, np.asarray(model.scales, dtype=float), self.period_s / model.time_scale_s, self.regulated,
+            self.target, k, u_hover, -room, room, self.lower, self.upper, self._group_of, self._group_tolerances,
+            int(model.altitude_index), float(floor_m), int(math.floor(horizon_s / self.period_s + 1e-9)))
+        return None if step < 0 else step * self.period_s
+
     def _linear_room(self, *, u_hover: np.ndarray, b: np.ndarray, parameters: np.ndarray) -> np.ndarray:
         """Δu (m,): per control, the deviation from hover up to which the linear model holds (module docstring)."""
         model = self.problem.model
@@ -215,7 +316,7 @@ def shared_regulator(*, problem: Problem, control_rate_hz: float) -> TerminalReg
 
 class TerminalHandoverPolicy:
     """``policy`` outside the radius ``radius_tu`` around the target, the ``TerminalRegulator`` inside half of it,
-    blended between (module docstring): SI state (n,) -> control (m,). Stateless unless ``hold``.
+    blended between (module docstring): SI state (n,) -> control (m,). Stateless unless ``hold`` or the reach.
 
     :param policy: the network (or any policy), SI state -> control.
     :param problem: the landing problem.
@@ -223,23 +324,39 @@ class TerminalHandoverPolicy:
     :param radius_tu: d_o > 0, the distance to the target [tolerance units] where the handover begins.
     :param hold: the regulator's share never decreases over the landing (module docstring; the policy then keeps
         state: one per landing, or ``reset``); False: stateless.
-    :raises ValueError: a radius that is not positive and finite; the regulator's errors.
+    :param reach_horizon_s: [s] > 0: the regulator takes, for the rest of the landing, the first receding state
+        from which it enters the success region within this time, flown on the model (module docstring, "The
+        reach"; the policy then keeps state); 0: off.
+    :param reach_receding: only receding states are tested (the reach as documented); False: every state not
+        handed over (a measurement of the alternative, docs/robustness.md).
+    :raises ValueError: a radius that is not positive and finite, a reach horizon that is negative or not finite;
+        the regulator's errors.
     """
 
     def __init__(self, *, policy: Callable[[np.ndarray], np.ndarray], problem: Problem, control_rate_hz: float,
-                 radius_tu: float, hold: bool = False) -> None:
+                 radius_tu: float, hold: bool = False, reach_horizon_s: float = 0.0,
+                 reach_receding: bool = True) -> None:
         if not (math.isfinite(radius_tu) and radius_tu > 0.0):
             raise ValueError(f'the terminal radius must be a positive number of tolerance units, not {radius_tu!r}')
+        if not (math.isfinite(reach_horizon_s) and reach_horizon_s >= 0.0):
+            raise ValueError(f'the terminal reach must be a non-negative number of seconds, not {reach_horizon_s!r}')
         self.policy = policy
         self.problem = problem
         self.radius_tu = float(radius_tu)
         self.hold = bool(hold)
         self.held_weight = 0.0  # with the hold: the largest share reached over the landing
+        self.reach_horizon_s = float(reach_horizon_s)
+        self.floor_m = float(problem.episode_limits.floor_altitude_m)
+        self.reached_at: np.ndarray | None = None  # with the reach: the state (SI) where the regulator took over
+        self.reach_receding = bool(reach_receding)
+        self.last_distance = math.inf  # with the reach: the distance [tolerance units] of the state shown before
         self.regulator = shared_regulator(problem=problem, control_rate_hz=control_rate_hz)
 
     def reset(self) -> None:
-        """Forget the share held (a new landing)."""
+        """Forget the share held and the reach (a new landing)."""
         self.held_weight = 0.0
+        self.reached_at = None
+        self.last_distance = math.inf
 
     def weight(self, state: np.ndarray) -> float:
         """w ∈ [0, 1]: the regulator's share of the command at ``state`` (SI), without the hold."""
@@ -250,6 +367,14 @@ class TerminalHandoverPolicy:
         x = np.asarray(state, dtype=float)
         check_one_state(x, what='the terminal handover')
         w = self.weight(x)
+        if self.reach_horizon_s and self.reached_at is None:
+            distance = float(self.problem.tolerance_units_distance(x))
+            receding, self.last_distance = distance > self.last_distance, distance
+            if w < 1.0 and (receding or not self.reach_receding) and self.regulator.reach_time(
+                    x, horizon_s=self.reach_horizon_s, floor_m=self.floor_m) is not None:
+                self.reached_at = x.copy()
+        if self.reached_at is not None:
+            w = 1.0
         if self.hold:
             w = self.held_weight = max(self.held_weight, w)
         if w == 0.0:

@@ -15,7 +15,9 @@ with the commands in flight (``lander_guidance.learning.prediction``; it keeps t
 ``dispersions``; the 'dnn' law only) asks the network at the navigation state filtered by a Kalman filter designed for
 that set (``lander_guidance.learning.filtering``; one per landing, afresh at each /lander/episode).
 ``terminal_radius_tu`` (tolerance units, 0 = off; the 'dnn' law only) hands the network over to a linear-quadratic
-regulator about hover at the target within that distance of it (``lander_guidance.learning.terminal``; stateless).
+regulator about hover at the target within that distance of it (``lander_guidance.learning.terminal``; stateless);
+with it, ``terminal_reach_s`` (s, 0 = off) lets the regulator take the landing over from the first state its own model
+brings into the success region within that time (the reach; it keeps that, and starts afresh at each /lander/episode).
 ``thrust_estimate`` ('' = off; 'default' or a dispersion YAML file; the 'dnn' law on the QUAD only) corrects the
 network for the thrust acceleration estimated in flight, its prior and noise that set's
 (``lander_guidance.learning.thrust_estimate``; one per landing, afresh at each /lander/episode). The laws that keep a plan ('mpc',
@@ -129,6 +131,7 @@ class DnnNode(Node):
         self.declare_parameter('thrust_margin', 0.0, _descriptor('dnn law: thrust held in reserve for the final burn [fraction of the maximum thrust c1, 0 = off; landers only] (lander_guidance.learning.margin)', p.PARAMETER_DOUBLE))
         self.declare_parameter('thrust_margin_rule', 'stateless', _descriptor("dnn law: how thrust_margin is flown: 'stateless' (state by state on the stopping curve of the weaker engine) or 'final-burn' (latched over the final burn, spent at its end; afresh at each /lander/episode) (lander_guidance.learning.final_burn)", p.PARAMETER_STRING))
         self.declare_parameter('terminal_radius_tu', 0.0, _descriptor('dnn law: distance to the target within which the network hands over to a linear-quadratic regulator about hover there [tolerance units; 0 = off] (lander_guidance.learning.terminal)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('terminal_reach_s', 0.0, _descriptor('dnn law, with terminal_radius_tu: the regulator takes the landing over from the first state its own model brings into the success region within this horizon [s; 0 = off] (lander_guidance.learning.terminal)', p.PARAMETER_DOUBLE))
         self.declare_parameter('compensated_delay_s', 0.0, _descriptor('any law: the known state latency plus control delay [s], whole periods of rate_hz; the law is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
         self.declare_parameter('navigation_filter', '', _descriptor("dnn law: the dispersion set the navigation filter is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its navigation_sigma [SI unit of each state: m, m/s, rad, rad/s] is the measurement noise, its thrust, mass, Isp, gravity [fractions] and steering [fraction; rad/s or rad] sigmas the process noise; the network is asked at the filtered state ('' = off) (lander_guidance.learning.filtering)", p.PARAMETER_STRING))
 
@@ -165,6 +168,7 @@ class DnnNode(Node):
         self.thrust_margin_rule = str(gp('thrust_margin_rule').value)  # checked by make_policy below
         self.compensated_delay_s = float(gp('compensated_delay_s').value)  # checked by make_policy below
         self.terminal_radius_tu = float(gp('terminal_radius_tu').value)  # checked by make_policy below
+        self.terminal_reach_s = float(gp('terminal_reach_s').value)  # checked by make_policy below
         filter_spec = gp('navigation_filter').value
         self.navigation_filter = (resolve_dispersions(filter_spec, problem=self.problem) if filter_spec else None)
         estimate_spec = gp('thrust_estimate').value
@@ -175,6 +179,7 @@ class DnnNode(Node):
                                                compensated_delay_s=self.compensated_delay_s,
                                                navigation_filter=self.navigation_filter,
                                                terminal_radius_tu=self.terminal_radius_tu,
+                                               terminal_reach_s=self.terminal_reach_s,
                                                thrust_estimate=self.thrust_estimate)
         self.policy = self._new_policy()
         self.envelope = state_envelope(self.problem, network, scale=float(gp('envelope_scale').value),
@@ -185,7 +190,9 @@ class DnnNode(Node):
                                                    navigation_filter=self.navigation_filter,
                                                    thrust_estimate=self.thrust_estimate,
                                                    thrust_margin=self.thrust_margin,
-                                                   thrust_margin_rule=self.thrust_margin_rule)
+                                                   thrust_margin_rule=self.thrust_margin_rule,
+                                                   terminal_radius_tu=self.terminal_radius_tu,
+                                                   terminal_reach_s=self.terminal_reach_s)
                             else None)
 
         self._latest: JointStateData | None = None  # the last valid state message
@@ -214,6 +221,8 @@ class DnnNode(Node):
             margin += f', navigation filtered for {self.navigation_filter.name!r}'
         if self.terminal_radius_tu:
             margin += f', terminal regulator within {self.terminal_radius_tu:g} tolerance units'
+            if self.terminal_reach_s:
+                margin += f' or its {self.terminal_reach_s:g} s reach'
         if self.thrust_estimate is not None:
             margin += f', thrust estimated for {self.thrust_estimate.name!r}'
         self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}'
