@@ -351,6 +351,9 @@ class TerminalHandoverPolicy:
         self.reach_receding = bool(reach_receding)
         self.last_distance = math.inf  # with the reach: the distance [tolerance units] of the state shown before
         self.regulator = shared_regulator(problem=problem, control_rate_hz=control_rate_hz)
+        if self.reach_horizon_s:  # compile the model's rollout now (about a second), not at the first test in flight
+            self.regulator.reach_time(np.asarray(problem.model.initial_area_upper, dtype=float),
+                                      horizon_s=self.regulator.period_s, floor_m=self.floor_m)
 
     def reset(self) -> None:
         """Forget the share held and the reach (a new landing)."""
