@@ -39,6 +39,7 @@ def test_flight_options_are_exactly_the_options_given_and_valid_for_the_default_
     assert args.filter_navigation == options.filter_navigation
     assert args.estimate_thrust == options.estimate_thrust
     assert args.terminal_radius == options.terminal_radius_tu
+    assert args.terminal_reach == options.terminal_reach_s
     assert args.thrust_margin == options.thrust_margin and args.margin_rule == options.margin_rule
 
 
@@ -65,3 +66,22 @@ def test_an_option_by_hand_beside_flight_options_or_flight_options_on_a_baseline
     args = _parse(campaign, '--problem', 'quad-toc', '--flight-options', '--law', 'zem-zev')
     with pytest.raises(ValueError, match='--flight-options is a setting of the dnn law, not of zem-zev'):
         campaign.dnn_law_settings(args=args, problem=model, dispersions=default_dispersions(model), spec='default')
+
+
+def test_a_terminal_reach_without_a_terminal_radius_is_refused_on_every_command():
+    """The reach extends the regulator's radius (``learning.terminal``): alone it is a clear error."""
+    from lander_guidance.commands import evaluate
+    from lander_guidance.commands.common import terminal_options
+
+    model = get_problem('tvr-qc')
+    args = _parse(robustness, '--problem', 'tvr-qc', '--terminal-reach', '15')
+    with pytest.raises(ValueError, match='--terminal-reach needs a --terminal-radius'):
+        robustness.check_dnn_options(args=args, problem=model, dispersions=default_dispersions(model),
+                                     levels=(1.0,), flown_instead=None)
+    with pytest.raises(ValueError, match='--terminal-reach needs a --terminal-radius'):
+        terminal_options(_parse(evaluate, '--problem', 'tvr-qc', '--terminal-reach', '15'))
+    assert terminal_options(_parse(evaluate, '--problem', 'tvr-qc', '--terminal-radius', '3',
+                                   '--terminal-reach', '15')) == {'terminal_radius_tu': 3.0, 'terminal_reach_s': 15.0}
+    assert terminal_options(_parse(evaluate, '--problem', 'tvr-qc', '--terminal-radius', '3')) == {
+        'terminal_radius_tu': 3.0}
+    assert terminal_options(_parse(evaluate, '--problem', 'tvr-qc')) is None

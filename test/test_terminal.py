@@ -4,6 +4,7 @@ nonlinear model, and the handover leaves the network alone outside its radius.""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -211,3 +212,117 @@ def test_a_tvr_moc_weak_engine_that_stops_below_the_target_climbs_back_in_with_t
     nominal, held = descend(law(False), 1.0), descend(law(True), 1.0)
     assert nominal[0] and held[0]
     assert np.array_equal(nominal[2], held[2])
+
+
+def _tvr_state(x=0.0, z=0.0, vx=0.0, vz=0.0, theta_deg=0.0, omega_deg_s=0.0, mass=10000.0):
+    return np.array([x, z, vx, vz, math.radians(theta_deg), math.radians(omega_deg_s), mass])
+
+
+def test_the_reach_time_is_the_regulators_own_flight_through_the_simulator_stepping():
+    """``reach_time`` (the regulator flown on the model, one RK4 step per control period, its gain at the mass
+    shown) against the regulator flown by ``closed_loop.fly`` (ten 1 ms RK4 steps per period, its gain by mass
+    bucket): the entry times agree within 0.2 s (measured: 0.00-0.10 s) for a state 1 m above the target rising at
+    2.5 m/s and spinning at 0.036°/s (landing 162's first pass, the next test), one nearly stopped at the target with
+    ω = 0.039°/s (landing 46's), one 35 m above it at rest; a lander 8 m up tilted 2° and turning at 0.2°/s (landing
+    13's first pass) is in reach of neither within 60 s."""
+    problem = get_problem('tvr-qc')
+    regulator = shared_regulator(problem=problem, control_rate_hz=RATE_HZ)
+    settings = LoopSettings(limits=problem.episode_limits)
+    floor = problem.episode_limits.floor_altitude_m
+    for state in (_tvr_state(x=0.17, z=1.08, vx=0.211, vz=2.476, theta_deg=-0.0272, omega_deg_s=-0.03646),
+                  _tvr_state(x=-0.19, z=-0.19, vx=0.194, vz=-0.032, theta_deg=0.0276, omega_deg_s=-0.03871),
+                  _tvr_state(z=35.0)):
+        predicted = regulator.reach_time(state, horizon_s=60.0, floor_m=floor)
+        run = fly(problem=problem, policy=regulator, initial_state=state, settings=settings)
+        inside = [problem.in_success_region(s) for s in run.states]
+        assert predicted is not None and any(inside)
+        assert abs(predicted - run.times[int(np.argmax(inside))]) < 0.2
+        assert regulator.reach_time(state, horizon_s=0.5 * predicted, floor_m=floor) is None  # the horizon bounds it
+    tilted = _tvr_state(x=13.475, z=7.98, vx=1.191, vz=-0.046, theta_deg=-2.0453, omega_deg_s=-0.20573, mass=11000.0)
+    assert regulator.reach_time(tilted, horizon_s=60.0, floor_m=floor) is None
+    run = fly(problem=problem, policy=regulator, initial_state=tilted,
+              settings=LoopSettings(limits=replace(problem.episode_limits, time_limit_s=60.0)))
+    assert not any(problem.in_success_region(s) for s in run.states)
+
+
+def test_the_reach_takes_the_first_receding_state_in_reach_and_keeps_it_and_is_off_bit_for_bit():
+    """With the reach (15 s), approaching states are the stateless handover's, exactly, even where they are in reach;
+    a receding state out of reach stays the network's; the first receding state in reach (20 m up rising at 1 m/s:
+    the regulator lands it in 11.4 s) and every later one, 4 units away included, are the regulator's; ``reset``
+    forgets. With the reach 0 every command is the stateless handover's, bit for bit."""
+    problem = get_problem('tvr-qc')
+
+    def network(x):
+        return np.array([0.9, 0.1])
+
+    stateless = TerminalHandoverPolicy(policy=network, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0)
+    reach = TerminalHandoverPolicy(policy=network, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0,
+                                   reach_horizon_s=15.0)
+    off = TerminalHandoverPolicy(policy=network, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0,
+                                 reach_horizon_s=0.0)
+    tilted = [_tvr_state(x=13.5, z=z, vx=1.2, theta_deg=-2.0, omega_deg_s=-0.2) for z in (8.0, 8.5)]
+    approach = [_tvr_state(z=22.0, vz=-0.5), _tvr_state(z=21.0, vz=-0.5), _tvr_state(z=19.0, vz=0.5)]
+    receding_in_reach, far = _tvr_state(z=20.0, vz=1.0), _tvr_state(z=40.0)
+    floor = problem.episode_limits.floor_altitude_m
+    assert reach.regulator.reach_time(approach[0], horizon_s=15.0, floor_m=floor) is not None  # in reach, approaching
+    assert reach.regulator.reach_time(receding_in_reach, horizon_s=15.0, floor_m=floor) is not None
+    assert 0.0 < reach.weight(receding_in_reach) < 1.0  # in the blend, not the regulator alone
+    sequence = tilted + approach + [receding_in_reach, far]
+    for x in sequence:
+        assert np.array_equal(off(x), stateless(x))
+    for x in tilted + approach:
+        assert np.array_equal(reach(x), stateless(x)) and reach.reached_at is None
+    for x in (receding_in_reach, far):
+        assert np.array_equal(reach(x), stateless.regulator(x))
+    assert np.array_equal(reach.reached_at, receding_in_reach)
+    reach.reset()
+    assert reach.reached_at is None and np.array_equal(reach(far), network(far))
+
+
+def test_make_policy_flies_the_reach_as_a_stateful_policy_and_refuses_it_without_a_radius():
+    problem = get_problem('tvr-qc')
+    dnn = load_policy(default_model_dir('tvr-qc'))
+    policy = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                         terminal_radius_tu=3.0, terminal_reach_s=15.0)
+    assert isinstance(policy, TerminalHandoverPolicy) and policy.reach_horizon_s == 15.0 and policy.reach_receding
+    assert keeps_landing_state(law='dnn', terminal_radius_tu=3.0, terminal_reach_s=15.0)
+    assert not keeps_landing_state(law='dnn', terminal_radius_tu=3.0, terminal_reach_s=0.0)
+    with pytest.raises(ValueError, match='terminal reach needs a terminal radius'):
+        make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ, terminal_reach_s=15.0)
+    for horizon in (-1.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match='terminal reach'):
+            TerminalHandoverPolicy(policy=dnn, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0,
+                                   reach_horizon_s=horizon)
+
+
+def test_a_tvr_qc_landing_that_rises_past_the_target_and_climbs_away_lands_with_the_reach():
+    """Landing 162 of ``lander evaluate --problem tvr-qc --seed 0`` (uniform A; bench/terminal_tail.py): the network
+    brakes too hard and first comes within 10 tolerance units 1 m above the target rising at 2.5 m/s and spinning at
+    0.036°/s (ten units, outside the 3-unit radius); it answers with 70-80 % thrust and climbs 1.8 km before it comes
+    back (measured: 1784.6 m, in at 186.7 s with the radius alone, +226 % over the optimum). With the 15 s reach the
+    regulator takes the landing from the first receding state and it enters within 15 s of that pass (measured 6.6 s)
+    without rising above 10 m (measured 4.8 m), at less than half the cost to the entry."""
+    problem = get_problem('tvr-qc')
+    x0 = draw_initial_states(problem_name='tvr-qc', n=163, seed=0)[162]
+    dnn = load_policy(default_model_dir('tvr-qc'))
+    settings = LoopSettings(limits=problem.extended_limits(0))
+
+    def landing(reach_s):
+        options = {'terminal_reach_s': reach_s} if reach_s else {}
+        policy = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                             terminal_radius_tu=3.0, **options)
+        run = fly(problem=problem, policy=policy, initial_state=x0, settings=settings)
+        distances = problem.tolerance_units_distance(run.states)
+        inside = [problem.in_success_region(s) for s in run.states]
+        assert any(inside)
+        entry, near = int(np.argmax(inside)), int(np.argmax(distances < 10.0))
+        cost = float(np.sum([problem.model.running_cost(u, problem.alpha) for u in run.controls[:entry]]))
+        return run, near, entry, cost
+
+    run, near, entry, radius_cost = landing(0.0)
+    assert run.states[near, 3] > 2.0 and run.states[near, 1] < 5.0  # rising fast just above the target
+    assert np.max(run.states[near:entry, 1]) > 1000.0  # the climb away
+    run, near, entry, reach_cost = landing(15.0)
+    assert run.times[entry] - run.times[near] < 15.0
+    assert np.max(run.states[near:entry, 1]) < 10.0
+    assert reach_cost < 0.5 * radius_cost

@@ -42,18 +42,20 @@ regulator can land a state: TVR's attitude tolerances (0.02°, 0.004°/s) put a 
 with ω = 0.04°/s ten units away, and one 1 m above it rising at 2.5 m/s ten units away too, though the regulator's
 bounded control brings either in within seconds; the network, which has never seen a lander rising or spinning at
 the target (its trajectories end there), answers with 70-100 % thrust and climbs hundreds of metres before it comes
-back (docs/robustness.md). With the reach on, each state shown that is moving away from the target (its distance in
-tolerance units larger than at the state shown before: past a closest approach that did not enter) and not yet
-handed over is tested: the regulator is flown from it on the model's dynamics (its command, with its gain at the
-mass shown, held over each control period; one RK4 step per period) for at most ``reach_horizon_s``; if that
-flight enters the success region (every group within its tolerance) without going below the problem's floor, the
-state is in the regulator's reach, and the regulator takes it for the rest of the landing (its share 1 from then
-on: the policy keeps state, one per landing, or ``reset``). The terminal set so defined is the set of states from
-which the saturated regulator itself lands within the horizon, on the nominal model: where it is valid, rather than a
-ball. Only receding states are tested, so a landing that approaches normally stays the network's (which flies it
-near the optimum) until the radius; where the regulator took every state in its reach (tested at every tick), it
-took the approaches too, earlier than the radius, and the median cost rose (docs/robustness.md). With the reach off
-the handover is the one above, bit for bit.
+back (docs/robustness.md). With the reach on, each state shown that is receding and not yet handed over is tested.
+Receding: moving away from the target point ((r − r*)·(v − v*) > 0, over the position and velocity groups) and
+farther from it in tolerance units than the state shown before: past a closest approach that did not enter. (The
+distance alone is not enough: on a normal approach it can grow with the attitude terms while the vehicle still
+closes in; r·v alone flips with the noise near a hover; either fired on approaches of dispersed landings, which the
+slower regulator then flew, docs/robustness.md.) The test: the regulator is flown from the state on the model's
+dynamics (its command, with its gain at the mass shown, held over each control period; one RK4 step per period)
+for at most ``reach_horizon_s``; if that flight enters the success region (every group within its tolerance)
+without going below the problem's floor, the state is in the regulator's reach, and the regulator takes it for the
+rest of the landing (its share 1 from then on: the policy keeps state, one per landing, or ``reset``). The terminal
+set so defined is the set of states from which the saturated regulator itself lands within the horizon, on the
+nominal model: where it is valid, rather than a ball. Only receding states are tested, so a landing that
+approaches normally stays the network's (which flies it near the optimum) until the radius. With the reach off the
+handover is the one above, bit for bit.
 """
 from __future__ import annotations
 
@@ -350,6 +352,9 @@ class TerminalHandoverPolicy:
         self.reached_at: np.ndarray | None = None  # with the reach: the state (SI) where the regulator took over
         self.reach_receding = bool(reach_receding)
         self.last_distance = math.inf  # with the reach: the distance [tolerance units] of the state shown before
+        target = np.nan_to_num(np.asarray(problem.model.target, dtype=float))
+        self._position, self._velocity = (np.asarray(problem.distance_groups[i], dtype=int) for i in (0, 1))
+        self._target_position, self._target_velocity = target[self._position], target[self._velocity]
         self.regulator = shared_regulator(problem=problem, control_rate_hz=control_rate_hz)
         if self.reach_horizon_s:  # compile the model's rollout now (about a second), not at the first test in flight
             self.regulator.reach_time(np.asarray(problem.model.initial_area_upper, dtype=float),
@@ -372,7 +377,9 @@ class TerminalHandoverPolicy:
         w = self.weight(x)
         if self.reach_horizon_s and self.reached_at is None:
             distance = float(self.problem.tolerance_units_distance(x))
-            receding, self.last_distance = distance > self.last_distance, distance
+            receding = distance > self.last_distance and float(
+                np.dot(x[self._position] - self._target_position, x[self._velocity] - self._target_velocity)) > 0.0
+            self.last_distance = distance
             if w < 1.0 and (receding or not self.reach_receding) and self.regulator.reach_time(
                     x, horizon_s=self.reach_horizon_s, floor_m=self.floor_m) is not None:
                 self.reached_at = x.copy()
