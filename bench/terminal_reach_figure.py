@@ -59,8 +59,8 @@ def main() -> None:
             axes[0, column].plot(run.times[:entry + 1], run.states[:entry + 1, 1], style, label=label)
             axes[1, column].semilogy(run.times[:entry + 1],
                                      problem.tolerance_units_distance(run.states[:entry + 1]), style)
-        where = f'x1 default set, landing_seed({args.seed}, {index})' if dispersed else 'undispersed'
-        axes[0, column].set(title=f'TVR-QC landing {index} of seed {args.seed} ({where})', ylabel='altitude z [m]')
+        where = 'x1 default set, flight options' if dispersed else 'undispersed'
+        axes[0, column].set(title=f'TVR-QC landing {index}, seed {args.seed} ({where})', ylabel='altitude z [m]')
         axes[0, column].legend(fontsize=8)
         axes[1, column].axhline(args.radius, color='grey', lw=0.8, ls='--')
         axes[1, column].set(xlabel='time [s] (to the first entry)', ylabel='distance to the target [tu]')

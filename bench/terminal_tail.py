@@ -3,10 +3,11 @@ evaluate`` flies and scores it (``closed_loop.fly``, ``metrics.evaluate_landing`
 solved once and kept under ``--cache`` (one pickle per state), so that the variants cost only their flights.
 
 A variant is a JSON object of the dnn law's settings (``baselines.laws.make_policy``), e.g. '{}' (the bare network),
-'{"terminal_radius_tu": 3}', '{"terminal_radius_tu": 3, "terminal_reach_s": 20}'; with "reach_receding": false
-the reach tests every state, not only the receding ones (``learning.terminal.TerminalHandoverPolicy``). Printed per variant: success, optimality error mean/median/max, and the ``--top``
-landings by optimality error with, after their first pass within ``--near`` tolerance units of the target (the
-closest approach before the first entry): the highest altitude [m] and the time [s] spent until the entry.
+'{"terminal_radius_tu": 3}', '{"terminal_radius_tu": 3, "terminal_reach_s": 15}'; with "reach_receding": false
+the reach tests every state, not only the receding ones (``learning.terminal.TerminalHandoverPolicy``). Printed per
+variant: success, optimality error mean/median/max, and the ``--top`` landings by optimality error with, after their
+first pass within ``--near`` tolerance units of the target: the entry time [s], the time [s] from the pass to the
+entry and the highest altitude [m] in between.
 
     .venv/bin/python bench/terminal_tail.py --problem tvr-qc --cache data/evalcache/tvr-qc [--n 200] [--seed 0]
         --variant '{}' --variant '{"terminal_radius_tu": 3}' [--top 5] [--records OUT.jsonl] [--indices 3,16]
@@ -42,17 +43,19 @@ def optimal_entry(*, solver, initial_state: np.ndarray, path: Path) -> dict:
 def excursion(*, problem, times: np.ndarray, states: np.ndarray, near_tu: float) -> dict:
     """After the flight's first pass within ``near_tu`` of the target and before its first entry into the success
     region (its end when it never enters): the highest altitude [m], the time [s] spent, the closest approach
-    [tolerance units] and the state there (SI)."""
+    [tolerance units] and the state at the pass (SI); and the entry time [s] (None when it never enters)."""
     distances = problem.tolerance_units_distance(states)
     inside = [k for k, x in enumerate(states) if problem.in_success_region(x)]
     end = inside[0] if inside else len(states) - 1
     near = np.flatnonzero(distances[:end + 1] <= near_tu)
+    entry_time = float(times[end]) if inside else None
     if near.size == 0:
-        return {'near_time_s': None}
+        return {'near_time_s': None, 'entry_time_s': entry_time}
     first = int(near[0])
     z = states[first:end + 1, problem.model.altitude_index]
     closest = first + int(np.argmin(distances[first:end + 1]))
-    return {'near_time_s': float(times[first]), 'after_near_s': float(times[end] - times[first]),
+    return {'near_time_s': float(times[first]), 'entry_time_s': entry_time,
+            'after_near_s': float(times[end] - times[first]),
             'max_altitude_after_near_m': float(np.max(z)),
             'state_at_near': [float(v) for v in states[first]],
             'closest_tu': float(distances[closest])}
@@ -125,11 +128,12 @@ def main() -> None:
                             key=lambda r: -r['optimality_error'])
             for r in scored[:args.top]:
                 print(f'  #{r["index"]:<4} error {r["optimality_error"]:+8.2%}  success {r["success"]!s:5}  '
-                      f'entry {r["final_time"]:6.1f} s  after near {r.get("after_near_s") or 0:6.1f} s  '
+                      f'entry {r.get("entry_time_s") or 0:6.1f} s  after near {r.get("after_near_s") or 0:6.1f} s  '
                       f'max z after near {r.get("max_altitude_after_near_m") or 0:7.1f} m', flush=True)
             for r in records:
                 if not r['success']:
-                    print(f'  #{r["index"]:<4} failed: {r["end_reason"]}, closest {r["distance_tolerance_units"]:.2f} tu')
+                    print(f'  #{r["index"]:<4} failed: {r["end_reason"]}, '
+                          f'closest {r["distance_tolerance_units"]:.2f} tu')
     if out:
         out.close()
 

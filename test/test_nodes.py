@@ -284,6 +284,29 @@ def test_the_terminal_regulator_through_the_guidance_node_equals_its_offline_fli
     assert bare.states.shape != offline.states.shape or not np.allclose(bare.states, offline.states)
     assert 'terminal regulator within 3 tolerance units' in (tmp_path / 'run' / 'dnn_node.log').read_text()
 
+
+def test_the_terminal_reach_through_the_guidance_node_equals_its_offline_flight(tmp_path, domain_id):
+    """``dnn_node -p terminal_radius_tu:=3.0 -p terminal_reach_s:=15.0`` (the parameter as config/flight/tvr_qc.yaml
+    gives it) flies SSC-MOC's fixed state as the offline flight of the same setting, tick by tick: the reach keeps
+    state over the landing in the node as offline."""
+    from lander_guidance.baselines.laws import make_policy
+    from lander_guidance.learning.policy import default_model_dir
+
+    problem = get_problem('ssc-moc')
+    x0 = problem.default_initial_state
+    settings = {'terminal_radius_tu': 3.0, 'terminal_reach_s': 15.0}
+    path = run_landing(problem='ssc-moc', initial_state=x0, out_dir=tmp_path / 'run', domain_id=domain_id,
+                       timeout_s=120.0, guidance_parameters=settings)
+    run = read_run(path)
+    offline = fly(problem=problem, initial_state=x0,
+                  policy=make_policy(law='dnn', problem=problem, dnn=load_policy(default_model_dir('ssc-moc')),
+                                     optimal=None, control_rate_hz=100.0, **settings))
+    assert run.episode['reason'] == offline.end_reason == 'target'
+    assert run.states.shape == offline.states.shape
+    np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
+    assert 'terminal regulator within 3 tolerance units or its 15 s reach' in (
+        tmp_path / 'run' / 'dnn_node.log').read_text()
+
 def test_a_sigint_right_after_delivery_loses_no_message(tmp_path, domain_id):
     """The recorder, stopped by SIGINT as soon as its reader has acknowledged a burst (delivered to its process,
     not yet taken by its callbacks), writes every message of the burst before it closes the file: the end of a

@@ -1,6 +1,8 @@
 """The terminal regulator (``lander_guidance.learning.terminal``): hover holds the target on every model, the
 closed loop is stable, the regulator alone brings a state a few tolerance units off into the success region on the
-nonlinear model, and the handover leaves the network alone outside its radius."""
+nonlinear model, and the handover leaves the network alone outside its radius; the reach (the regulator taking the first
+receding state it lands within a horizon) predicts the regulator's own flight, keeps what it takes, is off bit for bit,
+and lands a TVR-QC landing that rises past the target and climbs away."""
 from __future__ import annotations
 
 import math
@@ -298,10 +300,11 @@ def test_make_policy_flies_the_reach_as_a_stateful_policy_and_refuses_it_without
 def test_a_tvr_qc_landing_that_rises_past_the_target_and_climbs_away_lands_with_the_reach():
     """Landing 162 of ``lander evaluate --problem tvr-qc --seed 0`` (uniform A; bench/terminal_tail.py): the network
     brakes too hard and first comes within 10 tolerance units 1 m above the target rising at 2.5 m/s and spinning at
-    0.036°/s (ten units, outside the 3-unit radius); it answers with 70-80 % thrust and climbs 1.8 km before it comes
-    back (measured: 1784.6 m, in at 186.7 s with the radius alone, +226 % over the optimum). With the 15 s reach the
-    regulator takes the landing from the first receding state and it enters within 15 s of that pass (measured 6.6 s)
-    without rising above 10 m (measured 4.8 m), at less than half the cost to the entry."""
+    0.036°/s (ten units, outside the 3-unit radius); it answers with 57-63 % thrust (twice hover) and climbs 1.8 km
+    before it comes back (measured: 1784.6 m, in at 176.7 s with the radius alone, +226 % over the optimum). With
+    the 15 s reach the regulator takes the landing from the first receding state and it enters within 15 s of that
+    pass (measured 6.6 s) without rising above 10 m (measured 4.8 m), at less than half the cost to the entry
+    (measured: +11.1 % over the optimum)."""
     problem = get_problem('tvr-qc')
     x0 = draw_initial_states(problem_name='tvr-qc', n=163, seed=0)[162]
     dnn = load_policy(default_model_dir('tvr-qc'))

@@ -27,8 +27,8 @@ def add_dispersions_option(parser: argparse.ArgumentParser) -> None:
 
 def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None:
     """The DNN law's options: --thrust-margin, --margin-rule, --compensate-delay, --filter-navigation,
-    --terminal-radius, --terminal-reach, --estimate-thrust (``per_level``: the known delay is each dispersion level's, else the set's
-    as given)."""
+    --terminal-radius, --terminal-reach, --estimate-thrust (``per_level``: the known delay is each dispersion
+    level's, else the set's as given)."""
     from lander_guidance.commands.common import add_terminal_option
     from lander_guidance.learning.final_burn import MARGIN_RULES
 

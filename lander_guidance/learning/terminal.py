@@ -41,7 +41,7 @@ The reach (``reach_horizon_s``, off by default). A fixed radius in tolerance uni
 regulator can land a state: TVR's attitude tolerances (0.02°, 0.004°/s) put a lander at the target, nearly stopped,
 with ω = 0.04°/s ten units away, and one 1 m above it rising at 2.5 m/s ten units away too, though the regulator's
 bounded control brings either in within seconds; the network, which has never seen a lander rising or spinning at
-the target (its trajectories end there), answers with 70-100 % thrust and climbs hundreds of metres before it comes
+the target (its trajectories end there), answers with 57-100 % thrust and climbs hundreds of metres before it comes
 back (docs/robustness.md). With the reach on, each state shown that is receding and not yet handed over is tested.
 Receding: moving away from the target point ((r − r*)·(v − v*) > 0, over the position and velocity groups) and
 farther from it in tolerance units than the state shown before: past a closest approach that did not enter. (The
@@ -177,7 +177,6 @@ class TerminalRegulator:
             group_of[list(group)] = index
         self._group_of = group_of[self.regulated]
         self._group_tolerances = np.asarray(problem.tolerance_vector, dtype=float)
-
         self._reference_parameters = np.asarray(
             [model.initial_area_upper[i] for i in free], dtype=float)  # a scale for the mass buckets
 
@@ -329,8 +328,8 @@ class TerminalHandoverPolicy:
     :param reach_horizon_s: [s] > 0: the regulator takes, for the rest of the landing, the first receding state
         from which it enters the success region within this time, flown on the model (module docstring, "The
         reach"; the policy then keeps state); 0: off.
-    :param reach_receding: only receding states are tested (the reach as documented); False: every state not
-        handed over (a measurement of the alternative, docs/robustness.md).
+    :param reach_receding: only receding states are tested (the reach as documented); False: every state not yet
+        handed over is (the alternative that takes normal approaches too; a rollout at every tick).
     :raises ValueError: a radius that is not positive and finite, a reach horizon that is negative or not finite;
         the regulator's errors.
     """
