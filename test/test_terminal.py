@@ -329,3 +329,56 @@ def test_a_tvr_qc_landing_that_rises_past_the_target_and_climbs_away_lands_with_
     assert run.times[entry] - run.times[near] < 15.0
     assert np.max(run.states[near:entry, 1]) < 10.0
     assert reach_cost < 0.5 * radius_cost
+
+
+# SSC-MOC from A2 (landing 15 of ``lander evaluate --problem ssc-moc --n 100 --seed 0 --area A2``, 3,868 m up): the
+# network's final burn stops 14.8 m below the target at 84 s, nearly at rest and starting to climb (RESULTS.md)
+SSC_MOC_STOPPED_BELOW = np.array([2.32, -14.81, -0.02, 0.04, 10446.44])
+
+
+def test_the_reach_tests_a_state_below_the_target_and_climbing_and_not_one_below_and_descending():
+    """A state below the target's altitude and climbing is tested on its first call, receding or not: the regulator
+    lands this one in under 15 s (measured 6.29 s), so it takes it for good; the same state descending is not tested
+    on its first call (not receding yet, not climbing) and stays the stateless handover's, as does every state with
+    the reach off."""
+    problem = get_problem('ssc-moc')
+
+    def network(x):
+        return np.array([1.0, 0.0])
+
+    def handover(reach_s):
+        return TerminalHandoverPolicy(policy=network, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0,
+                                      reach_horizon_s=reach_s)
+
+    climbing, descending, stateless = handover(15.0), handover(15.0), handover(0.0)
+    down = SSC_MOC_STOPPED_BELOW * np.array([1.0, 1.0, 1.0, -1.0, 1.0])
+    floor = problem.episode_limits.floor_altitude_m
+    for x in (SSC_MOC_STOPPED_BELOW, down):
+        assert climbing.regulator.reach_time(x, horizon_s=15.0, floor_m=floor) < 15.0  # both in reach
+        assert climbing.weight(x) < 1.0  # in the blend (1.50 units), not the regulator alone
+    assert np.array_equal(descending(down), stateless(down)) and descending.reached_at is None
+    assert not np.array_equal(stateless(SSC_MOC_STOPPED_BELOW), stateless.regulator(SSC_MOC_STOPPED_BELOW))
+    assert np.array_equal(climbing(SSC_MOC_STOPPED_BELOW), climbing.regulator(SSC_MOC_STOPPED_BELOW))
+    assert np.array_equal(climbing.reached_at, SSC_MOC_STOPPED_BELOW)
+
+
+def test_an_ssc_moc_final_burn_that_stops_below_the_target_lands_with_the_reach():
+    """From SSC_MOC_STOPPED_BELOW with the shipped network: with the radius alone the network holds full thrust and
+    climbs away (measured: 1.2 km up 31 s later, RESULTS.md); with the 15 s reach the regulator takes it at once and
+    enters the success region within 15 s (measured 6.3 s) without rising 10 m above the target."""
+    problem = get_problem('ssc-moc')
+    dnn = load_policy(default_model_dir('ssc-moc'))
+    settings = LoopSettings(limits=replace(problem.extended_limits(2), time_limit_s=40.0))
+
+    def landing(reach_s):
+        options = {'terminal_reach_s': reach_s} if reach_s else {}
+        policy = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                             terminal_radius_tu=3.0, **options)
+        return fly(problem=problem, policy=policy, initial_state=SSC_MOC_STOPPED_BELOW, settings=settings)
+
+    run = landing(0.0)
+    assert run.end_reason == 'time limit' and np.max(run.states[:, 1]) > 1000.0
+    run = landing(15.0)
+    inside = [problem.in_success_region(x) for x in run.states]
+    assert run.end_reason == 'target' and run.times[int(np.argmax(inside))] < 15.0
+    assert np.max(run.states[:, 1]) < 10.0

@@ -53,7 +53,11 @@ for at most ``reach_horizon_s``; if that flight enters the success region (every
 without going below the problem's floor, the state is in the regulator's reach, and the regulator takes it for the
 rest of the landing (its share 1 from then on: the policy keeps state, one per landing, or ``reset``). The terminal
 set so defined is the set of states from which the saturated regulator itself lands within the horizon, on the
-nominal model: where it is valid, rather than a ball. Only receding states are tested, so a landing that
+nominal model: where it is valid, rather than a ball. A state below the target's altitude and climbing (v_z > 0)
+is tested too: no optimal landing passes through one (each descends onto the target),
+and a mass-optimal lander whose final burn stops below the target is one (SSC-MOC from A2: it stops 13-23 m below,
+the network holds full thrust and passes the target at 15 m/s, too fast for the regulator to catch as it recedes;
+RESULTS.md). Only these states are tested, so a landing that
 approaches normally stays the network's (which flies it near the optimum) until the radius. With the reach off the
 handover is the one above, bit for bit.
 """
@@ -326,9 +330,9 @@ class TerminalHandoverPolicy:
     :param hold: the regulator's share never decreases over the landing (module docstring; the policy then keeps
         state: one per landing, or ``reset``); False: stateless.
     :param reach_horizon_s: [s] > 0: the regulator takes, for the rest of the landing, the first receding state
-        from which it enters the success region within this time, flown on the model (module docstring, "The
+        (or one below the target and climbing) from which it enters the success region within this time, flown on the model (module docstring, "The
         reach"; the policy then keeps state); 0: off.
-    :param reach_receding: only receding states are tested (the reach as documented); False: every state not yet
+    :param reach_receding: only receding and climbing-below states are tested (the reach as documented); False: every state not yet
         handed over is (the alternative that takes normal approaches too; a rollout at every tick).
     :raises ValueError: a radius that is not positive and finite, a reach horizon that is negative or not finite;
         the regulator's errors.
@@ -350,6 +354,10 @@ class TerminalHandoverPolicy:
         self.floor_m = float(problem.episode_limits.floor_altitude_m)
         self.reached_at: np.ndarray | None = None  # with the reach: the state (SI) where the regulator took over
         self.reach_receding = bool(reach_receding)
+        model = problem.model
+        self._altitude = int(model.altitude_index)
+        self._climb = model.state_names.index('vz') if 'vz' in model.state_names else None
+        self._target_altitude = float(np.nan_to_num(np.asarray(model.target, dtype=float))[self._altitude])
         self.last_distance = math.inf  # with the reach: the distance [tolerance units] of the state shown before
         target = np.nan_to_num(np.asarray(problem.model.target, dtype=float))
         self._position, self._velocity = (np.asarray(problem.distance_groups[i], dtype=int) for i in (0, 1))
@@ -379,7 +387,9 @@ class TerminalHandoverPolicy:
             receding = distance > self.last_distance and float(
                 np.dot(x[self._position] - self._target_position, x[self._velocity] - self._target_velocity)) > 0.0
             self.last_distance = distance
-            if w < 1.0 and (receding or not self.reach_receding) and self.regulator.reach_time(
+            climbing_below = (self._climb is not None and x[self._altitude] < self._target_altitude
+                              and x[self._climb] > 0.0)
+            if w < 1.0 and (receding or climbing_below or not self.reach_receding) and self.regulator.reach_time(
                     x, horizon_s=self.reach_horizon_s, floor_m=self.floor_m) is not None:
                 self.reached_at = x.copy()
         if self.reached_at is not None:
