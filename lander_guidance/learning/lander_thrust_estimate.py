@@ -68,15 +68,13 @@ flight is the policy's own, bit for bit. k̂ is kept within 1 ± ``SCALE_BOUND``
 """
 from __future__ import annotations
 
-import collections
 import math
 from typing import Callable
 
 import numpy as np
 
-from lander_guidance.learning.prediction import delay_periods
+from lander_guidance.learning.paired_prediction import PairedPrediction
 from lander_sim.dispersions import MASS_STATE, DispersionSet
-from lander_sim.integrator import Propagator
 from lander_sim.models import LandingModel
 
 EXACT_SIGMA = 1e-6  # [m/s] σ of a velocity the navigation shows without noise
@@ -91,7 +89,7 @@ def is_lander(model: LandingModel) -> bool:
     return MASS_STATE in model.state_names and all(name in model.state_names for name in VELOCITY_STATES)
 
 
-class LanderThrustEstimator:
+class LanderThrustEstimator(PairedPrediction):
     """k̂, the factor of the thrust acceleration over the nominal one of the mass shown, and ê_g, the gravity's
     relative error, from the states shown and the commands given (module docstring).
 
@@ -115,8 +113,7 @@ class LanderThrustEstimator:
             raise ValueError(f'a thrust estimate needs a thrust_scale_sigma or mass_sigma > 0 in its design set; '
                              f'the set {dispersions.name!r} has neither')
         dispersions.checked_for(model)
-        self.model = model
-        self.periods = delay_periods(delay_s=delay_s, control_rate_hz=control_rate_hz)
+        super().__init__(model=model, control_rate_hz=control_rate_hz, delay_s=delay_s, physics_dt_s=physics_dt_s)
         names = model.state_names
         self._vx, self._vz = (names.index(name) for name in VELOCITY_STATES)
         self._m = names.index(MASS_STATE)
@@ -127,17 +124,6 @@ class LanderThrustEstimator:
         self._isp_variance = dispersions.isp_sigma ** 2
         self._prior_g = 1.0 / dispersions.gravity_sigma ** 2 if dispersions.gravity_sigma > 0.0 else None
         self._gravity_step = float(model.parameters['gravity_m_s2']) / control_rate_hz  # g T [m/s]
-        propagator = Propagator(model=model, duration=1.0 / control_rate_hz, physics_dt=physics_dt_s)
-        # its compiled RK4 called directly on a command already clipped: the same arithmetic, without the checks
-        self._propagator = propagator
-        self._rk4 = propagator._propagate  # None without numba: the propagator itself
-        self._rk4_args = (propagator._dt_model, propagator.steps, np.empty(0))
-        self._scales = propagator._scales
-        self._lower = tuple(float(v) for v in model.control_lower)
-        self._upper = tuple(float(v) for v in model.control_upper)
-        self._commands: collections.deque = collections.deque(maxlen=self.periods + 1)
-        self._calls = 0
-        self._previous: tuple[np.ndarray, list[float]] | None = None  # the state shown last, and as floats
         # the running sums y = (I_x, R_x, I_z, G, R_z, M, R_m) [m/s ×5, kg ×2], their means and co-moments
         self._sums = np.zeros(7)
         self._count = 0
@@ -147,41 +133,19 @@ class LanderThrustEstimator:
         self.gravity_deviation = 0.0  # ê_g
         self.sigma = math.sqrt(1.0 / self._prior_a)  # σ(k̂)
 
-    def observe(self, state: np.ndarray) -> float:
-        """Take the state shown at this call (SI); k̂ after it."""
-        call = self._calls
-        self._calls += 1
-        if call < self.periods:
-            return self.scale
-        x = np.asarray(state, dtype=float)
-        shown = x.tolist()
-        if not all(map(math.isfinite, shown)):
-            return self.scale
-        if self._previous is not None:
-            before, before_list = self._previous
-            command = self._commands[0]
-            predicted = (self._rk4(before / self._scales, command, *self._rk4_args) * self._scales
-                         if self._rk4 is not None else self._propagator(before, command)).tolist()
-            s = self._sums
-            vx, vz, m = self._vx, self._vz, self._m
-            change_x = predicted[vx] - before_list[vx]
-            change_z = predicted[vz] - before_list[vz]
-            change_m = predicted[m] - before_list[m]
-            s[0] += change_x
-            s[1] += (shown[vx] - before_list[vx]) - change_x
-            s[2] += change_z + self._gravity_step
-            s[3] -= self._gravity_step
-            s[4] += (shown[vz] - before_list[vz]) - change_z
-            s[5] += change_m
-            s[6] += (shown[m] - before_list[m]) - change_m
-        self._previous = (x, shown)
-        self._add_sample()
-        return self.scale
-
-    def command(self, command: np.ndarray) -> None:
-        """Take the command given at this call (control units; clipped to the bounds as the actuators clip it)."""
-        self._commands.append(np.array([min(max(float(value), low), high)
-                                        for value, low, high in zip(command, self._lower, self._upper)]))
+    def _accumulate(self, *, before: list[float], predicted: list[float], shown: list[float]) -> None:
+        s = self._sums
+        vx, vz, m = self._vx, self._vz, self._m
+        change_x = predicted[vx] - before[vx]
+        change_z = predicted[vz] - before[vz]
+        change_m = predicted[m] - before[m]
+        s[0] += change_x
+        s[1] += (shown[vx] - before[vx]) - change_x
+        s[2] += change_z + self._gravity_step
+        s[3] -= self._gravity_step
+        s[4] += (shown[vz] - before[vz]) - change_z
+        s[5] += change_m
+        s[6] += (shown[m] - before[m]) - change_m
 
     def _add_sample(self) -> None:
         self._count += 1

@@ -48,16 +48,14 @@ is 1 within ``ROUNDING_SCALE`` and is taken as 1, so the flight is the policy's 
 """
 from __future__ import annotations
 
-import collections
 import math
 from typing import Callable
 
 import numpy as np
 
 from lander_guidance.learning.policy import check_one_state
-from lander_guidance.learning.prediction import delay_periods
+from lander_guidance.learning.paired_prediction import PairedPrediction
 from lander_sim.dispersions import MASS_STATE, DispersionSet
-from lander_sim.integrator import Propagator
 from lander_sim.models import LandingModel
 
 EXACT_SIGMA = 1e-6  # [m/s] σ of a velocity the navigation shows without noise
@@ -106,7 +104,7 @@ def make_thrust_estimate(*, policy: Callable[[np.ndarray], np.ndarray], problem,
                                           bang_bang=problem.alpha >= 1.0)
 
 
-class ThrustEstimator:
+class ThrustEstimator(PairedPrediction):
     """k̂, the factor of the thrust acceleration, from the states shown and the commands given (module docstring).
 
     Per call: ``observe(state shown)``, then ``command(command given)``.
@@ -126,24 +124,12 @@ class ThrustEstimator:
         if MASS_STATE in model.state_names:
             raise ValueError(f'this estimator is the QUAD\'s; {model.name} has a mass state '
                              '(lander_thrust_estimate.LanderThrustEstimator)')
-        self.model = model
-        self.periods = delay_periods(delay_s=delay_s, control_rate_hz=control_rate_hz)
+        super().__init__(model=model, control_rate_hz=control_rate_hz, delay_s=delay_s, physics_dt_s=physics_dt_s)
         self._vx, self._vz = (model.state_names.index(name) for name in VELOCITY_STATES)
         sigma = [dispersions.navigation_sigma.get(name, 0.0) for name in VELOCITY_STATES]
         self._wx, self._wz = (1.0 / max(s, EXACT_SIGMA) ** 2 for s in sigma)  # [(s/m)²]
         self._prior = 1.0 / (dispersions.thrust_scale_sigma ** 2 + dispersions.mass_sigma ** 2)
         self._gravity_step = float(model.parameters['gravity_m_s2']) / control_rate_hz  # g T [m/s]
-        propagator = Propagator(model=model, duration=1.0 / control_rate_hz, physics_dt=physics_dt_s)
-        # its compiled RK4 called directly on a command already clipped: the same arithmetic, without the checks
-        self._propagator = propagator
-        self._rk4 = propagator._propagate  # None without numba: the propagator itself
-        self._rk4_args = (propagator._dt_model, propagator.steps, np.empty(0))
-        self._scales = propagator._scales
-        self._lower = tuple(float(v) for v in model.control_lower)
-        self._upper = tuple(float(v) for v in model.control_upper)
-        self._commands: collections.deque = collections.deque(maxlen=self.periods + 1)
-        self._calls = 0
-        self._previous: tuple[np.ndarray, list[float]] | None = None  # the state shown last, and as floats
         # per component (x, z): I and R [m/s], their means, the co-moments S_II and S_IR [m²/s²]
         self._impulse = [0.0, 0.0]
         self._residual = [0.0, 0.0]
@@ -155,33 +141,11 @@ class ThrustEstimator:
         self.scale = 1.0  # k̂
         self.sigma = math.sqrt(1.0 / self._prior)  # σ(k̂)
 
-    def observe(self, state: np.ndarray) -> float:
-        """Take the state shown at this call (SI); k̂ after it."""
-        call = self._calls
-        self._calls += 1
-        if call < self.periods:
-            return self.scale
-        x = np.asarray(state, dtype=float)
-        shown = x.tolist()
-        if not all(map(math.isfinite, shown)):
-            return self.scale
-        if self._previous is not None:
-            before, before_list = self._previous
-            command = self._commands[0]
-            predicted = (self._rk4(before / self._scales, command, *self._rk4_args) * self._scales
-                         if self._rk4 is not None else self._propagator(before, command)).tolist()
-            for c, i in enumerate((self._vx, self._vz)):
-                change = predicted[i] - before_list[i]
-                self._impulse[c] += change + (self._gravity_step if c else 0.0)
-                self._residual[c] += (shown[i] - before_list[i]) - change
-        self._previous = (x, shown)
-        self._add_sample()
-        return self.scale
-
-    def command(self, command: np.ndarray) -> None:
-        """Take the command given at this call (control units; clipped to the bounds as the actuators clip it)."""
-        self._commands.append(np.array([min(max(float(value), low), high)
-                                        for value, low, high in zip(command, self._lower, self._upper)]))
+    def _accumulate(self, *, before: list[float], predicted: list[float], shown: list[float]) -> None:
+        for c, i in enumerate((self._vx, self._vz)):
+            change = predicted[i] - before[i]
+            self._impulse[c] += change + (self._gravity_step if c else 0.0)
+            self._residual[c] += (shown[i] - before[i]) - change
 
     def _add_sample(self) -> None:
         self._count += 1
