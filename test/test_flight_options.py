@@ -85,3 +85,24 @@ def test_a_terminal_reach_without_a_terminal_radius_is_refused_on_every_command(
     assert terminal_options(_parse(evaluate, '--problem', 'tvr-qc', '--terminal-radius', '3')) == {
         'terminal_radius_tu': 3.0}
     assert terminal_options(_parse(evaluate, '--problem', 'tvr-qc')) is None
+
+
+def test_a_terminal_reach_pace_without_a_reach_is_refused_and_with_one_reaches_the_dnn_law():
+    """The reach pace sets the reach's regulator (``learning.terminal``): without a reach it is a clear error on every
+    command; with one it is passed on as ``terminal_reach_pace_s``, and left out when 0."""
+    from lander_guidance.commands import evaluate
+    from lander_guidance.commands.common import terminal_options
+
+    model = get_problem('tvr-qc')
+    args = _parse(robustness, '--problem', 'tvr-qc', '--terminal-radius', '3', '--terminal-reach-pace', '1')
+    with pytest.raises(ValueError, match='--terminal-reach-pace needs a --terminal-reach'):
+        robustness.check_dnn_options(args=args, problem=model, dispersions=default_dispersions(model),
+                                     levels=(1.0,), flown_instead=None)
+    with pytest.raises(ValueError, match='--terminal-reach-pace needs a --terminal-reach'):
+        terminal_options(_parse(evaluate, '--problem', 'tvr-qc', '--terminal-radius', '3',
+                                '--terminal-reach-pace', '1'))
+    assert terminal_options(_parse(evaluate, '--problem', 'tvr-qc', '--terminal-radius', '3', '--terminal-reach',
+                                   '15', '--terminal-reach-pace', '1')) == {
+        'terminal_radius_tu': 3.0, 'terminal_reach_s': 15.0, 'terminal_reach_pace_s': 1.0}
+    assert 'terminal_reach_pace_s' not in terminal_options(_parse(evaluate, '--problem', 'tvr-qc', '--terminal-radius',
+                                                                  '3', '--terminal-reach', '15'))

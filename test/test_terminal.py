@@ -382,3 +382,95 @@ def test_an_ssc_moc_final_burn_that_stops_below_the_target_lands_with_the_reach(
     inside = [problem.in_success_region(x) for x in run.states]
     assert run.end_reason == 'target' and run.times[int(np.argmax(inside))] < 15.0
     assert np.max(run.states[:, 1]) < 10.0
+
+
+# the states the 15 s reach takes over (Bryson's regulator) on TVR-QC landings 162 and 144 of ``lander evaluate
+# --problem tvr-qc --seed 0`` (uniform A; bench/terminal_tail.py): 0.5 m below the target rising at 1.1 m/s, ω 33
+# tolerance units off; 2.9 m above it, θ 8.8 units and ω 11 units off
+TVR_QC_TAKEN_OVER = (np.array([-0.248068, -0.509277, 0.713617, 1.083673, 0.000858159, -0.00231318, 7908.708]),
+                     np.array([-1.254647, 2.867984, 0.189377, 0.084790, 0.00306605, -0.000780603, 8013.711]))
+
+
+def test_the_attitude_pace_relaxes_the_angular_rate_weight_alone_and_is_off_bit_for_bit():
+    """With the pace t_p the angular rate's weight is 1/max(τ_ω, τ_θ/t_p)² and every other weight, the hover control
+    and the room are Bryson's; with the pace 0 the gain is the one without the option, bit for bit. A problem without
+    an angular-rate tolerance, a negative pace and a pace without a radius are refused."""
+    problem = get_problem('tvr-qc')
+    plain = TerminalRegulator(problem=problem, control_rate_hz=RATE_HZ)
+    off = TerminalRegulator(problem=problem, control_rate_hz=RATE_HZ, attitude_pace_s=0.0)
+    paced = TerminalRegulator(problem=problem, control_rate_hz=RATE_HZ, attitude_pace_s=1.0)
+    mass = _upper_mass(problem, plain)
+    for a, b in zip(plain.gain(parameters=mass), off.gain(parameters=mass)):
+        assert np.array_equal(a, b)
+    angle, rate = math.radians(0.02), math.radians(0.004)
+    expected = plain.state_weights.copy()
+    expected[5] = 1.0 / angle ** 2  # τ_θ / 1 s = 0.02°/s > τ_ω = 0.004°/s
+    assert np.allclose(paced.lqr_weights, expected, rtol=1e-12) and np.array_equal(paced.state_weights,
+                                                                                   plain.state_weights)
+    assert np.isclose(plain.lqr_weights[5], 1.0 / rate ** 2, rtol=1e-12)
+    slow = TerminalRegulator(problem=problem, control_rate_hz=RATE_HZ, attitude_pace_s=10.0)
+    assert np.array_equal(slow.lqr_weights, plain.lqr_weights)  # τ_θ / 10 s < τ_ω: Bryson's weight kept
+    (hover, gain, room), (hover_p, gain_p, room_p) = plain.gain(parameters=mass), paced.gain(parameters=mass)
+    assert np.array_equal(hover, hover_p) and np.array_equal(room, room_p) and not np.allclose(gain, gain_p)
+    with pytest.raises(ValueError, match='angular-rate tolerance'):
+        TerminalRegulator(problem=get_problem('quad-qc'), control_rate_hz=RATE_HZ, attitude_pace_s=1.0)
+    with pytest.raises(ValueError, match='attitude pace'):
+        TerminalRegulator(problem=problem, control_rate_hz=RATE_HZ, attitude_pace_s=-1.0)
+    dnn = load_policy(default_model_dir('tvr-qc'))
+    with pytest.raises(ValueError, match='terminal reach pace needs a terminal reach'):
+        make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                    terminal_radius_tu=3.0, terminal_reach_pace_s=1.0)
+    with pytest.raises(ValueError, match='reach pace needs a terminal reach'):
+        TerminalHandoverPolicy(policy=dnn, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0, reach_pace_s=1.0)
+    policy = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                         terminal_radius_tu=3.0, terminal_reach_s=15.0, terminal_reach_pace_s=1.0)
+    assert policy.reach_regulator is shared_regulator(problem=problem, control_rate_hz=RATE_HZ, attitude_pace_s=1.0)
+    assert policy.regulator is shared_regulator(problem=problem, control_rate_hz=RATE_HZ)  # the blend: Bryson's
+    assert policy.regulator.attitude_pace_s == 0.0 and policy.reach_regulator.attitude_pace_s == 1.0
+    plain = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=RATE_HZ,
+                        terminal_radius_tu=3.0, terminal_reach_s=15.0)
+    assert plain.reach_regulator is plain.regulator
+
+
+def test_the_reach_pace_flies_only_what_the_reach_takes_and_the_blend_is_bryson_s():
+    """With the reach pace, a state the reach does not take is the handover without the pace's command, exactly (the
+    blend keeps Bryson's regulator); the first receding state in reach is taken, and from then on the paced
+    regulator flies."""
+    problem = get_problem('tvr-qc')
+
+    def network(x):
+        return np.array([0.6, 0.0])
+
+    paced = TerminalHandoverPolicy(policy=network, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0,
+                                   reach_horizon_s=15.0, reach_pace_s=1.0)
+    plain = TerminalHandoverPolicy(policy=network, problem=problem, control_rate_hz=RATE_HZ, radius_tu=3.0,
+                                   reach_horizon_s=15.0)
+    approach = [_tvr_state(z=z, vz=-0.2) for z in (12.0, 8.0, 4.0, 1.0)]  # approaching: never tested
+    for x in approach:
+        assert np.array_equal(paced(x), plain(x)) and paced.reached_at is None
+    receding = TVR_QC_TAKEN_OVER[0]  # rising 1.1 m/s, farther than the state before: receding
+    assert paced.reach_regulator.reach_time(receding, horizon_s=15.0, floor_m=-100.0) is not None
+    assert np.array_equal(paced(receding), paced.reach_regulator(receding))
+    assert np.array_equal(paced.reached_at, receding)
+    later = _tvr_state(z=1.0, vz=-0.1, theta_deg=0.05, omega_deg_s=0.01, mass=7900.0)
+    assert np.array_equal(paced(later), paced.reach_regulator(later))
+    assert not np.allclose(paced(later), paced.regulator(later), rtol=0.0, atol=1e-6)
+
+
+def test_the_attitude_pace_lands_the_states_the_reach_takes_over_in_half_the_time():
+    """The regulator alone from TVR_QC_TAKEN_OVER, flown by ``closed_loop.fly``: with Bryson's weights the attitude
+    decays with τ_θ/τ_ω = 5 s and the entry takes 12 s or more (measured 15.0 and 13.3 s); with the 1 s pace it takes
+    under 9 s (measured 8.2 and 4.2 s), on the same bounded control, without going 10 m above the target."""
+    problem = get_problem('tvr-qc')
+    settings = LoopSettings(limits=replace(problem.episode_limits, time_limit_s=40.0))
+
+    def entry_s(pace_s, state):
+        regulator = TerminalRegulator(problem=problem, control_rate_hz=RATE_HZ, attitude_pace_s=pace_s)
+        run = fly(problem=problem, policy=regulator, initial_state=state, settings=settings)
+        inside = [problem.in_success_region(s) for s in run.states]
+        assert any(inside) and np.max(run.states[:, 1]) < 10.0
+        return float(run.times[int(np.argmax(inside))])
+
+    for state, bound_s in zip(TVR_QC_TAKEN_OVER, (9.0, 5.0)):
+        bryson, paced = entry_s(0.0, state), entry_s(1.0, state)
+        assert bryson > 12.0 and paced < bound_s and paced < 0.6 * bryson

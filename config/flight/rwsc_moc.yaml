@@ -12,5 +12,6 @@ dnn_node:
     thrust_estimate: default
     terminal_radius_tu: 0.0
     terminal_reach_s: 0.0
+    terminal_reach_pace_s: 0.0
     thrust_margin: 0.03
     thrust_margin_rule: final-burn

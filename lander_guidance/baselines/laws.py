@@ -52,7 +52,7 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
                 navigation_filter: DispersionSet | None = None, thrust_margin_rule: str = 'stateless',
                 terminal_radius_tu: float = 0.0, thrust_estimate: DispersionSet | None = None,
                 terminal_hold: bool = False, thrust_estimate_delay_s: float | None = None,
-                terminal_reach_s: float = 0.0) -> Callable:
+                terminal_reach_s: float = 0.0, terminal_reach_pace_s: float = 0.0) -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
     there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
@@ -70,7 +70,10 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     asked at the state the filter and the compensation give; 0: off), with ``terminal_hold`` its share of the command
     never decreasing over the landing (stateful: a fresh one per landing; False: stateless) and with
     ``terminal_reach_s`` [s] the regulator taking the landing over from the first state its own model lands within
-    that time (the reach, ``learning.terminal``; stateful; 0: off); ``thrust_estimate``, the
+    that time (the reach, ``learning.terminal``; stateful; 0: off) and with ``terminal_reach_pace_s`` [s] the reach
+    flown by a regulator with that attitude pace (its angular-rate weight relaxed so that one tolerance unit of
+    attitude is worth nulling in that time; the radius's blend keeps Bryson's; ``learning.terminal``, "The attitude
+    pace"; 0: Bryson's weights throughout); ``thrust_estimate``, the
     dispersion set the thrust estimate is designed for (its thrust, mass, Isp and gravity σ the prior, its navigation
     σ of the velocities and the mass the noise), paired over ``thrust_estimate_delay_s`` [s] of known latency plus
     delay (None: ``compensated_delay_s``): the thrust acceleration estimated from the states shown and the commands
@@ -87,6 +90,8 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
         raise ValueError('the terminal hold needs a terminal radius')
     if terminal_reach_s and not terminal_radius_tu:
         raise ValueError('the terminal reach needs a terminal radius')
+    if terminal_reach_pace_s and not terminal_reach_s:
+        raise ValueError('the terminal reach pace needs a terminal reach')
     if (thrust_margin or navigation_filter is not None or terminal_radius_tu
             or thrust_estimate is not None) and law != 'dnn':
         raise ValueError(f'a thrust margin, a navigation filter, a terminal regulator and a thrust estimate are '
@@ -107,7 +112,7 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
 
         policy = TerminalHandoverPolicy(policy=policy, problem=problem, control_rate_hz=control_rate_hz,
                                         radius_tu=terminal_radius_tu, hold=terminal_hold,
-                                        reach_horizon_s=terminal_reach_s)
+                                        reach_horizon_s=terminal_reach_s, reach_pace_s=terminal_reach_pace_s)
     estimator = None
     if thrust_estimate is not None:
         from lander_guidance.learning.lander_thrust_estimate import is_lander

@@ -103,6 +103,8 @@ def dnn_law_settings(*, args: argparse.Namespace, problem, dispersions, spec: st
         settings['terminal_radius_tu'] = parameters['terminal_radius_tu'] = float(args.terminal_radius)
     if args.terminal_reach:
         settings['terminal_reach_s'] = parameters['terminal_reach_s'] = float(args.terminal_reach)
+    if args.terminal_reach_pace:
+        settings['terminal_reach_pace_s'] = parameters['terminal_reach_pace_s'] = float(args.terminal_reach_pace)
     if args.estimate_thrust:  # paired over the set's latency plus delay, as dnn_node pairs it
         settings['thrust_estimate'], parameters['thrust_estimate'] = dispersions, spec
         settings['thrust_estimate_delay_s'] = float(dispersions.state_latency_s + dispersions.control_delay_s)

@@ -81,18 +81,22 @@ def non_negative_float(text: str) -> float:
 
 def terminal_options(args: argparse.Namespace) -> dict | None:
     """The terminal regulator's settings of ``args`` (``add_terminal_option``) as ``make_policy`` takes them; None
-    when it is off. ValueError for a reach without a radius."""
+    when it is off. ValueError for a reach without a radius, a reach pace without a reach."""
     reach = float(getattr(args, 'terminal_reach', 0.0))
+    pace = float(getattr(args, 'terminal_reach_pace', 0.0))
     if reach and not args.terminal_radius:
         raise ValueError('--terminal-reach needs a --terminal-radius')
+    if pace and not reach:
+        raise ValueError('--terminal-reach-pace needs a --terminal-reach')
     if not args.terminal_radius:
         return None
-    return {'terminal_radius_tu': float(args.terminal_radius), **({'terminal_reach_s': reach} if reach else {})}
+    return {'terminal_radius_tu': float(args.terminal_radius), **({'terminal_reach_s': reach} if reach else {}),
+            **({'terminal_reach_pace_s': pace} if pace else {})}
 
 
 def add_terminal_option(parser: argparse.ArgumentParser) -> None:
-    """``--terminal-radius TU`` (dest ``terminal_radius``) and ``--terminal-reach S`` (dest ``terminal_reach``) for
-    the commands that fly the DNN law."""
+    """``--terminal-radius TU`` (dest ``terminal_radius``), ``--terminal-reach S`` (dest ``terminal_reach``) and
+    ``--terminal-reach-pace S`` (dest ``terminal_reach_pace``) for the commands that fly the DNN law."""
     parser.add_argument('--terminal-radius', type=non_negative_float, default=0.0, metavar='TU',
                         help='the DNN hands over to a linear-quadratic regulator about hover at the target within '
                              'this distance of it, in tolerance units (alone inside half of it; 0: off; '
@@ -101,3 +105,7 @@ def add_terminal_option(parser: argparse.ArgumentParser) -> None:
                         help='with --terminal-radius: the regulator also takes the landing over, for good, from the '
                              'first state from which its own model (linear, its bounded control) enters the success '
                              'region within this many seconds (0: off; lander_guidance/learning/terminal.py)')
+    parser.add_argument('--terminal-reach-pace', type=non_negative_float, default=0.0, metavar='S',
+                        help="with --terminal-reach: the reach is flown by a regulator whose angular-rate weight is "
+                             'relaxed so that one tolerance unit of attitude is worth nulling in this many seconds '
+                             "(TVR; 0: Bryson's weights; lander_guidance/learning/terminal.py)")

@@ -70,6 +70,7 @@ _DNN_OPTIONS = {'compensate_delay': ('compensate_delay', '--compensate-delay', F
                 'estimate_thrust': ('estimate_thrust', '--estimate-thrust', False),
                 'terminal_radius_tu': ('terminal_radius', '--terminal-radius', 0.0),
                 'terminal_reach_s': ('terminal_reach', '--terminal-reach', 0.0),
+                'terminal_reach_pace_s': ('terminal_reach_pace', '--terminal-reach-pace', 0.0),
                 'thrust_margin': ('thrust_margin', '--thrust-margin', 0.0),
                 'margin_rule': ('margin_rule', '--margin-rule', 'stateless')}
 
@@ -115,6 +116,8 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
     check_thrust_margin(model=problem.model, margin=args.thrust_margin)
     if args.terminal_reach and not args.terminal_radius:
         raise ValueError('--terminal-reach needs a --terminal-radius')
+    if args.terminal_reach_pace and not args.terminal_reach:
+        raise ValueError('--terminal-reach-pace needs a --terminal-reach')
     if idle_rule_note(thrust_margin=args.thrust_margin, rule=args.margin_rule) is not None:
         raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
     if args.compensate_delay or getattr(args, 'compensate_baselines', False):
@@ -225,7 +228,8 @@ def run(args: argparse.Namespace) -> int:
                                  filter_navigation=args.filter_navigation,
                                  estimate_thrust=args.estimate_thrust,
                                  dispersed_reference=args.dispersed_reference,
-                                 terminal_radius_tu=args.terminal_radius, terminal_reach_s=args.terminal_reach)
+                                 terminal_radius_tu=args.terminal_radius, terminal_reach_s=args.terminal_reach,
+                                 terminal_reach_pace_s=args.terminal_reach_pace)
     except ValueError as error:  # an unreachable scheduler, a worker without the package
         print(f'lander robustness: {error}', file=sys.stderr)
         return 2
@@ -241,6 +245,7 @@ def run(args: argparse.Namespace) -> int:
               'filter_navigation': args.filter_navigation,
               **({'terminal_radius_tu': args.terminal_radius} if args.terminal_radius else {}),
               **({'terminal_reach_s': args.terminal_reach} if args.terminal_reach else {}),
+              **({'terminal_reach_pace_s': args.terminal_reach_pace} if args.terminal_reach_pace else {}),
               **({'estimate_thrust': True} if args.estimate_thrust else {}),
               **({'dispersed_reference': True} if args.dispersed_reference else {}),
               'laws': summary}

@@ -24,6 +24,7 @@ class FlightOptions:
     estimate_thrust: bool = False  # the thrust acceleration estimated in flight (the QUAD; the landers' own estimate)
     terminal_radius_tu: float = 0.0  # [tolerance units] the terminal regulator's radius (0: off)
     terminal_reach_s: float = 0.0  # [s] the terminal regulator's reach horizon (learning.terminal; 0: off)
+    terminal_reach_pace_s: float = 0.0  # [s] the reach's attitude pace (learning.terminal; 0: Bryson's weights)
     thrust_margin: float = 0.0  # [fraction of the maximum thrust] the landers' final-burn reserve (0: off)
     margin_rule: str = 'stateless'  # how the margin is flown ('final-burn': latched over the final burn)
 
@@ -39,6 +40,7 @@ class FlightOptions:
                 'thrust_estimate': 'default' if self.estimate_thrust else '',
                 'terminal_radius_tu': float(self.terminal_radius_tu),
                 'terminal_reach_s': float(self.terminal_reach_s),
+                'terminal_reach_pace_s': float(self.terminal_reach_pace_s),
                 'thrust_margin': float(self.thrust_margin),
                 'thrust_margin_rule': self.margin_rule}
 

@@ -60,6 +60,19 @@ the network holds full thrust and passes the target at 15 m/s, too fast for the 
 RESULTS.md). Only these states are tested, so a landing that
 approaches normally stays the network's (which flies it near the optimum) until the radius. With the reach off the
 handover is the one above, bit for bit.
+
+The attitude pace (``TerminalRegulator(attitude_pace_s=)``; the reach's, ``reach_pace_s``; off by default). Bryson's weights make the regulator slow on TVR's attitude:
+with θ and ω both weighed per tolerance unit, a deviation of one unit in θ is worth nulling only at the rate one
+unit of ω carries, τ_θ/τ_ω = 0.02°/(0.004°/s) = 5 s, and the attitude mode decays with that time constant: a
+lander the reach takes over with θ ten units off enters about 12 s later, hovering (5-20 % of a landing's cost;
+docs/robustness.md). With the pace t_p > 0 the angular rate's weight in Q is 1/max(τ_ω, τ_θ/t_p)²: one unit of θ
+is worth nulling within t_p; the other weights, R, the room and the hover control are Bryson's as above. (Cheaper
+control does not help: the slow modes come from Q's ratios, not from R; a prescribed decay rate for every mode
+makes the saturated lateral loop diverge; relaxing the velocity weight too gained nothing on the traced states.)
+With the pace 0 the regulator is the one above, bit for bit. It needs an angular-rate tolerance (TVR). The
+handover flies it for the reach alone (its tests and the landings it takes): near the box the relaxed ω weight is
+slower on ω itself, which the entry needs within 0.004°/s, and the paced regulator in the radius's blend cost 160 of
+200 normal landings a little (median +0.12 % of cost, up to +2.7 %; seed 0, docs/robustness.md), so the blend keeps Bryson's.
 """
 from __future__ import annotations
 
@@ -155,13 +168,18 @@ class TerminalRegulator:
 
     :param problem: the landing problem (its model, target and success tolerances).
     :param control_rate_hz: [Hz] > 0, the rate at which the control is held (zero-order hold).
-    :raises ValueError: a rate that is not positive and finite; a model whose target cannot be held (no hover
+    :param attitude_pace_s: [s] > 0: the angular rate weighed so that one tolerance unit of attitude is worth nulling
+        in this time (module docstring, "The attitude pace"); 0: Bryson's weights.
+    :raises ValueError: a rate that is not positive and finite, a pace that is negative or not finite or given to a
+        problem without an angular-rate tolerance; a model whose target cannot be held (no hover
         control within the box) or whose linearisation there is not stabilisable.
     """
 
-    def __init__(self, *, problem: Problem, control_rate_hz: float) -> None:
+    def __init__(self, *, problem: Problem, control_rate_hz: float, attitude_pace_s: float = 0.0) -> None:
         if not (math.isfinite(control_rate_hz) and control_rate_hz > 0.0):
             raise ValueError(f'the control rate must be positive and finite, not {control_rate_hz!r} Hz')
+        if not (math.isfinite(attitude_pace_s) and attitude_pace_s >= 0.0):
+            raise ValueError(f'the attitude pace must be a non-negative number of seconds, not {attitude_pace_s!r}')
         model = problem.model
         self.problem = problem
         self.period_s = 1.0 / control_rate_hz
@@ -173,6 +191,15 @@ class TerminalRegulator:
         if not np.all(np.isfinite(tolerances)):
             raise ValueError(f'{problem.name}: a regulated state has no success tolerance')
         self.state_weights = 1.0 / tolerances ** 2
+        self.attitude_pace_s = float(attitude_pace_s)
+        self.lqr_weights = self.state_weights.copy()  # Q's diagonal: Bryson's, or with the attitude pace
+        if self.attitude_pace_s:
+            if not model.angular_rate_indices:
+                raise ValueError(f'{problem.name}: the attitude pace needs an angular-rate tolerance')
+            angle, rate = (float(problem.tolerance_vector[i]) for i in (2, 3))
+            paced = 1.0 / max(rate, angle / self.attitude_pace_s) ** 2
+            for i in model.angular_rate_indices:
+                self.lqr_weights[int(np.flatnonzero(self.regulated == i)[0])] = paced
         free = [i for i in range(model.n_state) if i not in set(self.regulated.tolist())]
         self.parameter_indices = np.asarray(free, dtype=int)
         self._gains: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -244,7 +271,7 @@ class TerminalRegulator:
         discrete = scipy.linalg.expm(block * self.period_s)
         a_d, b_d = discrete[:r, :r], discrete[:r, r:]
         room = self._linear_room(u_hover=u_hover, b=b, parameters=parameters)
-        q, weights_u = np.diag(self.state_weights), np.diag(1.0 / room ** 2)
+        q, weights_u = np.diag(self.lqr_weights), np.diag(1.0 / room ** 2)
         try:
             p = scipy.linalg.solve_discrete_are(a_d, b_d, q, weights_u)
         except (np.linalg.LinAlgError, ValueError) as error:
@@ -304,15 +331,17 @@ class TerminalRegulator:
         return np.clip(u_hover + deviation, self.lower, self.upper)
 
 
-_REGULATORS: dict[tuple[str, float], TerminalRegulator] = {}
+_REGULATORS: dict[tuple, TerminalRegulator] = {}
 
 
-def shared_regulator(*, problem: Problem, control_rate_hz: float) -> TerminalRegulator:
-    """The process's one ``TerminalRegulator`` of ``problem`` at ``control_rate_hz`` (its gains kept over landings),
-    designed at the upper mass of A on first use, so that a bad model fails when the policy is built."""
-    key = (problem.name, float(control_rate_hz))
+def shared_regulator(*, problem: Problem, control_rate_hz: float, attitude_pace_s: float = 0.0) -> TerminalRegulator:
+    """The process's one ``TerminalRegulator`` of ``problem`` at ``control_rate_hz`` and ``attitude_pace_s`` (its
+    gains kept over landings), designed at the upper mass of A on first use, so that a bad model fails when the policy
+    is built."""
+    key = (problem.name, float(control_rate_hz)) + ((float(attitude_pace_s),) if attitude_pace_s else ())
     if key not in _REGULATORS:
-        regulator = TerminalRegulator(problem=problem, control_rate_hz=control_rate_hz)
+        regulator = TerminalRegulator(problem=problem, control_rate_hz=control_rate_hz,
+                                      attitude_pace_s=attitude_pace_s)
         regulator.gain(parameters=np.asarray(
             [problem.model.initial_area_upper[i] for i in regulator.parameter_indices], dtype=float))
         _REGULATORS[key] = regulator
@@ -332,19 +361,23 @@ class TerminalHandoverPolicy:
     :param reach_horizon_s: [s] > 0: the regulator takes, for the rest of the landing, the first receding state
         (or one below the target and climbing) from which it enters the success region within this time, flown on the model (module docstring, "The
         reach"; the policy then keeps state); 0: off.
+    :param reach_pace_s: [s] > 0, with the reach: the reach's tests and the landings it takes are flown by a
+        regulator with this attitude pace (``TerminalRegulator``; the radius's blend keeps Bryson's); 0: Bryson's.
     :param reach_receding: only receding and climbing-below states are tested (the reach as documented); False: every state not yet
         handed over is (the alternative that takes normal approaches too; a rollout at every tick).
-    :raises ValueError: a radius that is not positive and finite, a reach horizon that is negative or not finite;
-        the regulator's errors.
+    :raises ValueError: a radius that is not positive and finite, a reach horizon that is negative or not finite, a
+        reach pace without a reach; the regulator's errors.
     """
 
     def __init__(self, *, policy: Callable[[np.ndarray], np.ndarray], problem: Problem, control_rate_hz: float,
                  radius_tu: float, hold: bool = False, reach_horizon_s: float = 0.0,
-                 reach_receding: bool = True) -> None:
+                 reach_receding: bool = True, reach_pace_s: float = 0.0) -> None:
         if not (math.isfinite(radius_tu) and radius_tu > 0.0):
             raise ValueError(f'the terminal radius must be a positive number of tolerance units, not {radius_tu!r}')
         if not (math.isfinite(reach_horizon_s) and reach_horizon_s >= 0.0):
             raise ValueError(f'the terminal reach must be a non-negative number of seconds, not {reach_horizon_s!r}')
+        if reach_pace_s and not reach_horizon_s:
+            raise ValueError('the reach pace needs a terminal reach')
         self.policy = policy
         self.problem = problem
         self.radius_tu = float(radius_tu)
@@ -363,8 +396,10 @@ class TerminalHandoverPolicy:
         self._position, self._velocity = (np.asarray(problem.distance_groups[i], dtype=int) for i in (0, 1))
         self._target_position, self._target_velocity = target[self._position], target[self._velocity]
         self.regulator = shared_regulator(problem=problem, control_rate_hz=control_rate_hz)
+        self.reach_regulator = (shared_regulator(problem=problem, control_rate_hz=control_rate_hz,
+                                                 attitude_pace_s=reach_pace_s) if reach_pace_s else self.regulator)
         if self.reach_horizon_s:  # compile the model's rollout now (about a second), not at the first test in flight
-            self.regulator.reach_time(np.asarray(problem.model.initial_area_upper, dtype=float),
+            self.reach_regulator.reach_time(np.asarray(problem.model.initial_area_upper, dtype=float),
                                       horizon_s=self.regulator.period_s, floor_m=self.floor_m)
 
     def reset(self) -> None:
@@ -389,10 +424,12 @@ class TerminalHandoverPolicy:
             self.last_distance = distance
             climbing_below = (self._climb is not None and x[self._altitude] < self._target_altitude
                               and x[self._climb] > 0.0)
-            if w < 1.0 and (receding or climbing_below or not self.reach_receding) and self.regulator.reach_time(
+            if w < 1.0 and (receding or climbing_below or not self.reach_receding) and self.reach_regulator.reach_time(
                     x, horizon_s=self.reach_horizon_s, floor_m=self.floor_m) is not None:
                 self.reached_at = x.copy()
         if self.reached_at is not None:
+            if self.reach_regulator is not self.regulator:
+                return self.reach_regulator(x)
             w = 1.0
         if self.hold:
             w = self.held_weight = max(self.held_weight, w)
