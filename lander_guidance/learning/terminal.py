@@ -61,18 +61,19 @@ RESULTS.md). Only these states are tested, so a landing that
 approaches normally stays the network's (which flies it near the optimum) until the radius. With the reach off the
 handover is the one above, bit for bit.
 
-The attitude pace (``TerminalRegulator(attitude_pace_s=)``; the reach's, ``reach_pace_s``; off by default). Bryson's weights make the regulator slow on TVR's attitude:
-with θ and ω both weighed per tolerance unit, a deviation of one unit in θ is worth nulling only at the rate one
-unit of ω carries, τ_θ/τ_ω = 0.02°/(0.004°/s) = 5 s, and the attitude mode decays with that time constant: a
-lander the reach takes over with θ ten units off enters about 12 s later, hovering (5-20 % of a landing's cost;
-docs/robustness.md). With the pace t_p > 0 the angular rate's weight in Q is 1/max(τ_ω, τ_θ/t_p)²: one unit of θ
-is worth nulling within t_p; the other weights, R, the room and the hover control are Bryson's as above. (Cheaper
-control does not help: the slow modes come from Q's ratios, not from R; a prescribed decay rate for every mode
-makes the saturated lateral loop diverge; relaxing the velocity weight too gained nothing on the traced states.)
-With the pace 0 the regulator is the one above, bit for bit. It needs an angular-rate tolerance (TVR). The
-handover flies it for the reach alone (its tests and the landings it takes): near the box the relaxed ω weight is
-slower on ω itself, which the entry needs within 0.004°/s, and the paced regulator in the radius's blend cost 160 of
-200 normal landings a little (median +0.12 % of cost, up to +2.7 %; seed 0, docs/robustness.md), so the blend keeps Bryson's.
+The attitude pace (``TerminalRegulator(attitude_pace_s=)``; the reach's, ``reach_pace_s``; off by default). Bryson's
+weights make the regulator slow on TVR's attitude: with θ and ω both weighed per tolerance unit, a deviation of one
+unit in θ is worth nulling only at the rate one unit of ω carries, τ_θ/τ_ω = 0.02°/(0.004°/s) = 5 s, and the
+attitude mode decays with that time constant: a lander the reach takes over with θ ten units off enters about 12 s
+later, hovering (5-20 % of a landing's cost; docs/robustness.md). With the pace t_p > 0 the angular rate's weight in
+Q is 1/max(τ_ω, τ_θ/t_p)²: one unit of θ is worth nulling within t_p; the other weights, R, the room and the hover
+control are Bryson's as above. (Cheaper control does not help: the slow modes come from Q's ratios, not from R; a
+prescribed decay rate for every mode makes the saturated lateral loop diverge; relaxing the velocity weight too
+gained nothing on the traced states.) With the pace 0 the regulator is the one above, bit for bit. It needs an
+angular-rate tolerance (TVR). The handover flies it for the reach alone (its tests and the landings it takes): near
+the box the relaxed ω weight is slower on ω itself, which the entry needs within 0.004°/s, and the paced regulator
+in the radius's blend cost 160 of 200 normal landings a little (median +0.12 points of cost, up to +2.8; seed 0,
+docs/robustness.md), so the blend keeps Bryson's.
 """
 from __future__ import annotations
 
