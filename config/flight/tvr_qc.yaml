@@ -12,6 +12,6 @@ dnn_node:
     thrust_estimate: ''
     terminal_radius_tu: 3.0
     terminal_reach_s: 15.0
-    terminal_reach_pace_s: 0.0
+    terminal_reach_pace_s: 1.0
     thrust_margin: 0.0
     thrust_margin_rule: stateless

@@ -60,9 +60,10 @@ FLIGHT_OPTIONS: dict[str, FlightOptions] = {
     'ssc-moc': FlightOptions(estimate_thrust=True, **_FINAL_BURN),
     'rwsc-qc': FlightOptions(),
     'rwsc-moc': FlightOptions(estimate_thrust=True, **_FINAL_BURN),
-    # the reach: the regulator takes a receding state it lands within 15 s (learning.terminal; docs/robustness.md)
+    # the reach: the regulator takes a receding state it lands within 15 s, flown with a 1 s attitude pace
+    # (learning.terminal; docs/robustness.md)
     'tvr-qc': FlightOptions(filter_navigation=True, compensate_delay=True, terminal_radius_tu=3.0,
-                            terminal_reach_s=15.0),
+                            terminal_reach_s=15.0, terminal_reach_pace_s=1.0),
     'tvr-moc': FlightOptions(filter_navigation=True, terminal_radius_tu=3.0, estimate_thrust=True, **_FINAL_BURN),
 }
 
