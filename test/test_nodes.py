@@ -239,73 +239,75 @@ def test_a_baseline_law_through_the_nodes_lands_and_equals_its_offline_flight(tm
     assert f'law {law}' in (tmp_path / 'run' / 'dnn_node.log').read_text()
 
 
+def _dnn_node_equals_offline(*, problem_name: str, initial_state, settings: dict, tmp_path, domain_id, log: str):
+    """``dnn_node`` with ``settings`` as parameters flies ``initial_state`` as the offline flight of the same
+    settings (``make_policy``, as the node builds it), tick by tick, to the target, and says ``log`` in its log;
+    returns (the offline flight, the bare network)."""
+    from lander_guidance.baselines.laws import make_policy
+    from lander_guidance.learning.policy import default_model_dir
+
+    problem = get_problem(problem_name)
+    path = run_landing(problem=problem_name, initial_state=initial_state, out_dir=tmp_path / 'run',
+                       domain_id=domain_id, timeout_s=120.0, guidance_parameters=settings)
+    run = read_run(path)
+    dnn = load_policy(default_model_dir(problem_name))
+    offline = fly(problem=problem, initial_state=initial_state,
+                  policy=make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=100.0,
+                                     **settings))
+    assert run.episode['reason'] == offline.end_reason == 'target'
+    assert run.states.shape == offline.states.shape
+    np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
+    assert log in (tmp_path / 'run' / 'dnn_node.log').read_text()
+    return offline, dnn
+
+
 def test_the_final_burn_margin_through_the_guidance_node_equals_its_offline_flight(tmp_path, domain_id):
     """``dnn_node -p thrust_margin:=0.03 -p thrust_margin_rule:=final-burn`` flies SSC-MOC's fixed state as the
     offline flight of the same setting (make_policy, as the node builds it): the same states tick by tick, the latch
     kept over the landing in the node as offline."""
-    from lander_guidance.baselines.laws import make_policy
-    from lander_guidance.learning.policy import default_model_dir
-
-    problem = get_problem('ssc-moc')
-    x0 = problem.default_initial_state
-    settings = {'thrust_margin': 0.03, 'thrust_margin_rule': 'final-burn'}
-    path = run_landing(problem='ssc-moc', initial_state=x0, out_dir=tmp_path / 'run', domain_id=domain_id,
-                       timeout_s=120.0, guidance_parameters=settings)
-    run = read_run(path)
-    offline = fly(problem=problem, initial_state=x0,
-                  policy=make_policy(law='dnn', problem=problem, dnn=load_policy(default_model_dir('ssc-moc')),
-                                     optimal=None, control_rate_hz=100.0, **settings))
-    assert run.episode['reason'] == offline.end_reason == 'target'
-    assert run.states.shape == offline.states.shape
-    np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
-    assert 'thrust margin 0.03 (final-burn)' in (tmp_path / 'run' / 'dnn_node.log').read_text()
+    _dnn_node_equals_offline(problem_name='ssc-moc', initial_state=get_problem('ssc-moc').default_initial_state,
+                             settings={'thrust_margin': 0.03, 'thrust_margin_rule': 'final-burn'},
+                             tmp_path=tmp_path, domain_id=domain_id, log='thrust margin 0.03 (final-burn)')
 
 
 def test_the_terminal_regulator_through_the_guidance_node_equals_its_offline_flight(tmp_path, domain_id):
     """``dnn_node -p terminal_radius_tu:=3.0`` flies SSC-MOC's fixed state as the offline flight of the same
     setting, tick by tick, and not as the bare network: the handover acts on the landing's last approach."""
-    from lander_guidance.baselines.laws import make_policy
-    from lander_guidance.learning.policy import default_model_dir
-
-    problem = get_problem('ssc-moc')
-    x0 = problem.default_initial_state
-    settings = {'terminal_radius_tu': 3.0}
-    path = run_landing(problem='ssc-moc', initial_state=x0, out_dir=tmp_path / 'run', domain_id=domain_id,
-                       timeout_s=120.0, guidance_parameters=settings)
-    run = read_run(path)
-    dnn = load_policy(default_model_dir('ssc-moc'))
-    offline = fly(problem=problem, initial_state=x0,
-                  policy=make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=100.0,
-                                     **settings))
-    bare = fly(problem=problem, initial_state=x0, policy=dnn)
-    assert run.episode['reason'] == offline.end_reason == 'target'
-    assert run.states.shape == offline.states.shape
-    np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
+    x0 = get_problem('ssc-moc').default_initial_state
+    offline, dnn = _dnn_node_equals_offline(problem_name='ssc-moc', initial_state=x0,
+                                            settings={'terminal_radius_tu': 3.0}, tmp_path=tmp_path,
+                                            domain_id=domain_id, log='terminal regulator within 3 tolerance units')
+    bare = fly(problem=get_problem('ssc-moc'), initial_state=x0, policy=dnn)
     assert bare.states.shape != offline.states.shape or not np.allclose(bare.states, offline.states)
-    assert 'terminal regulator within 3 tolerance units' in (tmp_path / 'run' / 'dnn_node.log').read_text()
 
 
 def test_the_terminal_reach_through_the_guidance_node_equals_its_offline_flight(tmp_path, domain_id):
     """``dnn_node -p terminal_radius_tu:=3.0 -p terminal_reach_s:=15.0`` (the parameter as config/flight/tvr_qc.yaml
     gives it) flies SSC-MOC's fixed state as the offline flight of the same setting, tick by tick: the reach keeps
     state over the landing in the node as offline."""
-    from lander_guidance.baselines.laws import make_policy
-    from lander_guidance.learning.policy import default_model_dir
+    _dnn_node_equals_offline(problem_name='ssc-moc', initial_state=get_problem('ssc-moc').default_initial_state,
+                             settings={'terminal_radius_tu': 3.0, 'terminal_reach_s': 15.0}, tmp_path=tmp_path,
+                             domain_id=domain_id, log='terminal regulator within 3 tolerance units or its 15 s reach')
 
-    problem = get_problem('ssc-moc')
-    x0 = problem.default_initial_state
+
+def test_the_reach_pace_through_the_guidance_node_equals_its_offline_flight(tmp_path, domain_id):
+    """``dnn_node -p terminal_reach_pace_s:=1.0`` with the reach (as config/flight/tvr_qc.yaml gives them) flies a
+    TVR-QC state the reach takes at once (0.5 m below the target and rising: landing 162's takeover,
+    test_terminal.TVR_QC_TAKEN_OVER) as the offline flight of the same settings, tick by tick, 3 s or more sooner in
+    than with Bryson's regulator (measured 6.8 s)."""
+    from lander_guidance.baselines.laws import make_policy
+
+    x0 = np.array([-0.248068, -0.509277, 0.713617, 1.083673, 0.000858159, -0.00231318, 7908.708])
     settings = {'terminal_radius_tu': 3.0, 'terminal_reach_s': 15.0}
-    path = run_landing(problem='ssc-moc', initial_state=x0, out_dir=tmp_path / 'run', domain_id=domain_id,
-                       timeout_s=120.0, guidance_parameters=settings)
-    run = read_run(path)
-    offline = fly(problem=problem, initial_state=x0,
-                  policy=make_policy(law='dnn', problem=problem, dnn=load_policy(default_model_dir('ssc-moc')),
-                                     optimal=None, control_rate_hz=100.0, **settings))
-    assert run.episode['reason'] == offline.end_reason == 'target'
-    assert run.states.shape == offline.states.shape
-    np.testing.assert_allclose(run.states, offline.states, rtol=1e-12, atol=1e-9)
-    assert 'terminal regulator within 3 tolerance units or its 15 s reach' in (
-        tmp_path / 'run' / 'dnn_node.log').read_text()
+    offline, dnn = _dnn_node_equals_offline(problem_name='tvr-qc', initial_state=x0,
+                                            settings={**settings, 'terminal_reach_pace_s': 1.0}, tmp_path=tmp_path,
+                                            domain_id=domain_id, log='or its 15 s reach (attitude pace 1 s)')
+    problem = get_problem('tvr-qc')
+    bryson = fly(problem=problem, initial_state=x0,
+                 policy=make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=100.0,
+                                    **settings))
+    assert bryson.times[-1] > offline.times[-1] + 3.0
+
 
 def test_a_sigint_right_after_delivery_loses_no_message(tmp_path, domain_id):
     """The recorder, stopped by SIGINT as soon as its reader has acknowledged a burst (delivered to its process,
