@@ -292,14 +292,26 @@ def test_realtime_dnn_node_killed_and_restarted_the_simulator_holds_the_last_con
     # control stamps is not the hold; the simulator's count of ticks stepped without a fresh control
     # (longest_hold_s, simulated time) is, and it agrees with the wall time it logs for the outage.
     hold_s = episode['longest_hold_s']
-    outage_s = float(re.search(r'controls again after ([0-9.]+) s of wall time', started.log('sim')).group(1))
+    again = re.search(r'controls again after ([0-9.]+) s of wall time \(t = ([0-9.]+) s\)', started.log('sim'))
+    outage_s, resumed_at_s = float(again.group(1)), float(again.group(2))
     k = int(np.argmax(np.diff(run.control_times)))  # the last control recorded before the kill
-    print(f'realtime, controller killed at t = {run.control_times[k]:.2f} s: held {run.controls[k].tolist()} '
-          f'for {hold_s:.2f} s of simulated time ({outage_s:.2f} s of wall time)')
+    seen = (f'realtime, controller killed at t = {run.control_times[k]:.2f} s: held {run.controls[k].tolist()} '
+            f'for {hold_s:.2f} s of simulated time ({outage_s:.2f} s of wall time, controls again at '
+            f't = {resumed_at_s:.3f} s)')
+    print(seen)
+    # the hold is one piece: the simulated time from the last control before the kill to the simulator's log of the
+    # first one after it (within the tick the control answered, the tick it came in and one of rounding)
+    assert abs(hold_s - (resumed_at_s - run.control_times[k])) <= 3 / RATE_HZ, seen
     # a restart takes seconds; paced by the wall timer, which skips the periods it misses on a loaded machine (its
     # next call is the next multiple of the period), so that simulated time falls behind the wall's, never ahead:
-    # 6 % behind in CI with two landings in parallel on two cores
-    assert 0.5 <= hold_s <= outage_s + 2 / RATE_HZ and hold_s >= 0.8 * outage_s - 0.3
+    # 6 % behind in CI with two landings in parallel on two cores. Once in a fresh-clone run the simulator's
+    # clock stood nearly still through the outage (0.26 s simulated over 3.23 s of wall time), the signature of a
+    # transport stall at a killed reader (docs/faults.md: 0.13 s over 2.22 s on shared memory); the hold was then
+    # still the control held from the kill to the restart, so the pace against the wall is reported, not required,
+    # and the hold must be at least ten periods without a fresh control (a hold, not one late control)
+    assert 10 / RATE_HZ <= hold_s <= outage_s + 2 / RATE_HZ, seen
+    if hold_s < 0.8 * outage_s - 0.3:
+        print(f'the simulator fell behind the wall during the outage: {seen}; its log:\n{started.log("sim")}')
     answered = run.states[int(np.argmin(np.abs(run.state_times - run.control_times[k])))]
     np.testing.assert_allclose(run.controls[k], load_policy(model_dir)(answered), atol=1e-12)  # the policy's own
     assert KILL_AT_S - 2 / RATE_HZ <= run.control_times[k] and episode['target_reached_at'] > run.control_times[k + 1]
