@@ -8,7 +8,7 @@ filter designed for the default set (×1) under the default set × each of ``--l
 filtered law (the bare network lands none of TVR-MOC's), one process.
 
     .venv/bin/python bench/terminal_misses.py [--problem tvr-moc] [--n 20] [--seed 0] [--levels 1]
-        [--indices 0,3,...] [--parts all,noise,...] [--terminal-radius TU] [--terminal-hold]
+        [--indices 0,3,...] [--parts all,noise,...] [--terminal-radius TU] [--terminal-reach S] [--terminal-hold]
         [--no-filter] [--thrust-margin F --margin-rule final-burn] [--estimate-thrust] [--time-limit S] [--reference]
         [--trace] [--json FILE]
 
@@ -33,6 +33,8 @@ def main() -> None:
     parser.add_argument('--indices', default='')
     parser.add_argument('--parts', default='all')
     parser.add_argument('--terminal-radius', type=float, default=0.0)
+    parser.add_argument('--terminal-reach', type=float, default=0.0,
+                        help='[s] with --terminal-radius: the regulator\'s reach horizon (learning.terminal; 0: off)')
     parser.add_argument('--terminal-hold', action='store_true', help='the regulator\'s share never decreases')
     parser.add_argument('--no-filter', action='store_true')
     parser.add_argument('--thrust-margin', type=float, default=0.0)
@@ -68,6 +70,8 @@ def main() -> None:
         if args.time_limit else None
     if args.terminal_hold:
         options['terminal_hold'] = True
+    if args.terminal_reach:
+        options['terminal_reach_s'] = args.terminal_reach
     groups = ('r', 'v', 'theta', 'omega')[:len(problem.tolerance_vector)]
 
     def flown(x0, index, dispersions):
