@@ -1,9 +1,11 @@
 """The DNN's flight options (lander_guidance.learning.flight_options): one entry per problem, each a valid set of
 the DNN law's options for the problem's default dispersion set; ``--flight-options`` on the command line gives exactly
 those options, the campaign's node parameters are the flight file's (config/flight, test_ros_files), and giving an
-option by hand beside it, or it with a baseline, is a clear error."""
+option by hand beside it, or it with a baseline, is a clear error; the mass-optimal landers' options land a traced
+dispersed final burn that stops below the target."""
 import argparse
 
+import numpy as np
 import pytest
 
 from lander_guidance.commands import campaign, robustness
@@ -85,3 +87,43 @@ def test_a_terminal_reach_without_a_terminal_radius_is_refused_on_every_command(
     assert terminal_options(_parse(evaluate, '--problem', 'tvr-qc', '--terminal-radius', '3')) == {
         'terminal_radius_tu': 3.0}
     assert terminal_options(_parse(evaluate, '--problem', 'tvr-qc')) is None
+
+
+def test_the_mass_optimal_landers_flight_options_land_a_final_burn_that_stops_below_the_target():
+    """SSC-MOC, ``lander robustness --seed 1 --flight-options`` landing 12 at ×2 (k = 0.991, a −0.13° steering
+    bias): the final burn stops 15 m below the target (measured: 15.2 m). With the margin and the estimate alone
+    the network climbs away (measured: 225 m up, out at the time limit); with the regulator and its reach added (the
+    shipped options) it lands (measured: at 49.6 s) without rising again above the target (measured: 5.1 m below at
+    most)."""
+    from dataclasses import replace
+
+    from lander_guidance.baselines.laws import make_policy
+    from lander_guidance.evaluation.closed_loop import fly
+    from lander_guidance.evaluation.offline import draw_initial_states
+    from lander_guidance.learning.policy import default_model_dir, load_policy
+    from lander_sim.dispersions import landing_seed
+
+    problem = get_problem('ssc-moc')
+    options = flight_options('ssc-moc')
+    assert options.terminal_radius_tu == 3.0 and options.terminal_reach_s == 15.0
+    dnn = load_policy(default_model_dir(problem.name))
+    dispersions = default_dispersions(problem).scaled(2.0)
+    x0 = draw_initial_states(problem_name=problem.name, n=13, seed=1)[12]
+    altitude, climb = problem.model.altitude_index, problem.model.state_names.index('vz')
+
+    def landing(flown: FlightOptions):
+        policy = make_policy(law='dnn', problem=problem, dnn=dnn, optimal=None, control_rate_hz=100.0,
+                             thrust_margin=flown.thrust_margin, thrust_margin_rule=flown.margin_rule,
+                             terminal_radius_tu=flown.terminal_radius_tu, terminal_reach_s=flown.terminal_reach_s,
+                             thrust_estimate=dispersions if flown.estimate_thrust else None,
+                             thrust_estimate_delay_s=dispersions.state_latency_s + dispersions.control_delay_s)
+        run = fly(problem=problem, policy=policy, initial_state=x0, dispersions=dispersions,
+                  dispersion_seed=landing_seed(1, 12))
+        z = run.states[:, altitude]
+        lowest = int(np.argmax((run.states[:, climb] > 0.0) & (z < 30.0)))  # where the final burn stops
+        return run, z[lowest], np.max(z[lowest:])
+
+    run, stopped, highest = landing(replace(options, terminal_radius_tu=0.0, terminal_reach_s=0.0))
+    assert run.end_reason == 'time limit' and stopped < -10.0 and highest > 100.0
+    run, stopped, highest = landing(options)
+    assert run.end_reason == 'target' and stopped < -10.0 and highest < 0.0

@@ -134,7 +134,7 @@ def _flight_options(problem) -> dict:
     """``make_policy``'s settings of the problem's flight options, less the thrust estimate."""
     options = flight_options(problem.name)
     return {'thrust_margin': options.thrust_margin, 'thrust_margin_rule': options.margin_rule,
-            'terminal_radius_tu': options.terminal_radius_tu,
+            'terminal_radius_tu': options.terminal_radius_tu, 'terminal_reach_s': options.terminal_reach_s,
             'navigation_filter': default_dispersions(problem) if options.filter_navigation else None}
 
 
@@ -144,7 +144,7 @@ def test_with_no_dispersions_the_flight_is_the_policys_bit_for_bit(name, through
     """Two states of ``lander robustness --seed 0``: with the estimate on (designed for the default set) and no
     dispersions — the undispersed loop, or the plant at the set's ×0 as ``lander robustness`` flies it — every
     residual is zero or rounding, k̂ stays 1, ê_g 0, and the flight is that of the problem's other flight options
-    without the estimate (the final-burn margin; TVR-MOC's filter and regulator too), bit for bit."""
+    without the estimate (the final-burn margin, the regulator and its reach; TVR-MOC's filter too), bit for bit."""
     problem = get_problem(name)
     dnn = load_policy(default_model_dir(name))
     zero = default_dispersions(problem).scaled(0.0) if through_plant else None

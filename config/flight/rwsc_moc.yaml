@@ -10,7 +10,7 @@ dnn_node:
     compensated_delay_s: 0.0
     navigation_filter: ''
     thrust_estimate: default
-    terminal_radius_tu: 0.0
-    terminal_reach_s: 0.0
+    terminal_radius_tu: 3.0
+    terminal_reach_s: 15.0
     thrust_margin: 0.03
     thrust_margin_rule: final-burn

@@ -11,6 +11,6 @@ dnn_node:
     navigation_filter: default
     thrust_estimate: default
     terminal_radius_tu: 3.0
-    terminal_reach_s: 0.0
+    terminal_reach_s: 15.0
     thrust_margin: 0.03
     thrust_margin_rule: final-burn

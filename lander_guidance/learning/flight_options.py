@@ -55,13 +55,17 @@ FLIGHT_OPTIONS: dict[str, FlightOptions] = {
     'quad-toc': FlightOptions(compensate_delay=True, estimate_thrust=True, terminal_radius_tu=3.0,
                               filter_navigation=True),
     'ssc-qc': FlightOptions(),
-    'ssc-moc': FlightOptions(estimate_thrust=True, **_FINAL_BURN),
+    # the regulator and its reach: ×2 misses land (seed 1: 18 → 20 of 20), no level loses one (docs/robustness.md)
+    'ssc-moc': FlightOptions(estimate_thrust=True, terminal_radius_tu=3.0, terminal_reach_s=15.0, **_FINAL_BURN),
     'rwsc-qc': FlightOptions(),
-    'rwsc-moc': FlightOptions(estimate_thrust=True, **_FINAL_BURN),
+    # the regulator and its reach: seed 0's undispersed miss and ×2 misses land (×1 19 → 20, ×2 18 → 20 of 20)
+    'rwsc-moc': FlightOptions(estimate_thrust=True, terminal_radius_tu=3.0, terminal_reach_s=15.0, **_FINAL_BURN),
     # the reach: the regulator takes a receding state it lands within 15 s (learning.terminal; docs/robustness.md)
     'tvr-qc': FlightOptions(filter_navigation=True, compensate_delay=True, terminal_radius_tu=3.0,
                             terminal_reach_s=15.0),
-    'tvr-moc': FlightOptions(filter_navigation=True, terminal_radius_tu=3.0, estimate_thrust=True, **_FINAL_BURN),
+    # the reach: the ×2 misses land (seed 0: 17 → 20 of 20), ×0 to ×1 flown as before (docs/robustness.md)
+    'tvr-moc': FlightOptions(filter_navigation=True, terminal_radius_tu=3.0, terminal_reach_s=15.0,
+                             estimate_thrust=True, **_FINAL_BURN),
 }
 
 
