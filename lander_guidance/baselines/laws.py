@@ -38,13 +38,15 @@ def keeps_landing_state(*, law: str, compensated_delay_s: float = 0.0,
                         navigation_filter: DispersionSet | None = None, thrust_margin: float = 0.0,
                         thrust_margin_rule: str = 'stateless', thrust_estimate: DispersionSet | None = None,
                         terminal_radius_tu: float = 0.0, terminal_hold: bool = False,
-                        terminal_reach_s: float = 0.0) -> bool:
+                        terminal_reach_s: float = 0.0, terminal_decay_per_s: float = 0.0,
+                        terminal_stall_s: float = 0.0) -> bool:
     """Whether ``make_policy`` with these settings gives a policy that keeps state over a landing (a plan, the
     commands in flight, a filter's estimate, a thrust estimate, the phase of the final-burn margin, the terminal
     regulator's held share or its reach), so that a caller flying several landings needs a fresh one for each."""
     return (law in STATEFUL_LAWS or bool(compensated_delay_s) or navigation_filter is not None
             or thrust_estimate is not None or (bool(thrust_margin) and thrust_margin_rule == 'final-burn')
-            or (bool(terminal_radius_tu) and (bool(terminal_hold) or bool(terminal_reach_s))))
+            or (bool(terminal_radius_tu) and (bool(terminal_hold) or bool(terminal_reach_s)
+                                              or bool(terminal_stall_s))))
 
 
 def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, control_rate_hz: float,
@@ -52,7 +54,8 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
                 navigation_filter: DispersionSet | None = None, thrust_margin_rule: str = 'stateless',
                 terminal_radius_tu: float = 0.0, thrust_estimate: DispersionSet | None = None,
                 terminal_hold: bool = False, thrust_estimate_delay_s: float | None = None,
-                terminal_reach_s: float = 0.0) -> Callable:
+                terminal_reach_s: float = 0.0, terminal_decay_per_s: float = 0.0, terminal_stall_s: float = 0.0,
+                terminal_stall_radius_tu: float = 0.0) -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
     there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
@@ -70,7 +73,11 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     asked at the state the filter and the compensation give; 0: off), with ``terminal_hold`` its share of the command
     never decreasing over the landing (stateful: a fresh one per landing; False: stateless) and with
     ``terminal_reach_s`` [s] the regulator taking the landing over from the first state its own model lands within
-    that time (the reach, ``learning.terminal``; stateful; 0: off); ``thrust_estimate``, the
+    that time (the reach, ``learning.terminal``; stateful; 0: off) and with ``terminal_decay_per_s`` [1/s] the
+    regulator's gain designed for that degree of stability (its closed-loop eigenvalues within exp(−α T); 0: the
+    Bryson design alone) and with ``terminal_stall_s`` [s] the regulator taking the landing over from the first
+    state within ``terminal_stall_radius_tu`` of the target whose closest approach has not improved for that long
+    (the stall, ``learning.terminal``; stateful; 0: off); ``thrust_estimate``, the
     dispersion set the thrust estimate is designed for (its thrust, mass, Isp and gravity σ the prior, its navigation
     σ of the velocities and the mass the noise), paired over ``thrust_estimate_delay_s`` [s] of known latency plus
     delay (None: ``compensated_delay_s``): the thrust acceleration estimated from the states shown and the commands
@@ -87,6 +94,10 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
         raise ValueError('the terminal hold needs a terminal radius')
     if terminal_reach_s and not terminal_radius_tu:
         raise ValueError('the terminal reach needs a terminal radius')
+    if terminal_decay_per_s and not terminal_radius_tu:
+        raise ValueError('the terminal decay rate needs a terminal radius')
+    if terminal_stall_s and not terminal_radius_tu:
+        raise ValueError('the terminal stall needs a terminal radius')
     if (thrust_margin or navigation_filter is not None or terminal_radius_tu
             or thrust_estimate is not None) and law != 'dnn':
         raise ValueError(f'a thrust margin, a navigation filter, a terminal regulator and a thrust estimate are '
@@ -107,7 +118,10 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
 
         policy = TerminalHandoverPolicy(policy=policy, problem=problem, control_rate_hz=control_rate_hz,
                                         radius_tu=terminal_radius_tu, hold=terminal_hold,
-                                        reach_horizon_s=terminal_reach_s)
+                                        reach_horizon_s=terminal_reach_s,
+                                        **({'decay_rate_per_s': terminal_decay_per_s} if terminal_decay_per_s else {}),
+                                        **({'stall_s': terminal_stall_s, 'stall_radius_tu': terminal_stall_radius_tu}
+                                           if terminal_stall_s else {}))
     estimator = None
     if thrust_estimate is not None:
         from lander_guidance.learning.lander_thrust_estimate import is_lander

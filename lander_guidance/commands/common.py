@@ -81,18 +81,29 @@ def non_negative_float(text: str) -> float:
 
 def terminal_options(args: argparse.Namespace) -> dict | None:
     """The terminal regulator's settings of ``args`` (``add_terminal_option``) as ``make_policy`` takes them; None
-    when it is off. ValueError for a reach without a radius."""
+    when it is off. ValueError for a reach, a decay rate or a stall without a radius, a stall without its radius."""
     reach = float(getattr(args, 'terminal_reach', 0.0))
     if reach and not args.terminal_radius:
         raise ValueError('--terminal-reach needs a --terminal-radius')
+    decay = float(getattr(args, 'terminal_decay', 0.0))
+    stall = float(getattr(args, 'terminal_stall', 0.0))
+    stall_radius = float(getattr(args, 'terminal_stall_radius', 0.0))
+    for value, flag in ((decay, '--terminal-decay'), (stall, '--terminal-stall')):
+        if value and not args.terminal_radius:
+            raise ValueError(f'{flag} needs a --terminal-radius')
+    if bool(stall) != bool(stall_radius):
+        raise ValueError('--terminal-stall and --terminal-stall-radius go together')
     if not args.terminal_radius:
         return None
-    return {'terminal_radius_tu': float(args.terminal_radius), **({'terminal_reach_s': reach} if reach else {})}
+    return {'terminal_radius_tu': float(args.terminal_radius), **({'terminal_reach_s': reach} if reach else {}),
+            **({'terminal_decay_per_s': decay} if decay else {}),
+            **({'terminal_stall_s': stall, 'terminal_stall_radius_tu': stall_radius} if stall else {})}
 
 
 def add_terminal_option(parser: argparse.ArgumentParser) -> None:
-    """``--terminal-radius TU`` (dest ``terminal_radius``) and ``--terminal-reach S`` (dest ``terminal_reach``) for
-    the commands that fly the DNN law."""
+    """``--terminal-radius TU`` (dest ``terminal_radius``), ``--terminal-reach S`` (dest ``terminal_reach``),
+    ``--terminal-decay RATE``, ``--terminal-stall S`` and ``--terminal-stall-radius TU`` (dests ``terminal_decay``,
+    ``terminal_stall``, ``terminal_stall_radius``) for the commands that fly the DNN law."""
     parser.add_argument('--terminal-radius', type=non_negative_float, default=0.0, metavar='TU',
                         help='the DNN hands over to a linear-quadratic regulator about hover at the target within '
                              'this distance of it, in tolerance units (alone inside half of it; 0: off; '
@@ -101,3 +112,14 @@ def add_terminal_option(parser: argparse.ArgumentParser) -> None:
                         help='with --terminal-radius: the regulator also takes the landing over, for good, from the '
                              'first state from which its own model (linear, its bounded control) enters the success '
                              'region within this many seconds (0: off; lander_guidance/learning/terminal.py)')
+    parser.add_argument('--terminal-decay', type=non_negative_float, default=0.0, metavar='RATE',
+                        help='with --terminal-radius: the regulator designed for this degree of stability [1/s], every '
+                             'closed-loop eigenvalue within exp(-RATE T) (0: the Bryson design alone; '
+                             'lander_guidance/learning/terminal.py)')
+    parser.add_argument('--terminal-stall', type=non_negative_float, default=0.0, metavar='S',
+                        help='with --terminal-radius and --terminal-stall-radius: the regulator also takes the landing '
+                             'over, for good, once its closest approach within that radius has not improved for this '
+                             'many seconds (0: off; lander_guidance/learning/terminal.py)')
+    parser.add_argument('--terminal-stall-radius', type=non_negative_float, default=0.0, metavar='TU',
+                        help='with --terminal-stall: the distance to the target, in tolerance units, within which the '
+                             'stall is watched')

@@ -115,6 +115,10 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
     check_thrust_margin(model=problem.model, margin=args.thrust_margin)
     if args.terminal_reach and not args.terminal_radius:
         raise ValueError('--terminal-reach needs a --terminal-radius')
+    new = [flag for flag, dest in (('--terminal-decay', 'terminal_decay'), ('--terminal-stall', 'terminal_stall'),
+                                   ('--terminal-stall-radius', 'terminal_stall_radius')) if getattr(args, dest, 0.0)]
+    if new:
+        raise ValueError(f'{", ".join(new)}: flown by lander evaluate, not yet under dispersions')
     if idle_rule_note(thrust_margin=args.thrust_margin, rule=args.margin_rule) is not None:
         raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
     if args.compensate_delay or getattr(args, 'compensate_baselines', False):

@@ -60,6 +60,22 @@ the network holds full thrust and passes the target at 15 m/s, too fast for the 
 RESULTS.md). Only these states are tested, so a landing that
 approaches normally stays the network's (which flies it near the optimum) until the radius. With the reach off the
 handover is the one above, bit for bit.
+
+The decay rate (``decay_rate_per_s`` α, off by default). Bryson's weights make the regulator slow where it matters
+for a time-optimal cost: on the QUAD a position tolerance of 0.1 m against a speed tolerance of 0.1 m/s leaves a
+closed-loop mode at about 1/s whatever Q is scaled by against R (the clip at Δu takes the rest), and the regulator
+needs 1-2 s to land a QUAD-TOC landing that the network has flown past the target. With α > 0 the gain is designed
+for a prescribed degree of stability: the Riccati design on (A_d, B_d)/ρ, ρ = exp(−α T), puts every eigenvalue of
+A_d − B_d K within ρ (every linear mode decays at least as fast as e^(−α t)). Too large an α is not faster in
+the large: the gains grow, the clip saturates and the nonlinear closed loop can fall away (QUAD-TOC at α = 5/s:
+11 of 200 landings crashed, RESULTS-ready figures in docs/terminal_toc.md). With α = 0 the design is the one
+above, bit for bit.
+
+The stall (``stall_s``, off by default). A landing that the network brings in stays the network's: the regulator
+takes over, for good, only the first state within ``stall_radius_tu`` of the target (outside the success region)
+whose closest approach within that radius has not improved (by at least ``STALL_PROGRESS`` of itself) for
+``stall_s``: a landing that hovers short of the target or has flown past it. Unlike the reach it needs no
+rollout, and takes a hover as well (a hover does not recede). It keeps state, one per landing (``reset``).
 """
 from __future__ import annotations
 
@@ -81,6 +97,7 @@ except ImportError:  # pragma: no cover - numba is a core dependency
 
 MASS_BUCKET = 0.01  # relative width of the mass buckets over which one gain is kept
 LINEAR_TOLERANCE = 0.1  # relative error of B Δu against the true change of f that bounds the linear room Δu
+STALL_PROGRESS = 0.01  # relative decrease of the closest approach that counts as closing in (the stall)
 DIFFERENCE_STEP = 1e-6  # relative step of the central differences (of the state's model unit, of a control's range)
 
 
@@ -155,13 +172,20 @@ class TerminalRegulator:
 
     :param problem: the landing problem (its model, target and success tolerances).
     :param control_rate_hz: [Hz] > 0, the rate at which the control is held (zero-order hold).
-    :raises ValueError: a rate that is not positive and finite; a model whose target cannot be held (no hover
-        control within the box) or whose linearisation there is not stabilisable.
+    :param decay_rate_per_s: [1/s] α ≥ 0: the gain designed for a prescribed degree of stability (module
+        docstring, "The decay rate"): every closed-loop eigenvalue of the discretised linearisation within
+        exp(−α T) in modulus; 0: the plain design, bit for bit.
+    :raises ValueError: a rate that is not positive and finite, a decay rate that is negative or not finite; a model
+        whose target cannot be held (no hover control within the box) or whose linearisation there is not
+        stabilisable.
     """
 
-    def __init__(self, *, problem: Problem, control_rate_hz: float) -> None:
+    def __init__(self, *, problem: Problem, control_rate_hz: float, decay_rate_per_s: float = 0.0) -> None:
         if not (math.isfinite(control_rate_hz) and control_rate_hz > 0.0):
             raise ValueError(f'the control rate must be positive and finite, not {control_rate_hz!r} Hz')
+        if not (math.isfinite(decay_rate_per_s) and decay_rate_per_s >= 0.0):
+            raise ValueError(f'the decay rate must be a non-negative number per second, not {decay_rate_per_s!r}')
+        self.decay_rate_per_s = float(decay_rate_per_s)
         model = problem.model
         self.problem = problem
         self.period_s = 1.0 / control_rate_hz
@@ -222,8 +246,33 @@ class TerminalRegulator:
         return self._gains[key]
 
     def _design(self, parameters: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        model = self.problem.model
         u_hover = self.hover_control(parameters=parameters)
+        b, a_d, b_d = self._discrete_model(u_hover=u_hover, parameters=parameters)
+        room = self._linear_room(u_hover=u_hover, b=b, parameters=parameters)
+        q, weights_u = np.diag(self.state_weights), np.diag(1.0 / room ** 2)
+        bound = 1.0
+        if self.decay_rate_per_s:  # the design on (A_d, B_d) / ρ puts the eigenvalues of A_d − B_d K within ρ
+            bound = math.exp(-self.decay_rate_per_s * self.period_s)
+            a_d, b_d = a_d / bound, b_d / bound
+        try:
+            p = scipy.linalg.solve_discrete_are(a_d, b_d, q, weights_u)
+        except (np.linalg.LinAlgError, ValueError) as error:
+            raise ValueError(f'{self.problem.name}: the linearisation at the target is not stabilisable '
+                             f'({error})') from error
+        k = np.linalg.solve(weights_u + b_d.T @ p @ b_d, b_d.T @ p @ a_d)
+        if self.decay_rate_per_s:
+            a_d, b_d = a_d * bound, b_d * bound
+        closed_loop = np.abs(np.linalg.eigvals(a_d - b_d @ k))
+        if not np.all(closed_loop < bound):
+            raise ValueError(f'{self.problem.name}: the regulator does not stabilise the target '
+                             f'(closed-loop |eigenvalues| up to {closed_loop.max():.6f})')
+        return u_hover, k, room
+
+    def _discrete_model(self, *, u_hover: np.ndarray, parameters: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(B, A_d, B_d): the linearisation at the target and hover (central differences, SI) and its zero-order-hold
+        discretisation over the control period."""
+        model = self.problem.model
         r, m = self.regulated.size, model.n_control
         steps_x = DIFFERENCE_STEP * model.scales[self.regulated]
         steps_u = DIFFERENCE_STEP * (self.upper - self.lower)
@@ -242,20 +291,13 @@ class TerminalRegulator:
         block = np.zeros((r + m, r + m))
         block[:r, :r], block[:r, r:] = a, b
         discrete = scipy.linalg.expm(block * self.period_s)
-        a_d, b_d = discrete[:r, :r], discrete[:r, r:]
-        room = self._linear_room(u_hover=u_hover, b=b, parameters=parameters)
-        q, weights_u = np.diag(self.state_weights), np.diag(1.0 / room ** 2)
-        try:
-            p = scipy.linalg.solve_discrete_are(a_d, b_d, q, weights_u)
-        except (np.linalg.LinAlgError, ValueError) as error:
-            raise ValueError(f'{self.problem.name}: the linearisation at the target is not stabilisable '
-                             f'({error})') from error
-        k = np.linalg.solve(weights_u + b_d.T @ p @ b_d, b_d.T @ p @ a_d)
-        closed_loop = np.abs(np.linalg.eigvals(a_d - b_d @ k))
-        if not np.all(closed_loop < 1.0):
-            raise ValueError(f'{self.problem.name}: the regulator does not stabilise the target '
-                             f'(closed-loop |eigenvalues| up to {closed_loop.max():.6f})')
-        return u_hover, k, room
+        return b, discrete[:r, :r], discrete[:r, r:]
+
+    def closed_loop_eigenvalues(self, *, parameters: np.ndarray) -> np.ndarray:
+        """The eigenvalues of A_d − B_d K (r,) of the unsaturated regulator at the free states ``parameters``."""
+        u_hover, k, _ = self.gain(parameters=parameters)
+        _, a_d, b_d = self._discrete_model(u_hover=u_hover, parameters=np.asarray(parameters, dtype=float))
+        return np.linalg.eigvals(a_d - b_d @ k)
 
     def reach_time(self, state: np.ndarray, *, horizon_s: float, floor_m: float) -> float | None:
         """[s] When the regulator, flown from ``state`` (SI) on the model's dynamics with its gain at that mass
@@ -304,15 +346,18 @@ class TerminalRegulator:
         return np.clip(u_hover + deviation, self.lower, self.upper)
 
 
-_REGULATORS: dict[tuple[str, float], TerminalRegulator] = {}
+_REGULATORS: dict[tuple[str, float] | tuple[str, float, float], TerminalRegulator] = {}
 
 
-def shared_regulator(*, problem: Problem, control_rate_hz: float) -> TerminalRegulator:
-    """The process's one ``TerminalRegulator`` of ``problem`` at ``control_rate_hz`` (its gains kept over landings),
-    designed at the upper mass of A on first use, so that a bad model fails when the policy is built."""
-    key = (problem.name, float(control_rate_hz))
+def shared_regulator(*, problem: Problem, control_rate_hz: float, decay_rate_per_s: float = 0.0) -> TerminalRegulator:
+    """The process's one ``TerminalRegulator`` of ``problem`` at ``control_rate_hz`` and ``decay_rate_per_s`` (its
+    gains kept over landings), designed at the upper mass of A on first use, so that a bad model fails when the
+    policy is built."""
+    key = ((problem.name, float(control_rate_hz)) if not decay_rate_per_s
+           else (problem.name, float(control_rate_hz), float(decay_rate_per_s)))
     if key not in _REGULATORS:
-        regulator = TerminalRegulator(problem=problem, control_rate_hz=control_rate_hz)
+        regulator = TerminalRegulator(problem=problem, control_rate_hz=control_rate_hz,
+                                      decay_rate_per_s=decay_rate_per_s)
         regulator.gain(parameters=np.asarray(
             [problem.model.initial_area_upper[i] for i in regulator.parameter_indices], dtype=float))
         _REGULATORS[key] = regulator
@@ -334,20 +379,34 @@ class TerminalHandoverPolicy:
         reach"; the policy then keeps state); 0: off.
     :param reach_receding: only receding and climbing-below states are tested (the reach as documented); False: every state not yet
         handed over is (the alternative that takes normal approaches too; a rollout at every tick).
+    :param decay_rate_per_s: [1/s] ≥ 0: the regulator's prescribed degree of stability (``TerminalRegulator``;
+        module docstring, "The decay rate"); 0: the Bryson design alone, bit for bit.
+    :param stall_s: [s] > 0: the regulator takes, for the rest of the landing, the first state within
+        ``stall_radius_tu`` of the target whose closest approach has not improved for this long (module docstring,
+        "The stall"; the policy then keeps state); 0: off.
+    :param stall_radius_tu: [tolerance units] > 0 with the stall: where it is watched.
     :raises ValueError: a radius that is not positive and finite, a reach horizon that is negative or not finite;
         the regulator's errors.
     """
 
     def __init__(self, *, policy: Callable[[np.ndarray], np.ndarray], problem: Problem, control_rate_hz: float,
                  radius_tu: float, hold: bool = False, reach_horizon_s: float = 0.0,
-                 reach_receding: bool = True) -> None:
+                 reach_receding: bool = True, decay_rate_per_s: float = 0.0, stall_s: float = 0.0,
+                 stall_radius_tu: float = 0.0) -> None:
         if not (math.isfinite(radius_tu) and radius_tu > 0.0):
             raise ValueError(f'the terminal radius must be a positive number of tolerance units, not {radius_tu!r}')
         if not (math.isfinite(reach_horizon_s) and reach_horizon_s >= 0.0):
             raise ValueError(f'the terminal reach must be a non-negative number of seconds, not {reach_horizon_s!r}')
+        if not (math.isfinite(stall_s) and stall_s >= 0.0):
+            raise ValueError(f'the terminal stall must be a non-negative number of seconds, not {stall_s!r}')
+        if stall_s and not (math.isfinite(stall_radius_tu) and stall_radius_tu > 0.0):
+            raise ValueError(f'the terminal stall needs a positive radius in tolerance units, not {stall_radius_tu!r}')
         self.policy = policy
         self.problem = problem
         self.radius_tu = float(radius_tu)
+        self.stall_s, self.stall_radius_tu = float(stall_s), float(stall_radius_tu)
+        self._period_s = 1.0 / float(control_rate_hz)
+        self.closest_tu, self.since_closest_s = math.inf, 0.0  # with the stall: the closest approach, time since
         self.hold = bool(hold)
         self.held_weight = 0.0  # with the hold: the largest share reached over the landing
         self.reach_horizon_s = float(reach_horizon_s)
@@ -362,7 +421,8 @@ class TerminalHandoverPolicy:
         target = np.nan_to_num(np.asarray(problem.model.target, dtype=float))
         self._position, self._velocity = (np.asarray(problem.distance_groups[i], dtype=int) for i in (0, 1))
         self._target_position, self._target_velocity = target[self._position], target[self._velocity]
-        self.regulator = shared_regulator(problem=problem, control_rate_hz=control_rate_hz)
+        self.regulator = shared_regulator(problem=problem, control_rate_hz=control_rate_hz,
+                                          decay_rate_per_s=decay_rate_per_s)
         if self.reach_horizon_s:  # compile the model's rollout now (about a second), not at the first test in flight
             self.regulator.reach_time(np.asarray(problem.model.initial_area_upper, dtype=float),
                                       horizon_s=self.regulator.period_s, floor_m=self.floor_m)
@@ -372,6 +432,7 @@ class TerminalHandoverPolicy:
         self.held_weight = 0.0
         self.reached_at = None
         self.last_distance = math.inf
+        self.closest_tu, self.since_closest_s = math.inf, 0.0
 
     def weight(self, state: np.ndarray) -> float:
         """w ∈ [0, 1]: the regulator's share of the command at ``state`` (SI), without the hold."""
@@ -392,6 +453,15 @@ class TerminalHandoverPolicy:
             if w < 1.0 and (receding or climbing_below or not self.reach_receding) and self.regulator.reach_time(
                     x, horizon_s=self.reach_horizon_s, floor_m=self.floor_m) is not None:
                 self.reached_at = x.copy()
+        if self.stall_s and self.reached_at is None:
+            distance = float(self.problem.tolerance_units_distance(x))
+            if distance <= self.stall_radius_tu:
+                if distance < self.closest_tu * (1.0 - STALL_PROGRESS):
+                    self.closest_tu, self.since_closest_s = distance, 0.0
+                else:
+                    self.since_closest_s += self._period_s
+                    if self.since_closest_s >= self.stall_s - 1e-9 and not self.problem.in_success_region(x):
+                        self.reached_at = x.copy()
         if self.reached_at is not None:
             w = 1.0
         if self.hold:

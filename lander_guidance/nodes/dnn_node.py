@@ -17,7 +17,10 @@ that set (``lander_guidance.learning.filtering``; one per landing, afresh at eac
 ``terminal_radius_tu`` (tolerance units, 0 = off; the 'dnn' law only) hands the network over to a linear-quadratic
 regulator about hover at the target within that distance of it (``lander_guidance.learning.terminal``; stateless);
 with it, ``terminal_reach_s`` (s, 0 = off) lets the regulator take the landing over from the first state its own model
-brings into the success region within that time (the reach; it keeps that, and starts afresh at each /lander/episode).
+brings into the success region within that time (the reach; it keeps that, and starts afresh at each /lander/episode);
+``terminal_decay_per_s`` (1/s, 0 = off) designs the regulator for that degree of stability, and ``terminal_stall_s``
+(s, 0 = off) with ``terminal_stall_radius_tu`` lets it take the landing over once the closest approach within that
+radius has not improved for that long (the stall; kept, afresh at each /lander/episode).
 ``thrust_estimate`` ('' = off; 'default' or a dispersion YAML file; the 'dnn' law on the QUAD and the landers)
 corrects the network for the thrust acceleration estimated in flight, its prior, noise and latency plus delay that
 set's (``lander_guidance.learning.thrust_estimate``, ``lander_thrust_estimate``; one per landing, afresh at each /lander/episode). The laws that keep a plan ('mpc',
@@ -132,6 +135,9 @@ class DnnNode(Node):
         self.declare_parameter('thrust_margin_rule', 'stateless', _descriptor("dnn law: how thrust_margin is flown: 'stateless' (state by state on the stopping curve of the weaker engine) or 'final-burn' (latched over the final burn, spent at its end; afresh at each /lander/episode) (lander_guidance.learning.final_burn)", p.PARAMETER_STRING))
         self.declare_parameter('terminal_radius_tu', 0.0, _descriptor('dnn law: distance to the target within which the network hands over to a linear-quadratic regulator about hover there [tolerance units; 0 = off] (lander_guidance.learning.terminal)', p.PARAMETER_DOUBLE))
         self.declare_parameter('terminal_reach_s', 0.0, _descriptor('dnn law, with terminal_radius_tu: the regulator takes the landing over from the first state its own model brings into the success region within this horizon [s; 0 = off] (lander_guidance.learning.terminal)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('terminal_decay_per_s', 0.0, _descriptor('dnn law, with terminal_radius_tu: the regulator designed for this degree of stability, every closed-loop eigenvalue within exp(-rate T) [1/s; 0 = the Bryson design alone] (lander_guidance.learning.terminal)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('terminal_stall_s', 0.0, _descriptor('dnn law, with terminal_radius_tu and terminal_stall_radius_tu: the regulator takes the landing over once its closest approach within that radius has not improved for this long [s; 0 = off] (lander_guidance.learning.terminal)', p.PARAMETER_DOUBLE))
+        self.declare_parameter('terminal_stall_radius_tu', 0.0, _descriptor('dnn law, with terminal_stall_s: the distance to the target within which the stall is watched [tolerance units]', p.PARAMETER_DOUBLE))
         self.declare_parameter('compensated_delay_s', 0.0, _descriptor('any law: the known state latency plus control delay [s], whole periods of rate_hz; the law is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
         self.declare_parameter('navigation_filter', '', _descriptor("dnn law: the dispersion set the navigation filter is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its navigation_sigma [SI unit of each state: m, m/s, rad, rad/s] is the measurement noise, its thrust, mass, Isp, gravity [fractions] and steering [fraction; rad/s or rad] sigmas the process noise; the network is asked at the filtered state ('' = off) (lander_guidance.learning.filtering)", p.PARAMETER_STRING))
 
@@ -169,6 +175,9 @@ class DnnNode(Node):
         self.compensated_delay_s = float(gp('compensated_delay_s').value)  # checked by make_policy below
         self.terminal_radius_tu = float(gp('terminal_radius_tu').value)  # checked by make_policy below
         self.terminal_reach_s = float(gp('terminal_reach_s').value)  # checked by make_policy below
+        self.terminal_decay_per_s = float(gp('terminal_decay_per_s').value)  # checked by make_policy below
+        self.terminal_stall_s = float(gp('terminal_stall_s').value)  # checked by make_policy below
+        self.terminal_stall_radius_tu = float(gp('terminal_stall_radius_tu').value)  # checked by make_policy below
         filter_spec = gp('navigation_filter').value
         self.navigation_filter = (resolve_dispersions(filter_spec, problem=self.problem) if filter_spec else None)
         estimate_spec = gp('thrust_estimate').value
@@ -182,6 +191,9 @@ class DnnNode(Node):
                                                navigation_filter=self.navigation_filter,
                                                terminal_radius_tu=self.terminal_radius_tu,
                                                terminal_reach_s=self.terminal_reach_s,
+                                               terminal_decay_per_s=self.terminal_decay_per_s,
+                                               terminal_stall_s=self.terminal_stall_s,
+                                               terminal_stall_radius_tu=self.terminal_stall_radius_tu,
                                                thrust_estimate=self.thrust_estimate,
                                                thrust_estimate_delay_s=estimate_delay_s)
         self.policy = self._new_policy()
@@ -195,7 +207,8 @@ class DnnNode(Node):
                                                    thrust_margin=self.thrust_margin,
                                                    thrust_margin_rule=self.thrust_margin_rule,
                                                    terminal_radius_tu=self.terminal_radius_tu,
-                                                   terminal_reach_s=self.terminal_reach_s)
+                                                   terminal_reach_s=self.terminal_reach_s,
+                                                   terminal_stall_s=self.terminal_stall_s)
                             else None)
 
         self._latest: JointStateData | None = None  # the last valid state message
@@ -226,6 +239,10 @@ class DnnNode(Node):
             margin += f', terminal regulator within {self.terminal_radius_tu:g} tolerance units'
             if self.terminal_reach_s:
                 margin += f' or its {self.terminal_reach_s:g} s reach'
+            if self.terminal_stall_s:
+                margin += f' or a {self.terminal_stall_s:g} s stall within {self.terminal_stall_radius_tu:g}'
+            if self.terminal_decay_per_s:
+                margin += f', designed to decay at {self.terminal_decay_per_s:g}/s'
         if self.thrust_estimate is not None:
             margin += f', thrust estimated for {self.thrust_estimate.name!r}'
         self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}'
