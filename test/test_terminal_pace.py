@@ -151,3 +151,21 @@ def test_the_evaluate_flags_give_the_decay_rate_and_the_stall_and_refuse_them_al
                            (['--terminal-radius', '1', '--terminal-stall', '0.03'], 'go together')):
         with pytest.raises(ValueError, match=message):
             terminal_options(parser.parse_args(flags))
+
+
+@pytest.mark.parametrize('flag, value', [('--terminal-decay', '1.5'), ('--terminal-stall', '0.03')])
+def test_under_dispersions_the_new_options_are_refused_not_ignored(flag, value):
+    import argparse
+
+    from lander_guidance.commands import campaign, robustness
+    from lander_sim.dispersions import default_dispersions
+
+    model = get_problem('quad-toc')
+    for module in (robustness, campaign):
+        parser = argparse.ArgumentParser()
+        module.register(parser.add_subparsers())
+        args = parser.parse_args([module.__name__.rsplit('.', 1)[1], '--problem', 'quad-toc', '--terminal-radius', '1',
+                                  flag, value])
+        with pytest.raises(ValueError, match='not yet under dispersions'):
+            robustness.check_dnn_options(args=args, problem=model, dispersions=default_dispersions(model),
+                                         levels=(1.0,), flown_instead=None)
