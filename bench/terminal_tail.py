@@ -3,7 +3,8 @@ evaluate`` flies and scores it (``closed_loop.fly``, ``metrics.evaluate_landing`
 solved once and kept under ``--cache`` (one pickle per state), so that the variants cost only their flights.
 
 A variant is a JSON object of the dnn law's settings (``baselines.laws.make_policy``), e.g. '{}' (the bare network),
-'{"terminal_radius_tu": 3}', '{"terminal_radius_tu": 3, "terminal_reach_s": 15}'; with "reach_receding": false
+'{"terminal_radius_tu": 3}', '{"terminal_radius_tu": 3, "terminal_reach_s": 15}', '{"terminal_radius_tu": 1,
+"terminal_stall_s": 0.03, "terminal_stall_radius_tu": 10, "terminal_decay_per_s": 1.5}'; with "reach_receding": false
 the reach tests every state, not only the receding ones (``learning.terminal.TerminalHandoverPolicy``). Printed per
 variant: success, optimality error mean/median/max, and the ``--top`` landings by optimality error with, after their
 first pass within ``--near`` tolerance units of the target: the entry time [s], the time [s] from the pass to the
