@@ -73,8 +73,8 @@ above, bit for bit.
 
 The stall (``stall_s``, off by default). A landing that the network brings in stays the network's: the regulator
 takes over, for good, only the first state within ``stall_radius_tu`` of the target (outside the success region)
-whose closest approach within that radius has not improved (by at least ``STALL_PROGRESS`` of itself) for
-``stall_s``: a landing that hovers short of the target or has flown past it. Unlike the reach it needs no
+whose closest approach within that radius has not improved (by at least ``STALL_PROGRESS`` of itself) over
+``stall_s`` of control periods spent within it: a landing that hovers short of the target or has flown past it. Unlike the reach it needs no
 rollout, and takes a hover as well (a hover does not recede). It keeps state, one per landing (``reset``).
 """
 from __future__ import annotations
