@@ -52,10 +52,12 @@ def test_the_three_phases_by_hand():
     assert np.array_equal(policy(ahead), [1.0, 0.2]) and not policy.armed  # the network burns: no arming
     network.u = np.array([0.0, 0.2])
     assert np.array_equal(policy(ahead), [0.0, 0.2]) and policy.armed and not policy.on_final_burn
-    on = np.array([3.0, h, 1.0, _vz_at(0.985, m, h, 0.2), m])
+    on = np.array([3.0, h, 1.0, _vz_at(0.985, m, h), m])  # coasting, the curve is the vertical one (u2 taken as 0)
+    network.u = np.array([0.0, 0.0])
     u = policy(on)
-    assert policy.on_final_burn and u[1] == 0.2
-    assert u[0] == pytest.approx(_u_stop(m, h, on[3], 0.2), rel=1e-12) and u[0] == pytest.approx(0.985, rel=1e-12)
+    assert policy.on_final_burn and u[1] == 0.0
+    assert u[0] == pytest.approx(_u_stop(m, h, on[3]), rel=1e-12) and u[0] == pytest.approx(0.985, rel=1e-12)
+    network.u = np.array([0.0, 0.2])
     assert policy(ahead)[0] == 0.0  # ahead, the network coasting: a coast
     network.u = np.array([1.0, 0.2])
     assert policy(ahead)[0] == pytest.approx(_u_stop(m, h, ahead[3], 0.2), rel=1e-12)  # ahead, firing: u_stop
@@ -71,6 +73,29 @@ def test_the_three_phases_by_hand():
     assert policy(ahead)[0] == 1.0  # held, whatever the state shows
     climbing = np.array([0.5, 3.0, 0.0, 0.4, m])  # not descending: the network's
     assert np.array_equal(policy(climbing), [0.0, 0.0])
+
+
+def test_a_coasting_networks_steering_does_not_move_the_curve():
+    """While the network coasts its u2 points no thrust: ahead of the weaker engine's vertical curve no u2 starts the
+    final burn (the network's coast is returned, bit for bit), though on a u2 near 90° the axis's own u_stop is past
+    1 − δ; on the vertical curve every u2 starts it. (SSC-MOC seed 0's landing 14 at ×2: latched at its apex by a
+    coast at u2 = 1.29, it fired sideways, its thrust estimate read the steering error as a 26 % strong engine and
+    the vehicle crashed.)"""
+    m, h = 9700.0, 1900.0
+    ahead = np.array([40.0, h, -1.0, _vz_at(0.90, m, h), m])
+    on = np.array([40.0, h, -1.0, _vz_at(0.985, m, h), m])
+    sideways_past = 0
+    for u2 in np.linspace(-math.pi, math.pi, 73):
+        network = _Scripted([0.0, u2])
+        policy = FinalBurnMarginPolicy(policy=network, model=SSC_MOC.model, margin=MARGIN, stop_band_m=BAND_M)
+        stopping = ThrustMarginPolicy(policy=network, model=SSC_MOC.model, margin=MARGIN)
+        sideways = stopping.stopping_throttle_one(ahead, network.u)
+        for _ in range(3):
+            assert np.array_equal(policy(ahead), [0.0, u2]) and policy.armed and not policy.on_final_burn
+        sideways_past += sideways >= 1.0 - MARGIN  # the axis's own curve test would have started the burn here
+        policy(on)
+        assert policy.on_final_burn
+    assert sideways_past >= 4  # u2 within ~20° of ±90°: the case the test is about
 
 
 # A vertical descent from 800 m at 40 m/s, 10 t, flown by the shipped SSC-MOC network. The guidance is shown the mass

@@ -13,7 +13,11 @@ This rule keeps state over a landing, in three phases:
 
 1. **Before the final burn** the network flies (bit for bit). The rule is armed once the network coasts (u1 < ½)
    while descending ahead of the curve (u_stop < 1 − δ): a start burn (the network at full thrust, or a state
-   already past the curve) never arms it.
+   already past the curve) never arms it. While the network coasts, the curve is tested on the thrust axis the
+   state sets, its steering control u2 taken as 0 (``coasting_stopping_throttle``: SSC the vertical, TVR the
+   gimbal centred, RWSC θ as ever): a coasting network's u2 points no thrust, and on a u2 near ±90° the axis's
+   cos φ alone put the vehicle "past the curve" (SSC-MOC seed 0's landing 14 at ×2: latched 5.4 s after the
+   start, at 1911 m and −0.4 m/s, it fired full thrust sideways in 0.3-1 s pulses, about 3 s in all).
 2. **On the final burn** (armed, then the vehicle reaches the curve): on or past the curve the thrust is
    min(1, u_stop), as the stateless rule's; ahead of it, min(u1, u_stop) — the network's coast, or where it fires,
    the throttle that stops the vehicle at the landing altitude, never more. A strong engine is then throttled down
@@ -99,9 +103,10 @@ class FinalBurnMarginPolicy:
         network_u1 = float(u[0])
         on_curve = 1.0 - self.margin
         if not self.on_final_burn:
-            if u_stop < on_curve and network_u1 < NETWORK_COASTING:
+            curve = u_stop if network_u1 >= NETWORK_COASTING else self.coasting_stopping_throttle(state, u)
+            if curve < on_curve and network_u1 < NETWORK_COASTING:
                 self.armed = True
-            if not (self.armed and u_stop >= on_curve):
+            if not (self.armed and curve >= on_curve):
                 return u
             self.on_final_burn = True
         if math.isnan(u_stop):
@@ -116,6 +121,15 @@ class FinalBurnMarginPolicy:
         else:
             u[0] = min(network_u1, u_stop)
         return u
+
+    def coasting_stopping_throttle(self, state: np.ndarray, u: np.ndarray) -> float:
+        """The stopping throttle of ``state`` on the thrust axis the state sets, the steering control u2 at 0 (SSC:
+        the vertical; TVR: θ, the gimbal centred; RWSC: θ, as always): the curve test while the network coasts. Its
+        u2 then points no thrust (SSC-MOC's network coasts with it anywhere from −π to π) and, on an axis near the
+        horizontal, u_stop ≥ 1 − δ would start the final burn at full thrust sideways, far ahead of the curve."""
+        steering = np.array(u, dtype=float)
+        steering[1:] = 0.0
+        return self._stopping.stopping_throttle_one(state, steering)
 
     def strong_engine_stop_m(self, state: np.ndarray) -> float:
         """[m] The height above the landing altitude at which an engine δ stronger than nominal, at full thrust
