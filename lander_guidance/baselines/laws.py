@@ -123,10 +123,8 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
 
         policy = TerminalHandoverPolicy(policy=policy, problem=problem, control_rate_hz=control_rate_hz,
                                         radius_tu=terminal_radius_tu, hold=terminal_hold,
-                                        reach_horizon_s=terminal_reach_s,
-                                        **({'decay_rate_per_s': terminal_decay_per_s} if terminal_decay_per_s else {}),
-                                        **({'stall_s': terminal_stall_s, 'stall_radius_tu': terminal_stall_radius_tu}
-                                           if terminal_stall_s else {}),
+                                        reach_horizon_s=terminal_reach_s, decay_rate_per_s=terminal_decay_per_s,
+                                        stall_s=terminal_stall_s, stall_radius_tu=terminal_stall_radius_tu,
                                         reach_pace_s=terminal_reach_pace_s)
     estimator = None
     if thrust_estimate is not None:
