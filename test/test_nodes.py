@@ -309,6 +309,21 @@ def test_the_reach_pace_through_the_guidance_node_equals_its_offline_flight(tmp_
     assert bryson.times[-1] > offline.times[-1] + 3.0
 
 
+def test_the_domain_guard_through_the_guidance_node_equals_its_offline_flight(tmp_path, domain_id):
+    """``dnn_node -p fallback_model:=tvr-qc -p fallback_radius_tu:=0.5 -p fallback_window_s:=0.2`` (as
+    config/flight/tvr_moc.yaml gives them) flies ``lander evaluate``'s first TVR-MOC state of seed 0, off the
+    vertical descent, as the offline flight of the same settings, tick by tick, to the target: the TVR-QC network
+    flies it (test_domain_guard), loaded by the node from its problem's name."""
+    from lander_guidance.evaluation.offline import draw_initial_states
+
+    x0 = draw_initial_states(problem_name='tvr-moc', n=1, seed=0)[0]
+    _dnn_node_equals_offline(problem_name='tvr-moc', initial_state=x0,
+                             settings={'terminal_radius_tu': 3.0, 'fallback_model': 'tvr-qc',
+                                       'fallback_radius_tu': 0.5, 'fallback_window_s': 0.2},
+                             tmp_path=tmp_path, domain_id=domain_id,
+                             log='tvr-qc flies the landings that start beyond 0.5 tolerance units of its domain')
+
+
 def test_a_sigint_right_after_delivery_loses_no_message(tmp_path, domain_id):
     """The recorder, stopped by SIGINT as soon as its reader has acknowledged a burst (delivered to its process,
     not yet taken by its callbacks), writes every message of the burst before it closes the file: the end of a

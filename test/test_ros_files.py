@@ -169,7 +169,7 @@ def test_readme_gives_each_fallback_parameter_with_its_declared_default(executab
 @pytest.mark.parametrize('problem', list(PROBLEMS))
 def test_the_flight_options_file_is_the_problems_flight_options_as_declared_parameters(problem):
     """config/flight/<problem>.yaml holds dnn_node's parameters exactly as ``learning.flight_options`` gives them
-    for the default set (all seven, an option that is off at its off value), each declared with that type."""
+    for the default set (every one, an option that is off at its off value), each declared with that type."""
     from lander_guidance.learning.flight_options import flight_options
     from lander_sim.problems import get_problem
 

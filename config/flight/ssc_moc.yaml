@@ -15,3 +15,6 @@ dnn_node:
     terminal_reach_pace_s: 0.0
     thrust_margin: 0.03
     thrust_margin_rule: final-burn
+    fallback_model: ''
+    fallback_radius_tu: 0.0
+    fallback_window_s: 0.0

@@ -16,3 +16,6 @@ dnn_node:
     terminal_reach_pace_s: 0.0
     thrust_margin: 0.0
     thrust_margin_rule: stateless
+    fallback_model: ''
+    fallback_radius_tu: 0.0
+    fallback_window_s: 0.0

@@ -15,3 +15,6 @@ dnn_node:
     terminal_reach_pace_s: 0.0
     thrust_margin: 0.03
     thrust_margin_rule: final-burn
+    fallback_model: tvr-qc
+    fallback_radius_tu: 0.5
+    fallback_window_s: 0.2

@@ -39,11 +39,12 @@ def keeps_landing_state(*, law: str, compensated_delay_s: float = 0.0,
                         thrust_margin_rule: str = 'stateless', thrust_estimate: DispersionSet | None = None,
                         terminal_radius_tu: float = 0.0, terminal_hold: bool = False,
                         terminal_reach_s: float = 0.0, terminal_decay_per_s: float = 0.0,
-                        terminal_stall_s: float = 0.0) -> bool:
+                        terminal_stall_s: float = 0.0, fallback_model: str = '') -> bool:
     """Whether ``make_policy`` with these settings gives a policy that keeps state over a landing (a plan, the
     commands in flight, a filter's estimate, a thrust estimate, the phase of the final-burn margin, the terminal
-    regulator's held share or its reach), so that a caller flying several landings needs a fresh one for each."""
-    return (law in STATEFUL_LAWS or bool(compensated_delay_s) or navigation_filter is not None
+    regulator's held share or its reach, the domain guard's choice), so that a caller flying several landings needs
+    a fresh one for each."""
+    return (law in STATEFUL_LAWS or bool(compensated_delay_s) or navigation_filter is not None or bool(fallback_model)
             or thrust_estimate is not None or (bool(thrust_margin) and thrust_margin_rule == 'final-burn')
             or (bool(terminal_radius_tu) and (bool(terminal_hold) or bool(terminal_reach_s)
                                               or bool(terminal_stall_s))))
@@ -55,7 +56,9 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
                 terminal_radius_tu: float = 0.0, thrust_estimate: DispersionSet | None = None,
                 terminal_hold: bool = False, thrust_estimate_delay_s: float | None = None,
                 terminal_reach_s: float = 0.0, terminal_decay_per_s: float = 0.0, terminal_stall_s: float = 0.0,
-                terminal_stall_radius_tu: float = 0.0, terminal_reach_pace_s: float = 0.0) -> Callable:
+                terminal_stall_radius_tu: float = 0.0, terminal_reach_pace_s: float = 0.0,
+                fallback_model: str = '', fallback_radius_tu: float = 0.0,
+                fallback_window_s: float = 0.0) -> Callable:
     """A fresh policy of ``law`` for one landing, SI state -> control (the stateful laws keep their plan; ``dnn``,
     the loaded network, keeps none). MPC starts from ``optimal``, the extremal from the true initial state, when
     there is one (None: it solves its first plan itself); ``control_rate_hz`` [Hz] is the rate it is called at.
@@ -80,7 +83,11 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     regulator's gain designed for that degree of stability (its closed-loop eigenvalues within exp(−α T); 0: the
     Bryson design alone) and with ``terminal_stall_s`` [s] the regulator taking the landing over from the first
     state within ``terminal_stall_radius_tu`` of the target whose closest approach has not improved for that long
-    (the stall, ``learning.terminal``; stateful; 0: off); ``thrust_estimate``, the
+    (the stall, ``learning.terminal``; stateful; 0: off); ``fallback_model``, a problem whose shipped network (or
+    a model directory) flies a landing that starts farther than ``fallback_radius_tu`` [tolerance units] from the
+    network's data domain, decided on the mean state shown over the first ``fallback_window_s`` [s]
+    (``learning.domain_guard.DomainGuardPolicy``, innermost, so every correction below wraps either network;
+    stateful; '': off); ``thrust_estimate``, the
     dispersion set the thrust estimate is designed for (its thrust, mass, Isp and gravity σ the prior, its navigation
     σ of the velocities and the mass the noise), paired over ``thrust_estimate_delay_s`` [s] of known latency plus
     delay (None: ``compensated_delay_s``): the thrust acceleration estimated from the states shown and the commands
@@ -103,10 +110,12 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
         raise ValueError('the terminal decay rate needs a terminal radius')
     if terminal_stall_s and not terminal_radius_tu:
         raise ValueError('the terminal stall needs a terminal radius')
+    if (fallback_radius_tu or fallback_window_s) and not fallback_model:
+        raise ValueError('a fallback radius and window need a fallback model')
     if (thrust_margin or navigation_filter is not None or terminal_radius_tu
-            or thrust_estimate is not None) and law != 'dnn':
-        raise ValueError(f'a thrust margin, a navigation filter, a terminal regulator and a thrust estimate are '
-                         f'settings of the dnn law, not of {law}')
+            or thrust_estimate is not None or fallback_model) and law != 'dnn':
+        raise ValueError(f'a thrust margin, a navigation filter, a terminal regulator, a thrust estimate and a '
+                         f'fallback network are settings of the dnn law, not of {law}')
     if law != 'dnn':
         baseline = _baseline_policy(law=law, problem=problem, optimal=optimal, control_rate_hz=control_rate_hz)
         if not compensated_delay_s:
@@ -118,6 +127,12 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     if dnn is None:
         raise ValueError('the dnn law needs its loaded network')
     policy = dnn
+    if fallback_model:
+        from lander_guidance.learning.domain_guard import DomainGuardPolicy, load_fallback
+
+        policy = DomainGuardPolicy(primary=dnn, fallback=load_fallback(fallback_model, like=dnn), problem=problem,
+                                   radius_tu=fallback_radius_tu, control_rate_hz=control_rate_hz,
+                                   window_s=fallback_window_s)
     if terminal_radius_tu:
         from lander_guidance.learning.terminal import TerminalHandoverPolicy
 

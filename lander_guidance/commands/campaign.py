@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lander_guidance.commands.common import add_arc_structures_option, positive_int
+from lander_guidance.commands.common import add_arc_structures_option, fallback_options, positive_int
 from lander_guidance.commands.robustness import add_dispersions_option, add_dnn_options, check_dnn_options
 from lander_guidance.commands.run import add_law_option
 from lander_guidance.files import write_json
@@ -105,6 +105,8 @@ def dnn_law_settings(*, args: argparse.Namespace, problem, dispersions, spec: st
         settings['terminal_reach_s'] = parameters['terminal_reach_s'] = float(args.terminal_reach)
     if args.terminal_reach_pace:
         settings['terminal_reach_pace_s'] = parameters['terminal_reach_pace_s'] = float(args.terminal_reach_pace)
+    for key, value in fallback_options(args).items():  # the model by name or path, as dnn_node takes it
+        settings[key] = parameters[key] = value
     if args.estimate_thrust:  # paired over the set's latency plus delay, as dnn_node pairs it
         settings['thrust_estimate'], parameters['thrust_estimate'] = dispersions, spec
         settings['thrust_estimate_delay_s'] = float(dispersions.state_latency_s + dispersions.control_delay_s)

@@ -105,6 +105,33 @@ def terminal_options(args: argparse.Namespace) -> dict | None:
             **({'terminal_reach_pace_s': pace} if pace else {})}
 
 
+def fallback_options(args: argparse.Namespace) -> dict:
+    """The domain guard's settings of ``args`` (``add_fallback_option``) as ``make_policy`` takes them; empty when it
+    is off. ValueError for a radius or a window without a fallback model."""
+    model = str(getattr(args, 'fallback_model', '') or '')
+    radius = float(getattr(args, 'fallback_radius', 0.0))
+    window = float(getattr(args, 'fallback_window', 0.0))
+    if (radius or window) and not model:
+        raise ValueError('--fallback-radius and --fallback-window need a --fallback-model')
+    if not model:
+        return {}
+    return {'fallback_model': model, 'fallback_radius_tu': radius, **({'fallback_window_s': window} if window else {})}
+
+
+def add_fallback_option(parser: argparse.ArgumentParser) -> None:
+    """``--fallback-model NAME|DIR``, ``--fallback-radius TU`` and ``--fallback-window S`` (dests
+    ``fallback_model``, ``fallback_radius``, ``fallback_window``) for the commands that fly the DNN law."""
+    parser.add_argument('--fallback-model', default='', metavar='NAME|DIR',
+                        help="a problem whose shipped network (or a model directory) flies a landing that starts "
+                             "outside the DNN's data domain: farther than --fallback-radius from its walk starts' "
+                             'pinned states (TVR: a vertical descent); lander_guidance/learning/domain_guard.py')
+    parser.add_argument('--fallback-radius', type=non_negative_float, default=0.0, metavar='TU',
+                        help='with --fallback-model: the radius of the domain, in tolerance units')
+    parser.add_argument('--fallback-window', type=non_negative_float, default=0.0, metavar='S',
+                        help="with --fallback-model: the mean of the states shown over the landing's first S seconds "
+                             'decides (the fallback flies until then); 0: the first state')
+
+
 def add_terminal_option(parser: argparse.ArgumentParser) -> None:
     """``--terminal-radius TU`` (dest ``terminal_radius``), ``--terminal-reach S`` (dest ``terminal_reach``),
     ``--terminal-decay RATE``, ``--terminal-stall S`` and ``--terminal-stall-radius TU`` (dests ``terminal_decay``,

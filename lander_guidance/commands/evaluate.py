@@ -6,8 +6,8 @@ import json
 import sys
 from pathlib import Path
 
-from lander_guidance.commands.common import (add_arc_structures_option, add_terminal_option, positive_int,
-                                             terminal_options)
+from lander_guidance.commands.common import (add_arc_structures_option, add_fallback_option, add_terminal_option,
+                                             fallback_options, positive_int, terminal_options)
 from lander_sim.problems import AREA_LEVELS, PROBLEMS
 
 
@@ -26,6 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument('--workers', type=positive_int, default=None)
     add_arc_structures_option(parser)
     add_terminal_option(parser)
+    add_fallback_option(parser)
     parser.add_argument('--records', default=None, help='write every landing as JSON lines here')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.set_defaults(handler=run)
@@ -39,7 +40,14 @@ def run(args: argparse.Namespace) -> int:
 
     model_dir = Path(args.model) if args.model else default_model_dir(args.problem)
     try:
-        options = terminal_options(args)
+        options = {**(terminal_options(args) or {}), **fallback_options(args)} or None
+        if options and options.get('fallback_model'):
+            from lander_guidance.learning.domain_guard import check_fallback
+            from lander_guidance.learning.policy import load_policy
+            from lander_sim.problems import get_problem
+
+            check_fallback(problem=get_problem(args.problem), model=options['fallback_model'],
+                           primary=load_policy(model_dir))
         summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
                                            workers=args.workers, progress=not args.json,
                                            area_level=AREA_LEVELS[args.area], states_from=args.states_from,

@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from lander_guidance.commands.common import positive_int
+from lander_guidance.commands.common import fallback_options, positive_int
 from lander_guidance.files import write_json
 from lander_sim.problems import PROBLEMS
 
@@ -29,7 +29,7 @@ def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None
     """The DNN law's options: --thrust-margin, --margin-rule, --compensate-delay, --filter-navigation,
     --terminal-radius, --terminal-reach, --estimate-thrust (``per_level``: the known delay is each dispersion
     level's, else the set's as given)."""
-    from lander_guidance.commands.common import add_terminal_option
+    from lander_guidance.commands.common import add_fallback_option, add_terminal_option
     from lander_guidance.learning.final_burn import MARGIN_RULES
 
     parser.add_argument('--thrust-margin', type=float, default=0.0, metavar='FRACTION',
@@ -49,6 +49,7 @@ def add_dnn_options(parser: argparse.ArgumentParser, *, per_level: bool) -> None
                              "designed for the --dispersions set as given (its navigation σ, its model errors as "
                              'process noise)' + (' at every level' if per_level else '') + ' (docs/robustness.md)')
     add_terminal_option(parser)
+    add_fallback_option(parser)
     parser.add_argument('--flight-options', action='store_true',
                         help="the DNN flown with the problem's corrections measured for its default dispersion set "
                              '(lander_guidance.learning.flight_options: e.g. QUAD-TOC the delay compensation, the '
@@ -72,7 +73,10 @@ _DNN_OPTIONS = {'compensate_delay': ('compensate_delay', '--compensate-delay', F
                 'terminal_reach_s': ('terminal_reach', '--terminal-reach', 0.0),
                 'terminal_reach_pace_s': ('terminal_reach_pace', '--terminal-reach-pace', 0.0),
                 'thrust_margin': ('thrust_margin', '--thrust-margin', 0.0),
-                'margin_rule': ('margin_rule', '--margin-rule', 'stateless')}
+                'margin_rule': ('margin_rule', '--margin-rule', 'stateless'),
+                'fallback_model': ('fallback_model', '--fallback-model', ''),
+                'fallback_radius_tu': ('fallback_radius', '--fallback-radius', 0.0),
+                'fallback_window_s': ('fallback_window', '--fallback-window', 0.0)}
 
 
 def apply_flight_options(*, args: argparse.Namespace, problem: str) -> None:
@@ -122,6 +126,13 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
                                    ('--terminal-stall-radius', 'terminal_stall_radius')) if getattr(args, dest, 0.0)]
     if new:
         raise ValueError(f'{", ".join(new)}: flown by lander evaluate, not yet under dispersions')
+    if fallback_options(args):
+        from lander_guidance.learning.domain_guard import check_fallback
+        from lander_guidance.learning.policy import default_model_dir, load_policy
+
+        model = getattr(args, 'model', None)
+        check_fallback(problem=problem, model=args.fallback_model,
+                       primary=load_policy(model or default_model_dir(problem.name)))
     if idle_rule_note(thrust_margin=args.thrust_margin, rule=args.margin_rule) is not None:
         raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
     if args.compensate_delay or getattr(args, 'compensate_baselines', False):
@@ -233,7 +244,8 @@ def run(args: argparse.Namespace) -> int:
                                  estimate_thrust=args.estimate_thrust,
                                  dispersed_reference=args.dispersed_reference,
                                  terminal_radius_tu=args.terminal_radius, terminal_reach_s=args.terminal_reach,
-                                 terminal_reach_pace_s=args.terminal_reach_pace)
+                                 terminal_reach_pace_s=args.terminal_reach_pace,
+                                 fallback=fallback_options(args) or None)
     except ValueError as error:  # an unreachable scheduler, a worker without the package
         print(f'lander robustness: {error}', file=sys.stderr)
         return 2
@@ -251,6 +263,7 @@ def run(args: argparse.Namespace) -> int:
               **({'terminal_reach_s': args.terminal_reach} if args.terminal_reach else {}),
               **({'terminal_reach_pace_s': args.terminal_reach_pace} if args.terminal_reach_pace else {}),
               **({'estimate_thrust': True} if args.estimate_thrust else {}),
+              **fallback_options(args),
               **({'dispersed_reference': True} if args.dispersed_reference else {}),
               'laws': summary}
     write_json(out / 'robustness.json', result)

@@ -48,7 +48,8 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
               filter_navigation: bool = False, thrust_margin_rule: str = 'stateless',
               dispersed_reference: bool = False, terminal_radius_tu: float = 0.0,
               estimate_thrust: bool = False, compensate_baselines: bool = False,
-              terminal_reach_s: float = 0.0, terminal_reach_pace_s: float = 0.0) -> list[dict]:
+              terminal_reach_s: float = 0.0, terminal_reach_pace_s: float = 0.0,
+              fallback: dict | None = None) -> list[dict]:
     """One initial state: its undispersed optimum, then every law at every level; one record per flight. The DNN
     is flown with ``thrust_margin`` (a fraction of the thrust; ``learning.margin``, by ``thrust_margin_rule``:
     'stateless' or 'final-burn', ``learning.final_burn``), with ``compensate_delay``
@@ -56,7 +57,8 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
     ``filter_navigation`` through the navigation filter designed for ``dispersions`` as given (×1) at every level
     (``learning.filtering``), within ``terminal_radius_tu`` of the target handing over to the terminal regulator
     (``learning.terminal``; 0: off; with ``terminal_reach_s`` [s] its reach, 0: off; with ``terminal_reach_pace_s`` [s] the
-    reach's attitude pace, 0: off), and with ``estimate_thrust``
+    reach's attitude pace, 0: off), with ``fallback`` (``make_policy``'s ``fallback_model``, ``fallback_radius_tu``
+    and ``fallback_window_s``; None: off) its domain guard (``learning.domain_guard``), and with ``estimate_thrust``
     corrected for its thrust acceleration estimated in flight, the estimate designed for ``dispersions`` as given
     at every level and told the level's latency plus delay (``learning.thrust_estimate``).
     With ``compensate_baselines`` the other laws are asked at their state predicted over the level's latency plus
@@ -84,7 +86,7 @@ def fly_state(*, problem_name: str, model_dir: str, initial_state: np.ndarray, i
                        'terminal_radius_tu': terminal_radius_tu, 'terminal_reach_s': terminal_reach_s,
                        'terminal_reach_pace_s': terminal_reach_pace_s,
                        'thrust_estimate': dispersions if estimate_thrust else None,
-                       'thrust_estimate_delay_s': known_delay}
+                       'thrust_estimate_delay_s': known_delay, **(fallback or {})}
         reference = (dispersed_reference_of(problem=problem, dispersions=scaled, seed=seed, index=index,
                                             initial_state=initial_state, nominal=optimal if accepted else None,
                                             nominal_dense=dense) if dispersed_reference else None)
@@ -216,13 +218,13 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
                    thrust_margin_rule: str = 'stateless', dispersed_reference: bool = False,
                    terminal_radius_tu: float = 0.0, estimate_thrust: bool = False,
                    compensate_baselines: bool = False, terminal_reach_s: float = 0.0,
-                   terminal_reach_pace_s: float = 0.0) -> list[dict]:
+                   terminal_reach_pace_s: float = 0.0, fallback: dict | None = None) -> list[dict]:
     """``fly_state`` of every initial state on the backend (``open_backend``), in index order; the DNN with that
     thrust margin by that rule (``learning.margin``, ``learning.final_burn``), with ``compensate_delay`` its delay
     compensation (``learning.prediction``) and with ``filter_navigation`` its navigation filter
     (``learning.filtering``), with ``terminal_radius_tu`` its terminal regulator, ``terminal_reach_s`` its reach and
-    ``terminal_reach_pace_s`` the reach's attitude pace (``learning.terminal``), with
-    ``estimate_thrust`` its thrust estimate (``learning.thrust_estimate``); with ``compensate_baselines`` the other
+    ``terminal_reach_pace_s`` the reach's attitude pace (``learning.terminal``), with ``fallback`` its domain guard
+    (``learning.domain_guard``; ``fly_state``'s), with ``estimate_thrust`` its thrust estimate (``learning.thrust_estimate``); with ``compensate_baselines`` the other
     laws' delay compensation; with ``dispersed_reference`` each
     flight also measured against its dispersed vehicle's optimum."""
     from tqdm import tqdm
@@ -239,7 +241,7 @@ def run_robustness(*, problem: str, model_dir: str | Path, states: np.ndarray, s
                       'thrust_margin_rule': thrust_margin_rule, 'dispersed_reference': dispersed_reference,
                       'terminal_radius_tu': terminal_radius_tu, 'estimate_thrust': estimate_thrust,
                       'compensate_baselines': compensate_baselines, 'terminal_reach_s': terminal_reach_s,
-                      'terminal_reach_pace_s': terminal_reach_pace_s})
+                      'terminal_reach_pace_s': terminal_reach_pace_s, 'fallback': fallback})
              for index, x0 in enumerate(states))
     failed = True
     try:

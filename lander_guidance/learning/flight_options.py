@@ -27,6 +27,9 @@ class FlightOptions:
     terminal_reach_pace_s: float = 0.0  # [s] the reach's attitude pace (learning.terminal; 0: Bryson's weights)
     thrust_margin: float = 0.0  # [fraction of the maximum thrust] the landers' final-burn reserve (0: off)
     margin_rule: str = 'stateless'  # how the margin is flown ('final-burn': latched over the final burn)
+    fallback_model: str = ''  # the network flown from outside the DNN's data domain (learning.domain_guard; '': off)
+    fallback_radius_tu: float = 0.0  # [tolerance units] the domain's radius about the walk starts' pinned states
+    fallback_window_s: float = 0.0  # [s] the start of the landing whose mean state decides (0: the first state)
 
     def node_parameters(self, *, problem: Problem) -> dict:
         """These options as ``dnn_node`` parameters for the problem's default set, every one of them (an option that
@@ -42,7 +45,10 @@ class FlightOptions:
                 'terminal_reach_s': float(self.terminal_reach_s),
                 'terminal_reach_pace_s': float(self.terminal_reach_pace_s),
                 'thrust_margin': float(self.thrust_margin),
-                'thrust_margin_rule': self.margin_rule}
+                'thrust_margin_rule': self.margin_rule,
+                'fallback_model': self.fallback_model,
+                'fallback_radius_tu': float(self.fallback_radius_tu),
+                'fallback_window_s': float(self.fallback_window_s)}
 
     def given(self) -> dict:
         """The options that are on, by field name."""
@@ -66,9 +72,12 @@ FLIGHT_OPTIONS: dict[str, FlightOptions] = {
     # (learning.terminal; docs/robustness.md)
     'tvr-qc': FlightOptions(filter_navigation=True, compensate_delay=True, terminal_radius_tu=3.0,
                             terminal_reach_s=15.0, terminal_reach_pace_s=1.0),
-    # the reach: the ×2 misses land (seed 0: 17 → 20 of 20), ×0 to ×1 flown as before (docs/robustness.md)
+    # the reach: the ×2 misses land (seed 0: 17 → 20 of 20), ×0 to ×1 flown as before (docs/robustness.md); the
+    # domain guard: a landing that starts off the walks' vertical descents is flown by the TVR-QC network
+    # (learning.domain_guard; the network alone lands 4.4 % from uniform A)
     'tvr-moc': FlightOptions(filter_navigation=True, terminal_radius_tu=3.0, terminal_reach_s=15.0,
-                             estimate_thrust=True, **_FINAL_BURN),
+                             estimate_thrust=True, fallback_model='tvr-qc', fallback_radius_tu=0.5,
+                             fallback_window_s=0.2, **_FINAL_BURN),
 }
 
 

@@ -23,6 +23,10 @@ brings into the success region within that time (the reach; it keeps that, and s
 radius has not improved for that long (the stall; kept, afresh at each /lander/episode).
 with the reach, ``terminal_reach_pace_s`` (s, 0 = Bryson's weights) flies it with a regulator whose angular-rate weight
 is relaxed so that one tolerance unit of attitude is worth nulling in that time (TVR).
+``fallback_model`` ('' = off; a problem's name, its shipped network, or a model directory; the 'dnn' law only) flies
+a landing that starts farther than ``fallback_radius_tu`` (tolerance units) from the network's data domain (TVR: a
+vertical descent) with that network instead, decided on the mean state shown over the first ``fallback_window_s`` (s)
+(``lander_guidance.learning.domain_guard``; the choice is kept, afresh at each /lander/episode).
 ``thrust_estimate`` ('' = off; 'default' or a dispersion YAML file; the 'dnn' law on the QUAD and the landers)
 corrects the network for the thrust acceleration estimated in flight, its prior, noise and latency plus delay that
 set's (``lander_guidance.learning.thrust_estimate``, ``lander_thrust_estimate``; one per landing, afresh at each /lander/episode). The laws that keep a plan ('mpc',
@@ -141,6 +145,9 @@ class DnnNode(Node):
         self.declare_parameter('terminal_stall_s', 0.0, _descriptor('dnn law, with terminal_radius_tu and terminal_stall_radius_tu: the regulator takes the landing over once its closest approach within that radius has not improved for this long [s; 0 = off] (lander_guidance.learning.terminal)', p.PARAMETER_DOUBLE))
         self.declare_parameter('terminal_stall_radius_tu', 0.0, _descriptor('dnn law, with terminal_stall_s: the distance to the target within which the stall is watched [tolerance units]', p.PARAMETER_DOUBLE))
         self.declare_parameter('terminal_reach_pace_s', 0.0, _descriptor("dnn law, with terminal_reach_s: the reach is flown by a regulator whose angular-rate weight is relaxed so that one tolerance unit of attitude is worth nulling in this time [s; 0 = Bryson's weights; TVR] (lander_guidance.learning.terminal)", p.PARAMETER_DOUBLE))
+        self.declare_parameter('fallback_model', '', _descriptor("dnn law: the network flown instead from a landing that starts outside the network's data domain: a problem's name (its shipped model) or a model directory ('' = off) (lander_guidance.learning.domain_guard)", p.PARAMETER_STRING))
+        self.declare_parameter('fallback_radius_tu', 0.0, _descriptor("dnn law, with fallback_model: the radius of the network's data domain around its walk starts' pinned states [tolerance units]", p.PARAMETER_DOUBLE))
+        self.declare_parameter('fallback_window_s', 0.0, _descriptor('dnn law, with fallback_model: the mean of the states shown over this first part of a landing decides which network flies it [s; 0 = the first state]', p.PARAMETER_DOUBLE))
         self.declare_parameter('compensated_delay_s', 0.0, _descriptor('any law: the known state latency plus control delay [s], whole periods of rate_hz; the law is asked at the state predicted that far ahead (0 = off) (lander_guidance.learning.prediction)', p.PARAMETER_DOUBLE))
         self.declare_parameter('navigation_filter', '', _descriptor("dnn law: the dispersion set the navigation filter is designed for: 'default' (the problem's), or a YAML file of the sim_node dispersions format; its navigation_sigma [SI unit of each state: m, m/s, rad, rad/s] is the measurement noise, its thrust, mass, Isp, gravity [fractions] and steering [fraction; rad/s or rad] sigmas the process noise; the network is asked at the filtered state ('' = off) (lander_guidance.learning.filtering)", p.PARAMETER_STRING))
 
@@ -182,6 +189,9 @@ class DnnNode(Node):
         self.terminal_stall_s = float(gp('terminal_stall_s').value)  # checked by make_policy below
         self.terminal_stall_radius_tu = float(gp('terminal_stall_radius_tu').value)  # checked by make_policy below
         self.terminal_reach_pace_s = float(gp('terminal_reach_pace_s').value)  # checked by make_policy below
+        self.fallback_model = str(gp('fallback_model').value)  # checked by make_policy below
+        self.fallback_radius_tu = float(gp('fallback_radius_tu').value)
+        self.fallback_window_s = float(gp('fallback_window_s').value)
         filter_spec = gp('navigation_filter').value
         self.navigation_filter = (resolve_dispersions(filter_spec, problem=self.problem) if filter_spec else None)
         estimate_spec = gp('thrust_estimate').value
@@ -199,6 +209,9 @@ class DnnNode(Node):
                                                terminal_stall_s=self.terminal_stall_s,
                                                terminal_stall_radius_tu=self.terminal_stall_radius_tu,
                                                terminal_reach_pace_s=self.terminal_reach_pace_s,
+                                               fallback_model=self.fallback_model,
+                                               fallback_radius_tu=self.fallback_radius_tu,
+                                               fallback_window_s=self.fallback_window_s,
                                                thrust_estimate=self.thrust_estimate,
                                                thrust_estimate_delay_s=estimate_delay_s)
         self.policy = self._new_policy()
@@ -213,7 +226,8 @@ class DnnNode(Node):
                                                    thrust_margin_rule=self.thrust_margin_rule,
                                                    terminal_radius_tu=self.terminal_radius_tu,
                                                    terminal_reach_s=self.terminal_reach_s,
-                                                   terminal_stall_s=self.terminal_stall_s)
+                                                   terminal_stall_s=self.terminal_stall_s,
+                                                   fallback_model=self.fallback_model)
                             else None)
 
         self._latest: JointStateData | None = None  # the last valid state message
@@ -252,6 +266,9 @@ class DnnNode(Node):
                 margin += f', designed to decay at {self.terminal_decay_per_s:g}/s'
         if self.thrust_estimate is not None:
             margin += f', thrust estimated for {self.thrust_estimate.name!r}'
+        if self.fallback_model:
+            margin += (f', {self.fallback_model} flies the landings that start beyond {self.fallback_radius_tu:g} '
+                       f'tolerance units of its domain (on their mean over {self.fallback_window_s:g} s)')
         self.get_logger().info(f'law {self.law}, model {model_dir} ({self.problem.name}), trigger {self.trigger}'
                                f'{margin}')
         idle_rule = idle_rule_note(thrust_margin=self.thrust_margin, rule=self.thrust_margin_rule)
