@@ -10,7 +10,10 @@ filtered law (the bare network lands none of TVR-MOC's), one process.
     .venv/bin/python bench/terminal_misses.py [--problem tvr-moc] [--n 20] [--seed 0] [--levels 1]
         [--indices 0,3,...] [--parts all,noise,...] [--terminal-radius TU] [--terminal-reach S] [--terminal-hold]
         [--no-filter] [--thrust-margin F --margin-rule final-burn] [--estimate-thrust] [--time-limit S] [--reference]
-        [--trace] [--json FILE]
+        [--fallback-model NAME --fallback-radius TU --fallback-window S] [--states walk|uniform] [--trace] [--json FILE]
+
+``--states uniform``: the states of ``lander evaluate --seed S`` (uniform in A) instead of the walk starts; the
+fallback flags are ``lander robustness``'s (``learning.domain_guard``).
 
 Per landing: success, end reason, closest approach (tu) and its groups, the time spent inside the regulator's
 radius, the drawn steering bias [rad] and thrust scale; per part a summary line (success, the mean cost against
@@ -43,6 +46,10 @@ def main() -> None:
                         help='the thrust estimate designed for the default set (x1), paired over the flight\'s own '
                              'latency plus delay')
     parser.add_argument('--time-limit', type=float, default=0.0, help='[s] 0: the problem\'s own')
+    parser.add_argument('--states', choices=('walk', 'uniform'), default='walk')
+    parser.add_argument('--fallback-model', default='')
+    parser.add_argument('--fallback-radius', type=float, default=0.0)
+    parser.add_argument('--fallback-window', type=float, default=0.0)
     parser.add_argument('--reference', action='store_true', help='also fly each landing undispersed')
     parser.add_argument('--trace', action='store_true', help='print each landing\'s true state every 0.5 s')
     parser.add_argument('--json', default='')
@@ -62,7 +69,12 @@ def main() -> None:
     problem = get_problem(args.problem)
     dnn = load_policy(default_model_dir(args.problem))
     design = default_dispersions(problem)
-    states = walk_start_states(problem=problem, n=args.n, seed=args.seed)
+    if args.states == 'walk':
+        states = walk_start_states(problem=problem, n=args.n, seed=args.seed)
+    else:
+        from lander_guidance.evaluation.offline import draw_initial_states
+
+        states = draw_initial_states(problem_name=args.problem, n=args.n, seed=args.seed)
     indices = [int(v) for v in args.indices.split(',')] if args.indices else list(range(args.n))
     options = {'terminal_radius_tu': args.terminal_radius, 'thrust_margin': args.thrust_margin,
                'thrust_margin_rule': args.margin_rule}
@@ -72,6 +84,9 @@ def main() -> None:
         options['terminal_hold'] = True
     if args.terminal_reach:
         options['terminal_reach_s'] = args.terminal_reach
+    if args.fallback_model:
+        options.update(fallback_model=args.fallback_model, fallback_radius_tu=args.fallback_radius,
+                       fallback_window_s=args.fallback_window)
     groups = ('r', 'v', 'theta', 'omega')[:len(problem.tolerance_vector)]
 
     def flown(x0, index, dispersions):
