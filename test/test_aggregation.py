@@ -194,3 +194,24 @@ def test_a_killed_round_resumes_to_the_same_file(reference, tmp_path):
     with pytest.raises(ValueError, match='another aggregation'):
         aggregate(problem='quad-qc', model_dir=default_model_dir('quad-qc'), data_path=data, rounds=1, out_dir=out,
                   seed=1, settings=SETTINGS, workers=1, progress=False)
+
+
+def test_a_group_without_some_reasons_keeps_the_other_trajectories_whole_and_renumbered():
+    from lander_guidance.aggregation.subset import without_reasons
+
+    split = _split(5, 4)
+    split.trajectories['reason'] = np.array([REASONS.index(r) for r in (NEAR_TARGET, START, HOVER, DEPARTURE,
+                                                                        NEAR_TARGET)])
+    kept = without_reasons(split, reasons=REASONS, drop=[NEAR_TARGET, HOVER])
+    # rows 1 and 3 of the table stay, each with its 10 pairs, as trajectories 0 and 1
+    assert kept.n_trajectories == 2 and kept.n_pairs == 20
+    np.testing.assert_array_equal(kept.trajectory, np.repeat([0, 1], 10))
+    np.testing.assert_array_equal(kept.state, np.vstack((split.state[10:20], split.state[30:40])))
+    np.testing.assert_array_equal(kept.trajectories['tick'], split.trajectories['tick'][[1, 3]])
+    assert [REASONS[r] for r in kept.trajectories['reason']] == [START, DEPARTURE]
+    # dropping nothing gives the group back; an unknown reason is refused
+    same = without_reasons(split, reasons=REASONS, drop=[])
+    np.testing.assert_array_equal(same.trajectory, split.trajectory)
+    np.testing.assert_array_equal(same.state, split.state)
+    with pytest.raises(ValueError, match='unknown reasons'):
+        without_reasons(split, reasons=REASONS, drop=['nearby'])
