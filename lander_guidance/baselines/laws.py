@@ -86,8 +86,10 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
     (the stall, ``learning.terminal``; stateful; 0: off); ``fallback_model``, a problem whose shipped network (or
     a model directory) flies a landing that starts farther than ``fallback_radius_tu`` [tolerance units] from the
     network's data domain, decided on the mean state shown over the first ``fallback_window_s`` [s]
-    (``learning.domain_guard.DomainGuardPolicy``, innermost, so every correction below wraps either network;
-    stateful; '': off); ``thrust_estimate``, the
+    (``learning.domain_guard.DomainGuardPolicy``; stateful; '': off), the guard choosing between the network's own
+    chain (its terminal regulator, the QUAD's thrust estimate, its margin) and the fallback's (the same regulator
+    settings, no margin), the delay compensation, the lander's thrust estimate and the filter wrapping both;
+    ``thrust_estimate``, the
     dispersion set the thrust estimate is designed for (its thrust, mass, Isp and gravity σ the prior, its navigation
     σ of the velocities and the mass the noise), paired over ``thrust_estimate_delay_s`` [s] of known latency plus
     delay (None: ``compensated_delay_s``): the thrust acceleration estimated from the states shown and the commands
