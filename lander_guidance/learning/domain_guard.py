@@ -60,8 +60,7 @@ def load_fallback(model: str | Path, *, like) -> Callable[[np.ndarray], np.ndarr
 def check_fallback(*, problem: Problem, model: str | Path, primary) -> None:
     """Refuse a fallback that cannot fly: a problem whose walks pin no state (ValueError), a model that does not
     load (``PolicyLoadError``) or whose states or controls are not ``primary``'s (ValueError)."""
-    if pinned_components(problem).size == 0:
-        raise ValueError(f'{problem.name}: its walks start anywhere in A, so there is no domain to guard')
+    guarded_components(problem)
     load_fallback(model, like=primary)
 
 
@@ -72,12 +71,18 @@ def pinned_components(problem: Problem) -> np.ndarray:
     return np.flatnonzero(lower == upper)
 
 
-def domain_distance_tu(*, problem: Problem, state: np.ndarray) -> float:
-    """d [tolerance units]: the distance of ``state`` (SI) from the walk starts' pinned components (module
-    docstring). ValueError for a problem whose walks pin none."""
+def guarded_components(problem: Problem) -> np.ndarray:
+    """``pinned_components``; ValueError for a problem whose walks pin none (no domain to guard)."""
     pinned = pinned_components(problem)
     if pinned.size == 0:
         raise ValueError(f'{problem.name}: its walks start anywhere in A, so there is no domain to guard')
+    return pinned
+
+
+def domain_distance_tu(*, problem: Problem, state: np.ndarray) -> float:
+    """d [tolerance units]: the distance of ``state`` (SI) from the walk starts' pinned components (module
+    docstring). ValueError for a problem whose walks pin none."""
+    pinned = guarded_components(problem)
     value = np.asarray(problem.walk_start_area[0], dtype=float)[pinned]
     tolerances = state_tolerances(problem)[pinned]
     return float(np.linalg.norm((np.asarray(state, dtype=float)[pinned] - value) / tolerances))
@@ -94,7 +99,7 @@ class DomainGuardPolicy:
     :param control_rate_hz: [Hz] the rate the guard is called at.
     :param window_s: [s] ≥ 0: the mean of the states shown over the first ``window_s`` decides (the fallback flies
         until then); 0: the first state shown.
-    :raises ValueError: a radius or a delay that is negative or not finite; a problem without a domain.
+    :raises ValueError: a radius or a window that is negative or not finite; a problem without a domain.
     """
 
     def __init__(self, *, primary: Callable[[np.ndarray], np.ndarray], fallback: Callable[[np.ndarray], np.ndarray],
@@ -103,8 +108,7 @@ class DomainGuardPolicy:
             raise ValueError(f'the domain radius must be a non-negative number of tolerance units, not {radius_tu!r}')
         if not (math.isfinite(window_s) and window_s >= 0.0):
             raise ValueError(f'the guard\'s window must be a non-negative number of seconds, not {window_s!r}')
-        if pinned_components(problem).size == 0:
-            raise ValueError(f'{problem.name}: its walks start anywhere in A, so there is no domain to guard')
+        guarded_components(problem)
         self.primary, self.fallback, self.problem = primary, fallback, problem
         self.radius_tu = float(radius_tu)
         self.window_steps = max(int(round(window_s * float(control_rate_hz))), 1)  # states averaged
