@@ -88,7 +88,9 @@ def test_a_fallback_of_another_model_or_none_at_all_is_refused():
     with pytest.raises(PolicyLoadError, match='no such model directory'):
         load_fallback('/nonexistent/model', like=primary)
     with pytest.raises(ValueError, match='no domain to guard'):
-        check_fallback(problem=get_problem('ssc-moc'), model='ssc-qc', primary=load_policy(default_model_dir('ssc-moc')))
+        check_fallback(problem=get_problem('ssc-moc'), model='ssc-qc')
+    with pytest.raises(ValueError, match='state_columns'):
+        check_fallback(problem=TVR_MOC, model='quad-qc')
     with pytest.raises(ValueError, match='need a fallback model'):
         make_policy(law='dnn', problem=TVR_MOC, dnn=primary, optimal=None, control_rate_hz=RATE_HZ,
                     fallback_radius_tu=0.5)

@@ -137,9 +137,10 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
                         delay_s=compensated_delay_s if thrust_estimate_delay_s is None else thrust_estimate_delay_s)
         lander_estimate = is_lander(problem.model)  # the lander's correction wraps the compensation, below
 
-    def network_chain(network: Callable, *, margin: bool) -> Callable:
-        """The network with its terminal regulator, the QUAD's thrust estimate and (``margin``) its final-burn
-        margin: the part of the chain that is the network's own."""
+    def network_chain(network: Callable, *, own: bool) -> Callable:
+        """The network with its terminal regulator and, where it is the problem's ``own`` network, the QUAD's thrust
+        estimate and the final-burn margin (the fallback has neither: the guard takes only landers, and the margin
+        is made for the network's burn)."""
         nonlocal estimator
         policy = network
         if terminal_radius_tu:
@@ -150,25 +151,25 @@ def make_policy(*, law: str, problem: Problem, dnn: Callable | None, optimal, co
                                             reach_horizon_s=terminal_reach_s, decay_rate_per_s=terminal_decay_per_s,
                                             stall_s=terminal_stall_s, stall_radius_tu=terminal_stall_radius_tu,
                                             reach_pace_s=terminal_reach_pace_s)
-        if thrust_estimate is not None and not lander_estimate:
+        if own and thrust_estimate is not None and not lander_estimate:
             estimator, policy = make_thrust_estimate(policy=policy, **estimate)
-        if margin and thrust_margin and thrust_margin_rule == 'final-burn':
+        if own and thrust_margin and thrust_margin_rule == 'final-burn':
             from lander_guidance.learning.final_burn import FinalBurnMarginPolicy
 
             policy = FinalBurnMarginPolicy(policy=policy, model=problem.model, margin=thrust_margin,
                                            stop_band_m=problem.tolerances.position_m / 2.0)
-        elif margin and thrust_margin:
+        elif own and thrust_margin:
             from lander_guidance.learning.margin import ThrustMarginPolicy
 
             policy = ThrustMarginPolicy(policy=policy, model=problem.model, margin=thrust_margin)
         return policy
 
-    policy = network_chain(dnn, margin=True)
-    if fallback_model:  # the fallback network with its own regulator, without the margin made for the network's burn
+    policy = network_chain(dnn, own=True)
+    if fallback_model:
         from lander_guidance.learning.domain_guard import DomainGuardPolicy, load_fallback
 
         policy = DomainGuardPolicy(primary=policy, fallback=network_chain(load_fallback(fallback_model, like=dnn),
-                                                                          margin=False),
+                                                                          own=False),
                                    problem=problem, radius_tu=fallback_radius_tu, control_rate_hz=control_rate_hz,
                                    window_s=fallback_window_s)
     if compensated_delay_s:

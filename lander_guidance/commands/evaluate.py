@@ -43,11 +43,9 @@ def run(args: argparse.Namespace) -> int:
         options = {**(terminal_options(args) or {}), **fallback_options(args)} or None
         if options and options.get('fallback_model'):
             from lander_guidance.learning.domain_guard import check_fallback
-            from lander_guidance.learning.policy import load_policy
             from lander_sim.problems import get_problem
 
-            check_fallback(problem=get_problem(args.problem), model=options['fallback_model'],
-                           primary=load_policy(model_dir))
+            check_fallback(problem=get_problem(args.problem), model=options['fallback_model'], primary_dir=model_dir)
         summary, records = evaluate_policy(problem=args.problem, model_dir=model_dir, n=args.n, seed=args.seed,
                                            workers=args.workers, progress=not args.json,
                                            area_level=AREA_LEVELS[args.area], states_from=args.states_from,

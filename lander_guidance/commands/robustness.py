@@ -128,11 +128,8 @@ def check_dnn_options(*, args: argparse.Namespace, problem, dispersions, levels:
         raise ValueError(f'{", ".join(new)}: flown by lander evaluate, not yet under dispersions')
     if fallback_options(args):
         from lander_guidance.learning.domain_guard import check_fallback
-        from lander_guidance.learning.policy import default_model_dir, load_policy
 
-        model = getattr(args, 'model', None)
-        check_fallback(problem=problem, model=args.fallback_model,
-                       primary=load_policy(model or default_model_dir(problem.name)))
+        check_fallback(problem=problem, model=args.fallback_model, primary_dir=getattr(args, 'model', None))
     if idle_rule_note(thrust_margin=args.thrust_margin, rule=args.margin_rule) is not None:
         raise ValueError(f'--margin-rule {args.margin_rule} needs a --thrust-margin > 0')
     if args.compensate_delay or getattr(args, 'compensate_baselines', False):

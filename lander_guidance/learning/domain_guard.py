@@ -57,11 +57,14 @@ def load_fallback(model: str | Path, *, like) -> Callable[[np.ndarray], np.ndarr
     return network
 
 
-def check_fallback(*, problem: Problem, model: str | Path, primary) -> None:
+def check_fallback(*, problem: Problem, model: str | Path, primary_dir: str | Path | None = None) -> None:
     """Refuse a fallback that cannot fly: a problem whose walks pin no state (ValueError), a model that does not
-    load (``PolicyLoadError``) or whose states or controls are not ``primary``'s (ValueError)."""
+    load (``PolicyLoadError``) or whose states or controls are not those of the network of ``primary_dir`` (None:
+    the problem's shipped one; ValueError)."""
+    from lander_guidance.learning.policy import default_model_dir, load_policy
+
     guarded_components(problem)
-    load_fallback(model, like=primary)
+    load_fallback(model, like=load_policy(primary_dir or default_model_dir(problem.name)))
 
 
 def pinned_components(problem: Problem) -> np.ndarray:
